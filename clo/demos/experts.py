@@ -1,0 +1,69 @@
+"""Scripted experts. They read privileged simulator state; policies never can."""
+from __future__ import annotations
+
+import numpy as np
+
+from clo.sim.kitchen_env import KitchenEnv, neutral_action
+
+POS_SCALE = 0.05  # metres per unit of arm position action
+
+
+def world_to_base(env: KitchenEnv, vec: np.ndarray) -> np.ndarray:
+    rot = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
+    return rot.T @ vec
+
+
+def move_action(env: KitchenEnv, target: np.ndarray, gripper: float, gain: float = 1.0,
+                max_speed: float = 1.0) -> np.ndarray:
+    """Proportional end-effector motion towards a world-frame target."""
+    delta = world_to_base(env, np.asarray(target) - env.eef_pos())
+    a = neutral_action()
+    a[0:3] = np.clip(gain * delta / POS_SCALE, -max_speed, max_speed)
+    a[6] = gripper
+    return a
+
+
+class OpenDrawerExpert:
+    """Hook the closed gripper behind the handle bar and pull the drawer straight out."""
+
+    def __init__(self, env: KitchenEnv):
+        self.env = env
+        self.phase = "approach"
+        self._recent: list[np.ndarray] = []
+
+    def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
+        """True when the end effector has moved less than tol over the last window steps."""
+        self._recent = (self._recent + [eef])[-window:]
+        return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        handle = env.site_pos(env.drawer.handle_site)
+        face_y = handle[1] + env.drawer.handle_offset  # drawer face plane (moves with the drawer)
+        hook = np.array([handle[0], (handle[1] + face_y) / 2 - 0.004, handle[2] - 0.018])
+        above = hook + np.array([0.0, 0.0, 0.10])
+        eef = env.eef_pos()
+        if self.phase == "approach":
+            if np.linalg.norm(eef - above) < 0.02:
+                self.phase = "descend"
+            return move_action(env, above, gripper=1.0, gain=1.5)
+        if self.phase == "descend":
+            if eef[2] < hook[2] + 0.012 or self.stalled(eef):
+                self.phase = "pull"
+            return move_action(env, hook, gripper=1.0, gain=1.2, max_speed=0.6)
+        if self.phase == "pull":
+            if env.task_state()["open_fraction"] >= 0.97:
+                self.phase = "release"
+            target = np.array([hook[0], hook[1] - 0.08, hook[2]])
+            return move_action(env, target, gripper=1.0, gain=1.0, max_speed=0.5)
+        return move_action(env, eef + np.array([0.0, 0.0, 0.05]), gripper=1.0)
+
+
+EXPERTS = {"OpenDrawer": OpenDrawerExpert}
+
+
+def make_expert(env: KitchenEnv):
+    try:
+        return EXPERTS[env.task_name](env)
+    except KeyError:
+        raise KeyError(f"no scripted expert for task {env.task_name!r}; known: {sorted(EXPERTS)}") from None

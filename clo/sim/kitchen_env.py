@@ -1,0 +1,231 @@
+"""A robosuite manipulation env for procedural kitchen scenes with a PandaOmron robot.
+
+Task classes subclass :class:`KitchenEnv` and implement ``sample_layout`` (fixtures, robot pose,
+objects), ``init_articulation`` (joint states at step 0), ``check_success`` and
+``instruction``. Everything random is drawn from the case seed, never from global state.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+
+from clo.sim.cases import Case
+
+ARM_START_QPOS = np.array([-0.01613, -1.03447, -0.02398, -2.27551, 0.03932, 1.51639, 0.69616])
+ARM_INIT_NOISE = 0.02
+BODY_PART_ORDERING = ["right", "right_gripper", "base", "torso"]
+SETTLE_STEPS = 10
+CONTROL_FREQ = 20
+ACTION_DIM = 12
+# Cameras the policy may read, placed as in RoboCasa (relative to the mobile-base support body).
+ROBOT_CAMERAS = {
+    "robot0_agentview_left": dict(pos=[-0.5, 0.35, 1.05], quat=[0.556, 0.299, -0.377, -0.678], fovy=60),
+    "robot0_agentview_right": dict(pos=[-0.5, -0.35, 1.05], quat=[0.678, 0.377, -0.299, -0.556], fovy=60),
+}
+POLICY_CAMERAS = ("robot0_agentview_left", "robot0_agentview_right", "robot0_eye_in_hand")
+
+
+def neutral_action() -> np.ndarray:
+    """The do-nothing action: no motion, gripper open, arm mode (not base mode)."""
+    a = np.zeros(ACTION_DIM)
+    a[6] = -1.0
+    a[11] = -1.0
+    return a
+
+
+@dataclass
+class ObjectSpec:
+    """A free graspable object built from one primitive."""
+
+    name: str
+    category: str
+    shape: str  # box | cylinder | ball
+    size: list[float]
+    rgba: list[float]
+    pos: list[float]
+    yaw: float = 0.0
+    density: float = 500.0
+
+    @property
+    def half_height(self) -> float:
+        if self.shape == "box":
+            return self.size[2]
+        if self.shape == "cylinder":
+            return self.size[1]
+        return self.size[0]
+
+
+@dataclass
+class Layout:
+    """Everything the case seed decides about a scene, recorded in ep_meta."""
+
+    fixtures: list[ET.Element]
+    fixture_classes: dict[str, str]
+    robot_pos: list[float]
+    robot_yaw: float
+    objects: list[ObjectSpec] = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
+
+
+import robosuite  # noqa: E402,F401
+from robosuite.controllers import load_composite_controller_config  # noqa: E402
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
+from robosuite.models.arenas import EmptyArena  # noqa: E402
+from robosuite.models.objects import BallObject, BoxObject, CylinderObject  # noqa: E402
+from robosuite.models.tasks import ManipulationTask  # noqa: E402
+
+SHAPES = {"box": BoxObject, "cylinder": CylinderObject, "ball": BallObject}
+
+
+class KitchenEnv(ManipulationEnv):
+    task_name = "Kitchen"
+    horizon_steps = 500
+
+    def __init__(self, case: Case | None = None):
+        cfg = load_composite_controller_config(robot="PandaOmron")
+        cfg["composite_controller_specific_configs"] = {"body_part_ordering": list(BODY_PART_ORDERING)}
+        self.case = case
+        self.layout: Layout | None = None
+        self._init_rng = None
+        if case is not None:
+            self._sample_case(case)
+        super().__init__(
+            robots="PandaOmron", controller_configs=cfg, use_camera_obs=False, has_renderer=False,
+            has_offscreen_renderer=False, ignore_done=True, horizon=10**6, control_freq=CONTROL_FREQ,
+            initialization_noise={"magnitude": 0.0, "type": "gaussian"}, hard_reset=True,
+            renderer="mujoco",
+        )
+
+    # ---------------------------------------------------------------- task interface
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        raise NotImplementedError
+
+    def init_articulation(self, rng: np.random.Generator) -> None:
+        """Set task joints (after objects are placed, before the settle steps)."""
+
+    def check_success(self) -> bool:
+        raise NotImplementedError
+
+    def instruction(self) -> str:
+        raise NotImplementedError
+
+    def task_state(self) -> dict:
+        """Task quantities useful to experts, tests and traces (privileged; never to policies)."""
+        return {}
+
+    # ---------------------------------------------------------------- cases
+    def _sample_case(self, case: Case) -> None:
+        layout_seq, init_seq = np.random.SeedSequence(case.seed).spawn(2)
+        self.layout = self.sample_layout(np.random.default_rng(layout_seq))
+        self._init_rng = np.random.default_rng(init_seq)
+
+    def reset_to_case(self, case: Case) -> None:
+        """Build the case's scene, place everything, settle, and leave the env at step 0."""
+        self.case = case
+        self._sample_case(case)
+        self.deterministic_reset = False
+        self.reset()
+        self._settle()
+
+    def _settle(self) -> None:
+        for _ in range(SETTLE_STEPS):
+            super().step(neutral_action())
+        self.step_count = 0
+
+    def restore(self, model_xml: str, state: np.ndarray, case: Case) -> None:
+        """Rebuild a recorded episode: model XML, then the flattened MuJoCo state of step 0."""
+        self.case = case
+        self._sample_case(case)
+        self.reset_from_xml_string(model_xml)
+        self.sim.set_state_from_flattened(np.asarray(state))
+        self.sim.forward()
+        self.robots[0].composite_controller.reset()
+        self.step_count = 0
+
+    @property
+    def ep_meta(self) -> dict:
+        lay = self.layout
+        return {
+            "task": self.task_name, "case": vars(self.case), "instruction": self.instruction(),
+            "robot_base_pos": lay.robot_pos, "robot_base_yaw": lay.robot_yaw,
+            "object_cfgs": [vars(o) for o in lay.objects], "fixture_classes": lay.fixture_classes,
+            **lay.meta,
+        }
+
+    # ---------------------------------------------------------------- robosuite hooks
+    def _load_model(self):
+        super()._load_model()
+        lay = self.layout
+        robot = self.robots[0].robot_model
+        robot.set_base_xpos(np.array([lay.robot_pos[0], lay.robot_pos[1], 0.0]))
+        robot.set_base_ori(np.array([0.0, 0.0, lay.robot_yaw]))
+        support = robot.worldbody.find(".//body[@name='mobilebase0_support']")
+        for cam_name, c in ROBOT_CAMERAS.items():
+            if support.find(f"camera[@name='{cam_name}']") is None:
+                ET.SubElement(support, "camera", name=cam_name, mode="fixed",
+                              pos=" ".join(map(str, c["pos"])), quat=" ".join(map(str, c["quat"])),
+                              fovy=str(c["fovy"]))
+        arena = EmptyArena()
+        for fixture in lay.fixtures:
+            arena.worldbody.append(copy.deepcopy(fixture))
+        self.objects = [
+            SHAPES[o.shape](name=o.name, size=o.size, rgba=o.rgba, density=o.density,
+                            friction=[1.0, 0.005, 0.0001], duplicate_collision_geoms=True)
+            for o in lay.objects
+        ]
+        self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot],
+                                      mujoco_objects=self.objects or None)
+
+    def _reset_internal(self):
+        robot = self.robots[0]
+        noise = self._init_rng.normal(0.0, ARM_INIT_NOISE, len(ARM_START_QPOS))
+        robot.init_qpos = ARM_START_QPOS + noise
+        robot.init_torso_qpos = np.array([0.0])
+        super()._reset_internal()
+        if not self.deterministic_reset:
+            for spec, obj in zip(self.layout.objects, self.objects):
+                quat = np.array([np.cos(spec.yaw / 2), 0, 0, np.sin(spec.yaw / 2)])  # wxyz
+                self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([spec.pos, quat]))
+            self.init_articulation(self._init_rng)
+        self.sim.forward()
+        self.step_count = 0
+
+    def reward(self, action=None):
+        return float(self.check_success())
+
+    def _check_success(self):
+        return self.check_success()
+
+    # ---------------------------------------------------------------- stepping
+    def step_action(self, action: np.ndarray) -> bool:
+        """Apply one 12-D action for one control step; return task success after it."""
+        super().step(np.asarray(action, dtype=float))
+        self.step_count += 1
+        return bool(self.check_success())
+
+    # ---------------------------------------------------------------- helpers for tasks
+    def joint_qpos(self, name: str) -> float:
+        return float(self.sim.data.get_joint_qpos(name))
+
+    def set_joint_qpos(self, name: str, value: float) -> None:
+        self.sim.data.set_joint_qpos(name, value)
+        self.sim.forward()
+
+    def site_pos(self, name: str) -> np.ndarray:
+        return np.array(self.sim.data.get_site_xpos(name))
+
+    def eef_pos(self) -> np.ndarray:
+        return np.array(self.sim.data.get_site_xpos("gripper0_right_grip_site"))
+
+    def model_xml(self) -> str:
+        return self.sim.model.get_xml()
+
+def ep_meta_json(env) -> str:
+    return json.dumps(env.ep_meta, default=float)
