@@ -24,12 +24,12 @@ def _fmt(v) -> str:
 
 def box(parent: ET.Element, name: str, center, half, rgba: str, **attrib) -> ET.Element:
     return ET.SubElement(parent, "geom", name=name, type="box", pos=_fmt(center), size=_fmt(half),
-                         rgba=rgba, **attrib)
+                         rgba=rgba, group="1", **attrib)
 
 
 def capsule(parent: ET.Element, name: str, p0, p1, radius: float, rgba: str) -> ET.Element:
     return ET.SubElement(parent, "geom", name=name, type="capsule", fromto=_fmt(np.r_[p0, p1]),
-                         size=_fmt(radius), rgba=rgba)
+                         size=_fmt(radius), rgba=rgba, group="1")
 
 
 @dataclass(frozen=True)

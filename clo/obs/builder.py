@@ -1,0 +1,227 @@
+"""Build observations from a live KitchenEnv: cheap fields every step, camera fields on demand.
+
+The runtime sends ``eager()`` each step and calls ``fetch(name)`` only when the policy reads a
+camera field; ``fetch`` renders each (camera, pass) at most once per step. Images are upright.
+"""
+from __future__ import annotations
+
+import os
+from collections import Counter, deque
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco
+import numpy as np
+
+from clo.obs.schema import absent_messages, present_fields
+from clo.sim.kitchen_env import POLICY_CAMERAS, KitchenEnv
+
+ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
+HISTORY = 10
+
+
+def _quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return np.array([q[1], q[2], q[3], q[0]])
+
+
+def _mat_to_quat_xyzw(mat: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.asarray(mat, dtype=float).reshape(9))
+    return _quat_wxyz_to_xyzw(q)
+
+
+def geom_table(env: KitchenEnv) -> list[dict]:
+    """Geom id -> geom name, instance (fixture/object/robot part), class and part."""
+    m = env.sim.model._model
+    classes = dict(env.layout.fixture_classes)
+    for o in env.layout.objects:
+        classes[o.name] = o.category
+    rows = []
+    for gid in range(m.ngeom):
+        gname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, gid) or ""
+        root = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.body_rootid[m.geom_bodyid[gid]])) or "world"
+        body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[gid])) or "world"
+        if body.startswith(ROBOT_PREFIXES) or root.startswith(ROBOT_PREFIXES):
+            instance, cls = body.split("_")[0], "robot"
+        elif root.endswith("_main") and root[:-5] in classes:
+            instance, cls = root[:-5], classes[root[:-5]]
+        elif root in classes:
+            instance, cls = root, classes[root]
+        elif root == "world":
+            instance, cls = ("floor" if "floor" in gname else "world"), "floor" if "floor" in gname else "world"
+        else:
+            instance, cls = root, root
+        part = gname[len(instance) + 1:] if gname.startswith(instance + "_") else gname
+        rows.append({"id": gid, "geom": gname, "instance": instance, "class": cls, "part": part})
+    return rows
+
+
+class ObservationBuilder:
+    def __init__(self, env: KitchenEnv, option: str, height: int = 128, width: int = 128,
+                 shadows: bool = False, reflections: bool = False, history: int = HISTORY):
+        self.env, self.option = env, option
+        self.height, self.width = height, width
+        self.shadows, self.reflections = shadows, reflections
+        self.present = {f.name for f in present_fields(option)}
+        self.lazy = [f.name for f in present_fields(option) if f.lazy]
+        self.absent = absent_messages(option)
+        self.history: deque = deque(maxlen=history)
+        self.render_passes: Counter = Counter()
+        self._renderer: mujoco.Renderer | None = None
+        self._cache: dict = {}
+        self._setup_ids()
+
+    # ---------------------------------------------------------------- setup
+    def _setup_ids(self) -> None:
+        m = self.env.sim.model._model
+        self.cam_ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, c) for c in POLICY_CAMERAS]
+        if min(self.cam_ids) < 0:
+            raise RuntimeError(f"policy cameras missing from the model: {POLICY_CAMERAS}")
+        body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
+        gb = m.geom_bodyid
+        self.robot_geoms = np.array([body_names[gb[g]].startswith(ROBOT_PREFIXES) for g in range(m.ngeom)])
+        self.gripper_geoms = np.array([body_names[gb[g]].startswith("gripper0_") for g in range(m.ngeom)])
+        self.left_finger = np.array(["leftfinger" in body_names[gb[g]] or "finger_joint1_tip" in body_names[gb[g]]
+                                     for g in range(m.ngeom)])
+        self.right_finger = np.array(["rightfinger" in body_names[gb[g]] or "finger_joint2_tip" in body_names[gb[g]]
+                                      for g in range(m.ngeom)])
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        self.floor_geom = floor
+        self.table = geom_table(self.env) if "geom_table" in self.present else None
+        self.intrinsics = np.stack([self._intrinsic(c) for c in self.cam_ids])
+
+    def _intrinsic(self, cam_id: int) -> np.ndarray:
+        fovy = np.deg2rad(self.env.sim.model._model.cam_fovy[cam_id])
+        f = 0.5 * self.height / np.tan(fovy / 2)
+        return np.array([[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1.0]])
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ---------------------------------------------------------------- per step
+    def begin_step(self) -> None:
+        self._cache.clear()
+
+    def record_action(self, action: np.ndarray) -> None:
+        self.history.append(np.asarray(action, dtype=float))
+
+    def extrinsics(self) -> np.ndarray:
+        d = self.env.sim.data._data
+        out = np.zeros((len(self.cam_ids), 4, 4))
+        flip = np.diag([1.0, -1.0, -1.0])
+        for i, c in enumerate(self.cam_ids):
+            out[i, :3, :3] = d.cam_xmat[c].reshape(3, 3) @ flip
+            out[i, :3, 3] = d.cam_xpos[c]
+            out[i, 3, 3] = 1.0
+        return out
+
+    def contacts(self) -> dict[str, bool]:
+        d = self.env.sim.data._data
+        flags = dict(contact_robot=False, contact_gripper=False, contact_left_finger=False, contact_right_finger=False)
+        for i in range(d.ncon):
+            g1, g2 = d.contact[i].geom1, d.contact[i].geom2
+            for a, b in ((g1, g2), (g2, g1)):
+                if self.robot_geoms[a] and not self.robot_geoms[b] and b != self.floor_geom:
+                    flags["contact_robot"] = True
+                    flags["contact_gripper"] |= bool(self.gripper_geoms[a])
+                    flags["contact_left_finger"] |= bool(self.left_finger[a])
+                    flags["contact_right_finger"] |= bool(self.right_finger[a])
+        return flags
+
+    def robot_state(self) -> dict[str, np.ndarray]:
+        env = self.env
+        robot = env.robots[0]
+        d = env.sim.data
+        arm_idx = robot._ref_joint_pos_indexes
+        arm_vel = robot._ref_joint_vel_indexes
+        eef_pos = np.array(d.get_site_xpos("gripper0_right_grip_site"))
+        eef_mat = np.array(d.get_site_xmat("gripper0_right_grip_site"))
+        base_pos = np.array(d.get_body_xpos("robot0_base"))
+        base_mat = np.array(d.get_body_xmat("robot0_base"))
+        grip = [env.sim.model.joint_name2id(n) for n in robot.gripper["right"].joints]
+        gq = np.array([d.qpos[env.sim.model.jnt_qposadr[j]] for j in grip])
+        gv = np.array([d.qvel[env.sim.model.jnt_dofadr[j]] for j in grip])
+        base_joints = ["mobilebase0_joint_mobile_forward", "mobilebase0_joint_mobile_side", "mobilebase0_joint_mobile_yaw"]
+        return {
+            "robot0_joint_pos": np.array(d.qpos[arm_idx]), "robot0_joint_vel": np.array(d.qvel[arm_vel]),
+            "robot0_eef_pos": eef_pos, "robot0_eef_quat": _mat_to_quat_xyzw(eef_mat),
+            "robot0_gripper_qpos": gq, "robot0_gripper_qvel": gv,
+            "robot0_base_pos": base_pos, "robot0_base_quat": _mat_to_quat_xyzw(base_mat),
+            "robot0_base_to_eef_pos": base_mat.T @ (eef_pos - base_pos),
+            "robot0_base_to_eef_quat": _mat_to_quat_xyzw(base_mat.T @ eef_mat),
+            "robot0_torso_qpos": np.array([d.get_joint_qpos("mobilebase0_joint_torso_height")]).reshape(1),
+            "robot0_mobile_base_qpos": np.array([float(d.get_joint_qpos(j)) for j in base_joints]),
+        }
+
+    def eager(self) -> dict:
+        """Every present non-camera field for the current step."""
+        out: dict = {
+            "instruction": self.env.instruction(), "step": int(self.env.step_count),
+            "action_history": np.array(self.history).reshape(-1, 12),
+            "camera_names": list(POLICY_CAMERAS), "camera_intrinsics": self.intrinsics,
+            "camera_extrinsics": self.extrinsics(),
+        }
+        if "robot0_eef_pos" in self.present:
+            out.update(self.robot_state())
+        if "contact_robot" in self.present:
+            out.update(self.contacts())
+        if self.table is not None:
+            out["geom_table"] = self.table
+        return out
+
+    # ---------------------------------------------------------------- cameras (lazy)
+    def _render(self, cam_index: int, mode: str) -> np.ndarray:
+        key = (cam_index, mode)
+        if key in self._cache:
+            return self._cache[key]
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.env.sim.model._model, self.height, self.width)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.shadows)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(self.reflections)
+            self._scene_option = mujoco.MjvOption()
+            self._scene_option.geomgroup[0] = 0  # collision geoms are not drawn; visual geoms are group 1
+        r = self._renderer
+        r.disable_depth_rendering()
+        r.disable_segmentation_rendering()
+        if mode == "depth":
+            r.enable_depth_rendering()
+        elif mode == "segmentation":
+            r.enable_segmentation_rendering()
+        r.update_scene(self.env.sim.data._data, camera=self.cam_ids[cam_index], scene_option=self._scene_option)
+        img = r.render()
+        self.render_passes[mode] += 1
+        if mode == "depth":
+            img = img.astype(np.float32)
+        elif mode == "segmentation":
+            ids, types = img[..., 0], img[..., 1]
+            img = np.where(types == int(mujoco.mjtObj.mjOBJ_GEOM), ids, -1).astype(np.int32)
+        self._cache[key] = img
+        return img
+
+    def points(self, cam_index: int) -> np.ndarray:
+        key = (cam_index, "points")
+        if key not in self._cache:
+            depth = self._render(cam_index, "depth")
+            K = self.intrinsics[cam_index]
+            T = self.extrinsics()[cam_index]
+            v, u = np.mgrid[0:self.height, 0:self.width]
+            x = (u + 0.5 - K[0, 2]) / K[0, 0] * depth
+            y = (v + 0.5 - K[1, 2]) / K[1, 1] * depth
+            pts = np.stack([x, y, depth], axis=-1).reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]
+            self._cache[key] = pts.reshape(self.height, self.width, 3).astype(np.float32)
+        return self._cache[key]
+
+    def fetch(self, name: str) -> np.ndarray:
+        if name not in self.present or name not in self.lazy:
+            raise KeyError(name)
+        cam, kind = name.rsplit("_", 1)
+        i = POLICY_CAMERAS.index(cam)
+        if kind == "image":
+            return self._render(i, "rgb")
+        if kind == "depth":
+            return self._render(i, "depth")
+        if kind == "points":
+            return self.points(i)
+        return self._render(i, "segmentation")
