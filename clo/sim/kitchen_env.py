@@ -143,6 +143,7 @@ class KitchenEnv(ManipulationEnv):
         """Rebuild a recorded episode: model XML, then the flattened MuJoCo state of step 0."""
         self.case = case
         self._sample_case(case)
+        self._load_model()  # the python-side model must match the XML for robosuite's id maps
         self.reset_from_xml_string(model_xml)
         self.sim.set_state_from_flattened(np.asarray(state))
         self.sim.forward()

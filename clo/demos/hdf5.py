@@ -1,0 +1,146 @@
+"""Record expert demonstrations to HDF5 in RoboCasa's legacy (robomimic) layout, and replay them.
+
+Layout: ``data`` (attr ``env_args``) / ``demo_N`` (attrs ``model_file``, ``ep_meta``,
+``num_samples``, ``geom_table``) with datasets ``states`` (flattened MuJoCo state before each
+action), ``actions``, ``rewards``, ``dones``, ``obs/<field>`` per step for non-camera fields and
+``obs/<camera field>`` for step 0 only (shape (1, ...)), since rendering every step would cost
+more than the demo itself and the agent needs only the initial view to locate targets.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from clo.demos.experts import make_expert
+from clo.obs.builder import ObservationBuilder
+from clo.obs.schema import FIELD_BY_NAME, present_fields
+from clo.sim.cases import Case
+
+SKIP_PER_STEP = {"instruction", "camera_names", "geom_table", "action_history"}
+
+
+@dataclass
+class DemoRecord:
+    case: Case
+    success: bool
+    steps: int
+
+
+def _obs_row(eager: dict) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v) for k, v in eager.items() if k not in SKIP_PER_STEP}
+
+
+def record_episode(env, case: Case, builder_kw: dict) -> tuple[dict, bool]:
+    env.reset_to_case(case)
+    expert = make_expert(env)
+    builder = ObservationBuilder(env, "full", **builder_kw)
+    initial = {f.name: builder.fetch(f.name) for f in present_fields("full") if f.lazy}
+    rows, states, actions, success = [], [], [], False
+    for _ in range(env.horizon_steps):
+        builder.begin_step()
+        rows.append(_obs_row(builder.eager()))
+        states.append(np.array(env.sim.get_state().flatten()))
+        a = np.clip(expert.act(), -1, 1)
+        actions.append(a)
+        builder.record_action(a)
+        if env.step_action(a):
+            success = True
+            break
+    ep = {
+        "states": np.array(states), "actions": np.array(actions), "rows": rows, "initial": initial,
+        "model_file": env.model_xml(), "ep_meta": json.dumps(env.ep_meta, default=float),
+        "geom_table": json.dumps(builder.table),
+    }
+    builder.close()
+    return ep, success
+
+
+def write_demo(group: h5py.Group, ep: dict) -> None:
+    n = len(ep["actions"])
+    group.attrs["model_file"] = ep["model_file"]
+    group.attrs["ep_meta"] = ep["ep_meta"]
+    group.attrs["geom_table"] = ep["geom_table"]
+    group.attrs["num_samples"] = n
+    group.create_dataset("states", data=ep["states"])
+    group.create_dataset("actions", data=ep["actions"])
+    group.create_dataset("rewards", data=np.r_[np.zeros(n - 1), 1.0])
+    group.create_dataset("dones", data=np.r_[np.zeros(n - 1), 1.0].astype(np.int64))
+    obs = group.create_group("obs")
+    for key in ep["rows"][0]:
+        obs.create_dataset(key, data=np.stack([r[key] for r in ep["rows"]]))
+    for key, value in ep["initial"].items():
+        obs.create_dataset(key, data=value[None], compression="gzip", compression_opts=4)
+
+
+def demo_is_valid(group: h5py.Group) -> bool:
+    try:
+        return len(group["actions"]) == len(group["states"]) == group.attrs["num_samples"] > 0
+    except Exception:  # noqa: BLE001 - a truncated group is simply re-recorded
+        return False
+
+
+def record_demos(env, cases: list[Case], path: Path, builder_kw: dict | None = None,
+                 progress=None) -> list[DemoRecord]:
+    """One successful expert demo per case, appended to ``path``; valid existing demos are kept."""
+    builder_kw = builder_kw or {}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    records = []
+    with h5py.File(path, "a") as f:
+        data = f.require_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": cases[0].task if cases else "", "type": 1,
+                                             "env_kwargs": {"robots": "PandaOmron", "control_freq": 20}})
+        for i, case in enumerate(cases):
+            name = f"demo_{i}"
+            if name in data and demo_is_valid(data[name]) and json.loads(data[name].attrs["ep_meta"])["case"]["seed"] == case.seed:
+                records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"])))
+            else:
+                if name in data:
+                    del data[name]
+                ep, ok = record_episode(env, case, builder_kw)
+                if not ok:
+                    raise RuntimeError(f"the scripted expert failed on {case.task} case {case.case_id} "
+                                       f"(split {case.split}); no demo can be recorded for it")
+                write_demo(data.create_group(name), ep)
+                f.flush()
+                records.append(DemoRecord(case, True, len(ep["actions"])))
+            if progress:
+                progress()
+        data.attrs["total"] = sum(r.steps for r in records)
+    return records
+
+
+def export_demos(src: Path, dst: Path, obs_option: str) -> None:
+    """Copy demos, keeping only the observation fields present under ``obs_option``."""
+    present = {f.name for f in present_fields(obs_option)}
+    with h5py.File(src, "r") as fi, h5py.File(dst, "w") as fo:
+        fo.create_group("data")
+        for k, v in fi["data"].attrs.items():
+            fo["data"].attrs[k] = v
+        for name, g in fi["data"].items():
+            og = fo["data"].create_group(name)
+            for k, v in g.attrs.items():
+                if k == "geom_table" and "geom_table" not in present:
+                    continue
+                og.attrs[k] = v
+            for key in ("states", "actions", "rewards", "dones"):
+                fi.copy(g[key], og, name=key)
+            oo = og.create_group("obs")
+            for key, ds in g["obs"].items():
+                if key in present and key in FIELD_BY_NAME:
+                    fi.copy(ds, oo, name=key)
+
+
+def replay_demo(env, group: h5py.Group) -> bool:
+    """Rebuild the episode from its model XML and first state, step its actions, return success."""
+    meta = json.loads(group.attrs["ep_meta"])
+    case = Case(**meta["case"])
+    env.restore(group.attrs["model_file"], group["states"][0], case)
+    success = False
+    for a in group["actions"][()]:
+        success = env.step_action(a)
+    return bool(success)
