@@ -1,0 +1,76 @@
+"""Names and orders taken from the paper: tasks, observation options, references."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+SOURCE_TASKS: tuple[str, ...] = (
+    "TurnOffSinkFaucet",
+    "OpenDrawer",
+    "PickPlaceCounterToSink",
+    "TurnOnMicrowave",
+)
+
+# Table III groups targets by task-structure similarity (paper order).
+TARGET_GROUPS: dict[str, str] = {
+    "TurnOnSinkFaucet": "Near",
+    "PickPlaceSinkToCounter": "Near",
+    "CloseDrawer": "Near",
+    "TurnOffMicrowave": "Near",
+    "OpenMicrowave": "Intermediate",
+    "PickPlaceCounterToCabinet": "Intermediate",
+    "OpenCabinet": "Far",
+    "TurnOnStove": "Far",
+    "CoffeeSetupMug": "Far",
+}
+TARGET_TASKS: tuple[str, ...] = tuple(TARGET_GROUPS)
+OTHER_GROUP = "Other"
+
+OBS_ORDER: tuple[str, ...] = ("rgb_only", "no_3d", "no_geom", "no_contact", "full")
+OBS_LABELS: dict[str, str] = {
+    "rgb_only": "RGB only",
+    "no_3d": "Without metric 3D",
+    "no_geom": "Without GT-Geom",
+    "no_contact": "Without contact",
+    "full": "Full",
+}
+OBS_GROUPS: tuple[str, ...] = ("RGB", "3D", "GT-Geom", "Contact")
+OBS_CHECKS: dict[str, tuple[bool, bool, bool, bool]] = {
+    "rgb_only": (True, False, False, False),
+    "no_3d": (True, False, True, True),
+    "no_geom": (True, True, False, True),
+    "no_contact": (True, True, True, False),
+    "full": (True, True, True, True),
+}
+
+REF_ORDER: tuple[str, ...] = ("none", "initial4", "best4")
+REF_LABELS: dict[str, str] = {"none": "No reference", "initial4": "Initial4", "best4": "Best4"}
+
+# Preferred experiment per table: when runs of that experiment are among the candidates,
+# only they are used (so a source sweep and an ablation sweep given together do not mix).
+TABLE_EXPERIMENTS: dict[str, str] = {
+    "table1": "table1_source",
+    "table2": "table2_ablation",
+    "table3": "table3_transfer",
+}
+
+
+def ordered(values: Iterable[str], preferred: Iterable[str]) -> list[str]:
+    """``values`` (deduplicated): those in ``preferred`` first in that order, then the rest sorted."""
+    present = {str(v) for v in values}
+    head = [p for p in preferred if p in present]
+    return head + sorted(present - set(head))
+
+
+def task_order(tasks: Iterable[str]) -> list[str]:
+    """Source tasks in paper order, then targets in paper order, then others alphabetically."""
+    return ordered(tasks, SOURCE_TASKS + TARGET_TASKS)
+
+
+def source_first(tasks: Iterable[str]) -> list[str]:
+    """Source tasks in paper order, then every other task alphabetically (Table I, Fig. 3)."""
+    return ordered(tasks, SOURCE_TASKS)
+
+
+def default_role(task: str) -> str:
+    return "source" if task in SOURCE_TASKS else "target"

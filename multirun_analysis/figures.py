@@ -1,0 +1,68 @@
+"""Fig. 3: Train and Validation success per generation, one panel per task."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .catalog import source_first
+from .tables import source_candidates
+
+SPLITS: dict[str, str] = {"train": "Train", "val": "Validation"}
+
+
+def train_validation(df: pd.DataFrame) -> pd.DataFrame:
+    """Per task, split (train/val) and generation: successes, n, pct pooled over runs."""
+    rows = source_candidates(df, "iterative")
+    rows = rows[rows["split"].isin(list(SPLITS))]
+    if rows.empty:
+        return pd.DataFrame(columns=["task", "split", "generation", "successes", "n", "pct"])
+    g = rows.groupby(["task", "split", "generation"], as_index=False).agg(
+        successes=("success", "sum"), n=("success", "size"))
+    g["successes"] = g["successes"].astype(int)
+    g["pct"] = 100.0 * g["successes"] / g["n"]
+    return g
+
+
+def fig3(df: pd.DataFrame, out: Path, name: str = "fig3_train_validation") -> dict[str, Path]:
+    """Write NAME.png, NAME.pdf and NAME.csv (the plotted numbers); {} when there is no data."""
+    data = train_validation(df)
+    if data.empty:
+        return {}
+    tasks = source_first(set(data["task"]))
+    ncols = min(4, len(tasks))
+    nrows = math.ceil(len(tasks) / ncols)
+    fig = Figure(figsize=(3.2 * ncols, 2.6 * nrows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
+    for ax, task in zip(axes.flat, tasks):
+        sub = data[data["task"] == task]
+        for split, label in SPLITS.items():
+            line = sub[sub["split"] == split].sort_values("generation")
+            if not line.empty:
+                ax.plot(line["generation"], line["pct"], marker="o", label=label)
+        ax.set_title(task, fontsize=9)
+        ax.set_xlabel("Generation")
+        ax.set_ylim(-5, 105)
+        gens = sorted(sub["generation"].unique())
+        ax.set_xticks(gens)
+        ax.grid(alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("Success (%)")
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=8, loc="lower right")
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    for ext in ("png", "pdf"):
+        p = out / f"{name}.{ext}"
+        fig.savefig(p, dpi=150)
+        written[p.name] = p
+    p = out / f"{name}.csv"
+    data.to_csv(p, index=False, float_format="%.4f")
+    written[p.name] = p
+    return written

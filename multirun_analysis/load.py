@@ -1,0 +1,188 @@
+"""Find run directories (``run.json`` + ``results.parquet``) and build one tidy DataFrame."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from .catalog import default_role
+
+RUN_JSON = "run.json"
+RESULTS = "results.parquet"
+
+# run.json keys joined onto every episode row (all other keys are ignored).
+RUN_FIELDS: tuple[str, ...] = (
+    "run_id", "status", "experiment", "task", "task_role", "obs", "ref", "model", "method",
+    "replicate", "generations", "first_executable_generation", "selected_generation",
+)
+# Columns that exist in both files: results.parquet wins, run.json fills gaps.
+IDENTITY: tuple[str, ...] = (
+    "run_id", "experiment", "task", "obs", "ref", "model", "method", "replicate",
+)
+REQUIRED_COLUMNS: tuple[str, ...] = ("generation", "split", "case_id", "success")
+# Used when neither file has the value (a contract violation, but keep going).
+DEFAULTS: dict[str, Any] = {
+    "experiment": "", "obs": "full", "ref": "none", "model": "", "method": "iterative",
+    "replicate": 0,
+}
+
+
+@dataclass(frozen=True)
+class SkippedRun:
+    path: Path
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.path} ({self.reason})"
+
+
+class NoRunsError(ValueError):
+    """No usable run was found below the given directories."""
+
+
+def format_skipped(skipped: list[SkippedRun], limit: int = 20) -> str:
+    """``"skipped 2 runs: PATH (reason), PATH (reason)"`` (at most ``limit`` listed)."""
+    n = len(skipped)
+    text = f"skipped {n} run{'' if n == 1 else 's'}: " + ", ".join(str(s) for s in skipped[:limit])
+    return text + (f", ... and {n - limit} more" if n > limit else "")
+
+
+def _short(e: BaseException) -> str:
+    first = (str(e).strip().splitlines() or [""])[0]
+    return f"{type(e).__name__}: {first[:200]}"
+
+
+def _natural_key(path: Path) -> list[Any]:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", str(path))]
+
+
+def discover(dirs: Iterable[str | os.PathLike[str]]) -> tuple[list[Path], list[SkippedRun]]:
+    """Run directories (those holding ``run.json``) at or below each of ``dirs``.
+
+    The search does not descend into a run directory or into hidden directories.
+    """
+    found: dict[Path, Path] = {}  # resolved -> as found (for messages)
+    missing: list[SkippedRun] = []
+    for d in dirs:
+        top = Path(d)
+        if top.is_file() and top.name == RUN_JSON:
+            found.setdefault(top.parent.resolve(), top.parent)
+            continue
+        if not top.is_dir():
+            missing.append(SkippedRun(top, "no such directory"))
+            continue
+        hits: list[Path] = []
+        for root, dirnames, files in os.walk(top):
+            if RUN_JSON in files:
+                hits.append(Path(root))
+                dirnames[:] = []
+            else:
+                dirnames[:] = [n for n in dirnames if not n.startswith(".")]
+        for h in sorted(hits, key=_natural_key):
+            found.setdefault(h.resolve(), h)
+    return list(found.values()), missing
+
+
+def read_results(path: Path) -> pd.DataFrame:
+    """Read one ``results.parquet`` (kept separate so the codec can be swapped)."""
+    return pd.read_parquet(path)
+
+
+def _read_run_json(path: Path) -> dict[str, Any]:
+    with open(path, encoding="utf-8") as f:
+        data = json.load(f)
+    if not isinstance(data, dict):
+        raise ValueError("not a JSON object")
+    return data
+
+
+def _to_bool(s: pd.Series) -> pd.Series:
+    if pd.api.types.is_bool_dtype(s):
+        return s.fillna(False).astype(bool)
+    if s.dtype == object or pd.api.types.is_string_dtype(s):
+        low = s.astype("string").str.strip().str.lower()
+        return low.isin(["true", "1", "yes"]).fillna(False).astype(bool)
+    return s.fillna(0).astype(bool)
+
+
+def _load_one(run_dir: Path) -> pd.DataFrame | SkippedRun:
+    try:
+        meta = _read_run_json(run_dir / RUN_JSON)
+    except (OSError, ValueError) as e:
+        return SkippedRun(run_dir, f"run.json unreadable: {_short(e)}")
+    status = meta.get("status")
+    if status != "done":
+        return SkippedRun(run_dir, f"status {status}")
+    results = run_dir / RESULTS
+    if not results.is_file():
+        return SkippedRun(run_dir, f"{RESULTS} missing")
+    try:
+        df = read_results(results)
+    except Exception as e:  # noqa: BLE001 - any reader failure means "unreadable"
+        return SkippedRun(run_dir, f"{RESULTS} unreadable: {_short(e)}")
+    lacking = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if lacking:
+        return SkippedRun(run_dir, f"{RESULTS} lacks columns {', '.join(lacking)}")
+    if df.empty:
+        return SkippedRun(run_dir, f"{RESULTS} has no rows")
+    return _tidy(df.copy(), meta, run_dir)
+
+
+def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame:
+    for col in IDENTITY:
+        fill = meta.get(col, DEFAULTS.get(col, ""))
+        if col == "run_id" and fill in (None, ""):
+            fill = run_dir.name
+        if col not in df.columns:
+            df[col] = fill
+        elif fill is not None:
+            df[col] = df[col].where(df[col].notna(), fill)
+    task = str(df["task"].iloc[0]) if "task" in df.columns and len(df) else ""
+    df["status"] = meta.get("status")
+    df["task_role"] = meta.get("task_role") or default_role(task)
+    for col in ("generations", "first_executable_generation", "selected_generation"):
+        df[col] = pd.array([meta.get(col)] * len(df), dtype="Int64")
+    df["run_dir"] = str(run_dir)
+
+    df["generation"] = pd.to_numeric(df["generation"], errors="coerce").fillna(0).astype(int)
+    df["replicate"] = pd.to_numeric(df["replicate"], errors="coerce").fillna(0).astype(int)
+    df["split"] = df["split"].astype(str).str.strip().str.lower()
+    df["success"] = _to_bool(df["success"])
+    for flag, gen_key in (("selected", "selected_generation"),
+                          ("first_executable", "first_executable_generation")):
+        if flag in df.columns:
+            df[flag] = _to_bool(df[flag])
+        else:
+            gen = meta.get(gen_key)
+            df[flag] = (df["generation"] == int(gen)) if gen is not None else False
+    for col in ("run_id", "experiment", "task", "obs", "ref", "model", "method", "case_id"):
+        df[col] = df[col].astype(str)
+    return df
+
+
+def load_runs(dirs: Iterable[str | os.PathLike[str]]) -> tuple[pd.DataFrame, list[SkippedRun]]:
+    """All usable runs below ``dirs`` as one tidy frame (one row per episode).
+
+    Columns: everything in results.parquet, plus ``status``, ``task_role``, ``generations``,
+    ``first_executable_generation``, ``selected_generation`` from run.json and ``run_dir``.
+    ``selected``/``first_executable`` are derived from run.json when the parquet lacks them.
+    Runs that are not ``done`` or whose results cannot be read are returned in ``skipped``.
+    """
+    run_dirs, skipped = discover(dirs)
+    frames: list[pd.DataFrame] = []
+    for run_dir in run_dirs:
+        got = _load_one(run_dir)
+        if isinstance(got, SkippedRun):
+            skipped.append(got)
+        else:
+            frames.append(got)
+    if not frames:
+        return pd.DataFrame(columns=[*REQUIRED_COLUMNS, *RUN_FIELDS, "run_dir"]), skipped
+    return pd.concat(frames, ignore_index=True), skipped

@@ -1,0 +1,112 @@
+"""``analyze``: run directories -> analysis/ (Tables I-III, Fig. 3, branch counts)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+
+import pandas as pd
+
+from .branches import branch_table
+from .load import NoRunsError, format_skipped, load_runs
+from .render import write_table
+from .tables import per_run_counts, table1, table2, table3
+
+Log = Callable[[str], None]
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr)
+
+
+def default_out(dirs: Sequence[str | os.PathLike[str]]) -> Path:
+    """``analysis/`` inside the first given directory (its parent for a run.json path)."""
+    first = Path(dirs[0])
+    return (first.parent if first.is_file() else first) / "analysis"
+
+
+def run_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per run: identity, generations and selected-generation Test counts."""
+    counts = per_run_counts(df, "selected")
+    meta = df.groupby("run_dir", sort=False).agg(
+        generations=("generations", "first"),
+        first_executable_generation=("first_executable_generation", "first"),
+        selected_generation=("selected_generation", "first"),
+        episodes=("success", "size"),
+    ).reset_index()
+    counts = counts.rename(columns={"successes": "test_successes", "n": "test_n"})
+    return meta.merge(counts, on="run_dir", how="left")[
+        ["run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",
+         "replicate", "generations", "first_executable_generation", "selected_generation",
+         "episodes", "test_successes", "test_n"]]
+
+
+def analyze(
+    dirs: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str] | None = None,
+    *,
+    archives: Iterable[str | os.PathLike[str]] = (),
+    reported: bool = True,
+    log: Log | None = None,
+    warn: Log | None = _stderr,
+) -> dict[str, Path]:
+    """Load every run below ``dirs`` and write the tables and figure into ``out``.
+
+    Returns file name -> path of everything written. ``log`` gets progress notes (tables not
+    written and why, runs counted as 0); ``warn`` gets the skipped-runs line.
+    Raises NoRunsError when no usable run is found.
+    """
+    if not dirs:
+        raise NoRunsError("no directories given")
+    df, skipped = load_runs(dirs)
+    if skipped and warn is not None:
+        warn(format_skipped(skipped))
+    if df.empty:
+        raise NoRunsError("no usable runs (status done with a readable results.parquet) below "
+                          + ", ".join(str(d) for d in dirs))
+    say: Log = log or (lambda _msg: None)
+    out_dir = Path(out) if out is not None else default_out(dirs)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    say(f"loaded {df['run_dir'].nunique()} runs, {len(df)} episodes")
+
+    written: dict[str, Path] = {}
+    notes: list[str] = []
+    builders = {
+        "table1_source": lambda: table1(df, reported=reported, notes=notes),
+        "table2_ablation": lambda: table2(df, notes=notes),
+        "table3_transfer": lambda: table3(df, notes=notes),
+    }
+    reasons = {
+        "table1_source": "no iterative/online runs with obs=full, ref=none",
+        "table2_ablation": "fewer than two obs options among iterative ref=none runs",
+        "table3_transfer": "no iterative target-task runs with obs=full",
+    }
+    for name, build in builders.items():
+        table = build()
+        if table is None:
+            say(f"{name}: no data ({reasons[name]}), not written")
+        else:
+            written.update(write_table(table, out_dir))
+    from .figures import fig3  # matplotlib only when a figure is drawn
+
+    figs = fig3(df, out_dir)
+    if not figs:
+        say("fig3_train_validation: no Train/Validation rows of source runs, not written")
+    written.update(figs)
+
+    archive_list = [Path(a) for a in archives]
+    if archive_list:
+        bt = branch_table(archive_list, notes=notes)
+        if bt is None:
+            say("branch_counts: no archived implementations found, not written")
+        else:
+            written.update(write_table(bt, out_dir))
+
+    summary = out_dir / "runs.csv"
+    run_summary(df).to_csv(summary, index=False)
+    written[summary.name] = summary
+    for note in dict.fromkeys(notes):
+        say(note)
+    return written
