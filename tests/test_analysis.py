@@ -161,8 +161,8 @@ def test_load_runs_skips_and_joins(source_sweep: Path) -> None:
 def test_flags_derived_from_run_json_when_missing(tmp_path: Path) -> None:
     run = make_run(tmp_path / "r", task="OpenDrawer", selected=2, n=SOURCE_N,
                    successes=source_gens([1, 2], [1, 2], [4, 11]))
-    df = load_mod.read_results(run / "results.parquet").drop(columns=["selected",
-                                                                      "first_executable"])
+    df = pd.read_parquet(run / "results.parquet").drop(columns=["selected",
+                                                            "first_executable"])
     write_results(run / "results.parquet", df)
     tidy, _ = load_runs([tmp_path])
     test = tidy[tidy["split"] == "test"]
