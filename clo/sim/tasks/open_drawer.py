@@ -39,21 +39,22 @@ class OpenDrawer(KitchenEnv):
         drawer_top = float(rng.uniform(0.80, 0.86))
         drawer_h = float(rng.uniform(0.12, 0.15))
         side = str(rng.choice(["left", "right"]))
+        sx = float(rng.uniform(-0.6, 0.6))  # where along the kitchen run the drawer cabinet stands
         rgba = " ".join(f"{c:.3f}" for c in (*rng.uniform(0.55, 0.95, 3), 1.0))
-        spec = fx.DrawerCabinetSpec("drawer", 0.0, width=width, depth=depth, drawer_top=drawer_top,
+        spec = fx.DrawerCabinetSpec("drawer", sx, width=width, depth=depth, drawer_top=drawer_top,
                                     drawer_height=drawer_h, rgba=rgba)
         self.drawer = spec
         run = 1.6
         fixtures = [
             fx.drawer_cabinet(spec),
-            fx.counter_block("counter_left", -run, -width / 2, depth=depth),
-            fx.counter_block("counter_right", width / 2, run, depth=depth),
-            fx.counter_top("countertop", -run, run, depth=depth + 0.02),
+            fx.counter_block("counter_left", sx - run, sx - width / 2, depth=depth),
+            fx.counter_block("counter_right", sx + width / 2, sx + run, depth=depth),
+            fx.counter_top("countertop", sx - run, sx + run, depth=depth + 0.02),
         ]
         # The robot stands beside the drawer, on the side the instruction names, facing the counter.
         # "left drawer": the drawer is on the robot's left, so the robot stands to its right (+x).
-        sx = 1.0 if side == "left" else -1.0
-        lateral = sx * (width / 2 + 0.20) + rng.uniform(-0.15, 0.15)
+        sign = 1.0 if side == "left" else -1.0
+        lateral = sx + sign * (width / 2 + 0.20) + rng.uniform(-0.15, 0.15)
         y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT + ROBOT_DEPTH_OFFSET) + rng.uniform(-0.05, 0.05)
         objects = []
         name, size = UTENSILS[rng.integers(len(UTENSILS))]
@@ -61,7 +62,7 @@ class OpenDrawer(KitchenEnv):
         objects.append(ObjectSpec(
             name=f"obj_{name}", category=name, shape="box", size=size,
             rgba=COLOURS[rng.integers(len(COLOURS))],
-            pos=[float(rng.uniform(-0.08, 0.08)), float(rng.uniform(0.25 * dd, 0.7 * dd)),
+            pos=[sx + float(rng.uniform(-0.08, 0.08)), float(rng.uniform(0.25 * dd, 0.7 * dd)),
                  spec.drawer_bottom + 0.005 + size[2] + 0.002],
             yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=800.0))
         top = 0.93
@@ -70,7 +71,7 @@ class OpenDrawer(KitchenEnv):
             obj = ObjectSpec(name=f"distr_counter_{i}", category=cat, shape=shape, size=dsize,
                              rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
                              yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-            x = float(rng.uniform(-run + 0.2, run - 0.2))
+            x = sx + float(rng.uniform(-run + 0.2, run - 0.2))
             x = x if abs(x - lateral) > 0.25 else x + 0.5 * np.sign(x - lateral + 1e-9)
             obj.pos = [x, float(rng.uniform(0.15, depth - 0.15)) + 0.05 * i, top + obj.half_height + 0.003]
             objects.append(obj)
@@ -79,7 +80,7 @@ class OpenDrawer(KitchenEnv):
         return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=[lateral, y],
                       robot_yaw=float(np.pi / 2), objects=objects,
                       meta={"drawer_side": side, "drawer_width": width, "drawer_depth": spec.drawer_depth,
-                            "drawer_top": drawer_top, "fixture_refs": {"drawer": "drawer"}})
+                            "drawer_top": drawer_top, "drawer_x": sx, "fixture_refs": {"drawer": "drawer"}})
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         self.set_joint_qpos(self.drawer.joint_name, 0.0)

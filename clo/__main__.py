@@ -1,0 +1,3 @@
+from clo.cli import main
+
+main()

@@ -1,0 +1,40 @@
+"""Read demonstrations from the workspace's HDF5 file into plain arrays for analysis."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import json
+import numpy as np
+
+CAMERA_SUFFIXES = ("_image", "_depth", "_points", "_segmentation")
+
+
+@dataclass
+class Demo:
+    name: str
+    eef: np.ndarray            # (T, 3) world-frame end-effector positions
+    gripper_cmd: np.ndarray    # (T,) gripper action
+    contact: np.ndarray | None # (T,) gripper contact, when the obs option has contact
+    base_pos: np.ndarray       # (3,) arm base at step 0
+    base_quat: np.ndarray      # (4,)
+    obs0: dict                 # the step-0 observation as a policy would see it (camera fields included)
+
+
+def load_demos(path: Path, camera_names: list[str]) -> list[Demo]:
+    demos = []
+    with h5py.File(path, "r") as f:
+        for name in sorted(f["data"], key=lambda n: int(n.split("_")[1])):
+            g = f["data"][name]
+            obs = g["obs"]
+            obs0 = {"camera_names": list(camera_names)}
+            for key, ds in obs.items():
+                obs0[key] = ds[0]
+            if "geom_table" in g.attrs:
+                obs0["geom_table"] = json.loads(g.attrs["geom_table"])
+            demos.append(Demo(
+                name=name, eef=obs["robot0_eef_pos"][()], gripper_cmd=g["actions"][:, 6],
+                contact=obs["contact_gripper"][()].astype(bool) if "contact_gripper" in obs else None,
+                base_pos=obs["robot0_base_pos"][0], base_quat=obs["robot0_base_quat"][0], obs0=obs0))
+    return demos

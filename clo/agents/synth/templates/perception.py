@@ -1,0 +1,88 @@
+"""Perception helpers for synthesized policies (numpy only; runs inside the policy sandbox).
+
+A *target spec* says how to find the thing a phase acts on:
+  {"mode": "label", "class": "drawer", "part": "handle"}   GT-Geom: pixels whose geom matches
+  {"mode": "colour", "rgb": [r, g, b], "tol": 30.0}        colour: pixels near a reference colour
+The pixels are lifted to 3D with the point map when Metric 3D is present, else triangulated from
+two calibrated views, else intersected with a horizontal plane at the expected height.
+"""
+import numpy as np
+
+AGENT_CAMERAS = ("robot0_agentview_left", "robot0_agentview_right")
+MIN_PIXELS = 4
+
+
+def quat_to_mat(q):
+    """Rotation matrix from a quaternion (x, y, z, w)."""
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def world_to_base(obs, vec):
+    """A world-frame vector expressed in the controller (arm base) frame."""
+    return quat_to_mat(obs["robot0_base_quat"]).T @ np.asarray(vec, dtype=float)
+
+
+def label_ids(geom_table, spec):
+    return [row["id"] for row in geom_table
+            if row["class"] == spec["class"] and spec["part"] in row["part"]]
+
+
+def target_mask(obs, cam, spec):
+    if spec["mode"] == "label":
+        ids = label_ids(obs["geom_table"], spec)
+        return np.isin(obs[cam + "_segmentation"], ids)
+    img = obs[cam + "_image"].astype(float)
+    return np.linalg.norm(img - np.asarray(spec["rgb"], dtype=float), axis=-1) < spec["tol"]
+
+
+def pixel_ray(obs, cam, u, v):
+    """World-frame origin and unit direction of the ray through pixel (u, v) of a camera."""
+    i = list(obs["camera_names"]).index(cam)
+    K, T = np.asarray(obs["camera_intrinsics"][i]), np.asarray(obs["camera_extrinsics"][i])
+    d_cam = np.array([(u + 0.5 - K[0, 2]) / K[0, 0], (v + 0.5 - K[1, 2]) / K[1, 1], 1.0])
+    d = T[:3, :3] @ d_cam
+    return T[:3, 3], d / np.linalg.norm(d)
+
+
+def triangulate(rays):
+    """Least-squares point closest to all rays [(origin, direction), ...]."""
+    A, b = np.zeros((3, 3)), np.zeros(3)
+    for o, d in rays:
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        b += P @ o
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def has(obs, name):
+    return name in obs.keys()
+
+
+def locate(obs, spec, z_prior=None, cameras=AGENT_CAMERAS):
+    """World-frame position of the target, or None when no camera sees it."""
+    points, rays = [], []
+    for cam in cameras:
+        mask = target_mask(obs, cam, spec)
+        if mask.sum() < MIN_PIXELS:
+            continue
+        if has(obs, cam + "_points"):
+            pts = obs[cam + "_points"][mask]
+            points.append((np.median(pts, axis=0), int(mask.sum())))
+        else:
+            vs, us = np.nonzero(mask)
+            rays.append(pixel_ray(obs, cam, us.mean(), vs.mean()))
+    if points:
+        w = np.array([n for _, n in points], dtype=float)
+        return np.sum([p * n for p, n in points], axis=0) / w.sum()
+    if len(rays) >= 2:
+        return triangulate(rays)
+    if len(rays) == 1 and z_prior is not None:
+        o, d = rays[0]
+        if abs(d[2]) > 1e-6:
+            return o + d * (z_prior - o[2]) / d[2]
+    return None

@@ -1,0 +1,74 @@
+"""The software archive: frozen implementations from source tasks, read-only for later agents.
+
+``<archive_root>/initial4/`` holds the first executable policy of each source task and
+``<archive_root>/best4/`` the Validation-selected one; each has ``manifest.json`` and
+``<Task>/policy/``. Exports are serialised with a file lock so parallel sweep jobs can share it.
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import shutil
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+KINDS = ("initial4", "best4")
+BUILD_HINT = ("clo -m task={tasks} obs=full ref=none  (or the paper's protocol: clo -m experiment=table1_source)")
+
+
+class ArchiveMissing(RuntimeError):
+    pass
+
+
+def tree_digest(root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(Path(root).rglob("*")):
+        if p.is_file() and "__pycache__" not in p.parts:
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@contextmanager
+def _locked(archive: Path):
+    archive.mkdir(parents=True, exist_ok=True)
+    with open(archive / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def read_manifest(archive: Path) -> dict:
+    p = Path(archive) / "manifest.json"
+    return json.loads(p.read_text()) if p.exists() else {"tasks": {}}
+
+
+def export(archive: Path, task: str, policy_dir: Path, record: dict) -> dict:
+    """Copy a frozen policy package into the archive and update its manifest."""
+    archive = Path(archive)
+    with _locked(archive):
+        dst = archive / task / "policy"
+        shutil.rmtree(dst, ignore_errors=True)
+        shutil.copytree(policy_dir, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        manifest = read_manifest(archive)
+        manifest["tasks"][task] = {**record, "digest": tree_digest(dst), "exported_at": time.time()}
+        manifest["version"] = hashlib.sha256(json.dumps(
+            {t: v["digest"] for t, v in sorted(manifest["tasks"].items())}).encode()).hexdigest()[:16]
+        tmp = archive / "manifest.json.tmp"
+        tmp.write_text(json.dumps(manifest, indent=1))
+        tmp.replace(archive / "manifest.json")
+    return manifest
+
+
+def require(archive: Path, ref_name: str, source_tasks: list[str]) -> dict:
+    """The manifest of an archive that a ref= option reads, or a clear error naming how to build it."""
+    manifest = read_manifest(Path(archive))
+    if not manifest["tasks"]:
+        raise ArchiveMissing(
+            f"ref={ref_name} reads the archive {archive}, which has no implementations yet. Build it first "
+            f"by running the source tasks: " + BUILD_HINT.format(tasks=",".join(source_tasks)))
+    return manifest

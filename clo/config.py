@@ -1,0 +1,106 @@
+"""Structured configs: the typed schema behind every ``conf/`` group.
+
+Registered in Hydra's ConfigStore as ``clo_schema`` (the root) so that a misspelt key or a value
+of the wrong type fails at start with OmegaConf's message naming the key and its group.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+@dataclass
+class TaskConfig:
+    name: str = MISSING          # RoboCasa class name, e.g. OpenDrawer
+    role: str = MISSING          # source | target | excluded
+    horizon: int = MISSING       # control steps at 20 Hz
+
+
+@dataclass
+class ObsConfig:
+    option: str = "full"         # full | rgb_only | no_3d | no_geom | no_contact
+    height: int = 128
+    width: int = 128
+    shadows: bool = False        # software rendering: shadows and reflections cost ~2x
+    reflections: bool = False
+
+
+@dataclass
+class SplitConfig:
+    name: str = MISSING
+    train: int = MISSING         # Train cases (= demos, one per Train case, same initial states)
+    val: int = MISSING
+    test: int = MISSING
+    seed_base: int = 0           # changes every case of every split at once
+
+
+@dataclass
+class BudgetConfig:
+    name: str = MISSING
+    generations: int = MISSING   # K, including the first executable generation
+    error_repairs: int = 1       # re-runs of repaired code on the same Train cases after a crash
+    max_attempts_per_generation: int = 3  # candidates tried until one executes
+    wall_clock_s: float = 1800.0 # per agent session (the paper: 30 minutes)
+    api_calls: int = 80          # per agent session (the paper: 80)
+    cost_usd: float = 20.0       # per agent session
+
+
+@dataclass
+class RefConfig:
+    name: str = "none"           # none | initial4 | best4
+    archive: Optional[str] = None  # archive directory; null for ref=none
+
+
+@dataclass
+class ModelConfig:
+    name: str = "synth"
+    backend: str = "synth"       # synth (embedded, offline) | litellm
+    model: Optional[str] = None  # litellm model string
+    api_key_env: Optional[str] = None
+    api_base: Optional[str] = None
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class MethodConfig:
+    name: str = "iterative"      # iterative | evaluate
+    evaluate_all_generations_on_test: bool = True  # gives Table I's "first executable" row
+
+
+@dataclass
+class RuntimeConfig:
+    workers: int = 1
+    sandbox: str = "auto"        # auto | bwrap | unshare | none
+    memory_mb: int = 4096
+    step_timeout_s: float = 2.0
+    init_timeout_s: float = 20.0
+    episode_timeout_s: float = 300.0
+    progress: bool = True
+
+
+@dataclass
+class CloConfig:
+    task: TaskConfig = field(default_factory=TaskConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    split: SplitConfig = field(default_factory=SplitConfig)
+    budget: BudgetConfig = field(default_factory=BudgetConfig)
+    ref: RefConfig = field(default_factory=RefConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    method: MethodConfig = field(default_factory=MethodConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    experiment: str = "default"
+    replicate: int = 0
+    seed: int = 0                          # agent seed (synth is deterministic given it)
+    policy: Optional[str] = None           # method=evaluate: the policy package to score
+    split_name: str = "test"               # method=evaluate: which split to score
+    archive_root: str = "outputs/archives" # where source runs export initial4/ and best4/
+    export_archive: bool = True            # source runs with ref=none and obs=full export to archive_root
+    resume: bool = True
+
+
+def register_configs() -> None:
+    cs = ConfigStore.instance()
+    cs.store(name="clo_schema", node=CloConfig)

@@ -1,0 +1,171 @@
+"""The paper's method: generate, evaluate on Train and Validation, improve from the best
+eligible candidate; select by Validation (ties: Train, then the earlier generation); freeze;
+evaluate on Test; export the first executable and the selected implementation to the archive.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from clo import archive
+from clo.agents.base import AgentTurn, make_agent
+from clo.method import feedback
+from clo.method.setup import RunContext
+from clo.method.workspace import Workspace
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Candidate:
+    generation: int
+    executable: bool
+    train_successes: int
+    train_episodes: int
+    val_successes: int
+    val_episodes: int
+    attempts: int
+
+    @property
+    def train_rate(self) -> float:
+        return self.train_successes / self.train_episodes if self.train_episodes else 0.0
+
+    @property
+    def val_rate(self) -> float:
+        return self.val_successes / self.val_episodes if self.val_episodes else 0.0
+
+
+def best_candidate(candidates: list[Candidate], use_val: bool) -> Candidate | None:
+    """Validation success, then Train success, then the earlier generation. Without Validation
+    cases (the transfer protocol) the latest executable candidate is the final one."""
+    eligible = [c for c in candidates if c.executable]
+    if not eligible:
+        return None
+    if not use_val:
+        return eligible[-1]
+    return max(eligible, key=lambda c: (c.val_rate, c.train_rate, -c.generation))
+
+
+def improvement_parent(candidates: list[Candidate]) -> Candidate | None:
+    """Each revision starts from the best eligible evaluated candidate (Validation, then Train)."""
+    return best_candidate(candidates, use_val=True)
+
+
+def write_transcript(path: Path, turn: AgentTurn) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as f:
+        for entry in turn.transcript:
+            f.write(json.dumps(entry, default=str) + "\n")
+
+
+def run_iterative(ctx: RunContext) -> dict:
+    cfg, run_dir, rec = ctx.cfg, ctx.run_dir, ctx.recorder
+    ws: Workspace = ctx.workspace
+    agent = make_agent(cfg.model, cfg.seed)
+    K = cfg.budget.generations
+    candidates: list[Candidate] = []
+
+    for g in range(1, K + 1):
+        gen_dir = run_dir / "generations" / f"g{g:02d}"
+        if g == 1:
+            turn = agent.initial(ws)
+        else:
+            parent = improvement_parent(candidates)
+            if parent is None:  # nothing ever executed: start over from the scaffold's inputs
+                turn = agent.initial(ws)
+            else:
+                ws.load_policy(run_dir / "generations" / f"g{parent.generation:02d}" / "policy")
+                ws.set_current(generation=g, revise_from=parent.generation)
+                turn = agent.improve(ws)
+        write_transcript(gen_dir / "transcript.jsonl", turn)
+        usage = AgentTurn(turn.llm_calls, turn.prompt_tokens, turn.completion_tokens, turn.cost_usd)
+
+        attempts, repairs = 1, 0
+        while True:
+            snapshot = gen_dir / "policy"
+            shutil.rmtree(snapshot, ignore_errors=True)
+            shutil.copytree(ws.policy_dir, snapshot, ignore=shutil.ignore_patterns("__pycache__"))
+            train = ctx.evaluate(snapshot, "train", f"g{g} train")
+            executable = any(r.executed for r in train)
+            raised = any(r.error_kind == "exception" for r in train)
+            feedback.write_train(ws, g, train)
+            retry = (not executable and attempts < cfg.budget.max_attempts_per_generation) or \
+                    (executable and raised and repairs < cfg.budget.error_repairs)
+            if not retry:
+                break
+            log.info("generation %d: %s; asking the agent to repair", g,
+                     "not executable" if not executable else "Train execution raised")
+            ws.set_current(generation=g, revise_from=g, reason="repair")
+            repairs += int(executable)
+            attempts += 1
+            turn = agent.repair(ws)
+            write_transcript(gen_dir / "transcript.jsonl", turn)
+            usage.llm_calls += turn.llm_calls
+            usage.prompt_tokens += turn.prompt_tokens
+            usage.completion_tokens += turn.completion_tokens
+            usage.cost_usd += turn.cost_usd
+
+        val = ctx.evaluate(snapshot, "val", f"g{g} val") if executable else []
+        feedback.write_episodes(gen_dir / "train_episodes.json", train)
+        feedback.write_episodes(gen_dir / "val_episodes.json", val)
+        val_summary = feedback.write_val(ws, g, val)
+        (gen_dir / "validation_summary.json").write_text(json.dumps(val_summary, indent=1))
+        rec.add(g, "train", train, usage, attempt=attempts, executable=executable)
+        rec.add(g, "val", val, usage, attempt=attempts, executable=executable)
+        cand = Candidate(g, executable, sum(r.success for r in train), len(train),
+                         val_summary["successes"], val_summary["episodes"], attempts)
+        candidates.append(cand)
+        ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
+        log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,
+                 cand.val_successes, cand.val_episodes)
+
+    selected = best_candidate(candidates, use_val=bool(ctx.cases["val"]))
+    first = next((c for c in candidates if c.executable), None)
+    if selected is None:
+        rec.flush()
+        raise RuntimeError("no generation produced an executable policy; see generations/*/train_episodes.json")
+    sel_dir = run_dir / "selected"
+    shutil.rmtree(sel_dir, ignore_errors=True)
+    shutil.copytree(run_dir / "generations" / f"g{selected.generation:02d}" / "policy", sel_dir / "policy")
+    (sel_dir / "selection.json").write_text(json.dumps({
+        "generation": selected.generation, "val_successes": selected.val_successes,
+        "val_episodes": selected.val_episodes, "train_successes": selected.train_successes,
+        "train_episodes": selected.train_episodes,
+        "rule": "max Validation success, then Train success, then the earlier generation"
+                if ctx.cases["val"] else "no Validation cases: the latest executable generation"}, indent=1))
+
+    # Test: never written into the workspace, never read by the agent.
+    to_test = [c for c in candidates if c.executable] if cfg.method.evaluate_all_generations_on_test \
+        else sorted({selected.generation: selected, first.generation: first}.values(), key=lambda c: c.generation)
+    for c in to_test:
+        policy = run_dir / "generations" / f"g{c.generation:02d}" / "policy"
+        test = ctx.evaluate(policy, "test", f"g{c.generation} test")
+        feedback.write_episodes(run_dir / "test" / f"g{c.generation:02d}_episodes.json", test)
+        rec.add(c.generation, "test", test, None, attempt=c.attempts, executable=True)
+    rec.flush(selected=selected.generation, first_executable=first.generation)
+
+    exported = export_to_archive(ctx, first, selected)
+    sel_test = [r for r in rec.rows if r["split"] == "test" and r["generation"] == selected.generation]
+    return {"selected_generation": selected.generation, "first_executable_generation": first.generation,
+            "test_successes": sum(r["success"] for r in sel_test), "test_episodes": len(sel_test),
+            "archive_exports": exported}
+
+
+def export_to_archive(ctx: RunContext, first: Candidate, selected: Candidate) -> dict:
+    """Source runs under the paper's reference conditions (Full, no reference) feed initial4/best4."""
+    cfg = ctx.cfg
+    if not (cfg.export_archive and cfg.task.role == "source" and cfg.obs.option == "full" and cfg.ref.name == "none"):
+        return {}
+    out = {}
+    for kind, cand in (("initial4", first), ("best4", selected)):
+        record = {"run_id": ctx.run_id, "run_dir": str(ctx.run_dir), "generation": cand.generation,
+                  "val_successes": cand.val_successes, "val_episodes": cand.val_episodes,
+                  "train_successes": cand.train_successes, "train_episodes": cand.train_episodes,
+                  "model": cfg.model.name}
+        manifest = archive.export(ctx.archive_root / kind, cfg.task.name,
+                                  ctx.run_dir / "generations" / f"g{cand.generation:02d}" / "policy", record)
+        out[kind] = {"path": str(ctx.archive_root / kind), "version": manifest["version"]}
+    return out

@@ -1,0 +1,82 @@
+"""Everything a run needs before the loop starts: cases, demos, workspace, evaluator, records."""
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rich.progress import Progress
+
+from clo import archive
+from clo.demos.hdf5 import export_demos, record_demos
+from clo.method.workspace import Workspace
+from clo.obs.schema import interface_dict, interface_markdown
+from clo.results import RunRecorder
+from clo.runtime.evaluator import Evaluator
+from clo.sim.cases import SPLITS, Case, make_cases
+from clo.sim.registry import get_task, source_tasks
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunContext:
+    cfg: object
+    run_dir: Path
+    run_id: str
+    archive_root: Path
+    recorder: RunRecorder
+    workspace: Workspace
+    evaluator: Evaluator
+    interface: dict
+    cases: dict[str, list[Case]] = field(default_factory=dict)
+
+    def evaluate(self, policy_dir: Path, split: str, label: str):
+        return self.evaluator.run(policy_dir, self.interface, self.cases[split], label)
+
+
+def identity(cfg, run_id: str) -> dict:
+    return {"run_id": run_id, "experiment": cfg.experiment, "task": cfg.task.name, "obs": cfg.obs.option,
+            "ref": cfg.ref.name, "model": cfg.model.name, "method": cfg.method.name, "replicate": cfg.replicate}
+
+
+def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_cwd: Path) -> RunContext:
+    task = get_task(cfg.task.name)
+    root = Path(cfg.archive_root)
+    archive_root = root if root.is_absolute() else original_cwd / root
+    cases = {s: make_cases(task.name, s, getattr(cfg.split, s), seed_base=cfg.split.seed_base) for s in SPLITS}
+    info = {"task_role": cfg.task.role, "generations": cfg.budget.generations, "config_digest": config_digest,
+            "split": cfg.split.name, "budget": cfg.budget.name, "cases": {s: len(c) for s, c in cases.items()},
+            "sandbox": cfg.runtime.sandbox}
+    recorder = RunRecorder(run_dir, identity(cfg, run_id), info)
+    ws = Workspace(run_dir / "workspace")
+    iface_args = (cfg.obs.option, task.name, "", cfg.task.horizon, cfg.obs.height, cfg.obs.width)
+    interface = interface_dict(*iface_args)
+    evaluator = Evaluator(task.name, cfg.task.horizon, cfg.obs, cfg.runtime, run_dir / "scratch")
+    ctx = RunContext(cfg, run_dir, run_id, archive_root, recorder, ws, evaluator, interface, cases)
+    if cfg.method.name == "iterative":
+        demos_full = run_dir / "demos" / "demos_full.hdf5"
+        with Progress(disable=not cfg.runtime.progress) as bar:
+            tid = bar.add_task("demos (scripted expert)", total=len(cases["train"]))
+            record_demos(evaluator.env(cases["train"][0]), cases["train"], demos_full,
+                         builder_kw={"height": cfg.obs.height, "width": cfg.obs.width},
+                         progress=lambda: bar.advance(tid))
+        instruction = evaluator.env(cases["train"][0]).instruction()
+        interface["instruction_example"] = instruction
+        ws.init(interface, interface_markdown(*iface_args).replace("Instruction: ", f"Instruction (per case; e.g.): {instruction}", 1))
+        ws.demos.parent.mkdir(parents=True, exist_ok=True)
+        export_demos(demos_full, ws.demos, cfg.obs.option)
+        if cfg.ref.name != "none":
+            manifest = archive.require(Path(cfg.ref.archive), cfg.ref.name, source_tasks())
+            link_archive(ws, Path(cfg.ref.archive))
+            recorder.write_run_json(archive_read={"path": str(cfg.ref.archive), "version": manifest.get("version"),
+                                                  "tasks": sorted(manifest["tasks"])})
+    return ctx
+
+
+def link_archive(ws: Workspace, archive_dir: Path) -> None:
+    """Expose the archive read-only inside the workspace (a link; nothing is copied)."""
+    if ws.archive.is_symlink() or ws.archive.exists():
+        ws.archive.unlink()
+    os.symlink(archive_dir.resolve(), ws.archive, target_is_directory=True)

@@ -1,0 +1,97 @@
+"""Run directory records: results.parquet (one row per episode) and run.json (status, provenance)."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import subprocess
+import time
+from importlib import metadata
+from pathlib import Path
+
+import pandas as pd
+
+from clo.runtime.episode import EpisodeResult
+
+RESULT_COLUMNS = ["run_id", "experiment", "task", "obs", "ref", "model", "method", "replicate", "generation",
+                  "split", "case_id", "seed", "success", "steps", "horizon", "error", "sim_s", "policy_s",
+                  "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd"]
+PACKAGES = ["clo", "robosuite", "mujoco", "numpy", "hydra-core", "omegaconf", "pandas", "pyarrow", "h5py"]
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def config_digest(cfg_yaml: str) -> str:
+    return hashlib.sha256(cfg_yaml.encode()).hexdigest()[:16]
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for p in PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = "not installed"
+    out["python"] = platform.python_version()
+    return out
+
+
+def git_commit() -> str | None:
+    try:
+        root = Path(__file__).resolve().parent.parent
+        return subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+class RunRecorder:
+    """Accumulates episode rows and keeps results.parquet and run.json current on disk."""
+
+    def __init__(self, run_dir: Path, identity: dict, info: dict):
+        self.run_dir = Path(run_dir)
+        self.identity = identity
+        self.rows: list[dict] = []
+        self.info = {**identity, **info, "status": "running", "started_at": time.time(),
+                     "versions": package_versions(), "git_commit": git_commit()}
+        self.write_run_json()
+
+    def add(self, generation: int, split: str, results: list[EpisodeResult], usage=None, **extra) -> None:
+        for r in results:
+            self.rows.append({
+                **self.identity, "generation": generation, "split": split, "case_id": r.case.case_id,
+                "seed": r.case.seed, "success": bool(r.success), "steps": r.steps, "horizon": r.horizon,
+                "error": r.error, "error_kind": r.error_kind, "sim_s": r.sim_s, "policy_s": r.policy_s,
+                "llm_calls": getattr(usage, "llm_calls", 0), "prompt_tokens": getattr(usage, "prompt_tokens", 0),
+                "completion_tokens": getattr(usage, "completion_tokens", 0),
+                "cost_usd": float(getattr(usage, "cost_usd", 0.0)), **extra,
+            })
+        self.flush()
+
+    def frame(self) -> pd.DataFrame:
+        df = pd.DataFrame(self.rows)
+        if df.empty:
+            return pd.DataFrame(columns=RESULT_COLUMNS)
+        return df
+
+    def flush(self, selected: int | None = None, first_executable: int | None = None) -> None:
+        df = self.frame()
+        if not df.empty:
+            df["selected"] = df["generation"] == selected if selected is not None else False
+            df["first_executable"] = df["generation"] == first_executable if first_executable is not None else False
+        tmp = self.run_dir / "results.parquet.tmp"
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, self.run_dir / "results.parquet")
+
+    def write_run_json(self, **updates) -> None:
+        self.info.update(updates)
+        atomic_write_text(self.run_dir / "run.json", json.dumps(self.info, indent=1, default=str))
+
+    def finish(self, status: str, **updates) -> None:
+        self.write_run_json(status=status, finished_at=time.time(),
+                            wall_s=round(time.time() - self.info["started_at"], 1), **updates)

@@ -1,0 +1,42 @@
+"""Task registry: RoboCasa task name -> env class (imported lazily), horizon, role."""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TaskInfo:
+    name: str
+    target: str       # "module:Class"
+    horizon: int
+    role: str         # source | target | excluded
+
+    def env_class(self):
+        module, cls = self.target.split(":")
+        return getattr(importlib.import_module(module), cls)
+
+
+TASKS = {t.name: t for t in [
+    TaskInfo("OpenDrawer", "clo.sim.tasks.open_drawer:OpenDrawer", 750, "source"),
+]}
+
+
+def get_task(name: str) -> TaskInfo:
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise KeyError(f"unknown task {name!r}; known tasks: {', '.join(sorted(TASKS))}") from None
+
+
+def make_env(name: str, case):
+    return get_task(name).env_class()(case)
+
+
+def config_name(name: str) -> str:
+    """The ``task=`` option of a task: OpenDrawer -> open_drawer."""
+    return "".join("_" + c.lower() if c.isupper() else c for c in name).lstrip("_")
+
+
+def source_tasks() -> list[str]:
+    return [t.name for t in TASKS.values() if t.role == "source"]

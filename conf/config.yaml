@@ -1,0 +1,24 @@
+# clo: the root config. Every group below has a folder in conf/; see README.md.
+defaults:
+  - clo_schema
+  - task: open_drawer
+  - obs: full
+  - split: quick
+  - budget: quick
+  - ref: none
+  - model: synth
+  - method: iterative
+  - _self_
+
+experiment: default
+replicate: 0
+seed: 0
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}_${task.name}_${obs.option}_${ref.name}_r${replicate}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}_${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${task.name}_${obs.option}_${ref.name}_r${replicate}

@@ -1,0 +1,3 @@
+# No reference implementations: the agent starts from the scaffold alone.
+name: none
+archive: null
