@@ -2,7 +2,7 @@
 
 Layout: ``data`` (attr ``env_args``) / ``demo_N`` (attrs ``model_file``, ``ep_meta``,
 ``num_samples``, ``geom_table``) with datasets ``states`` (flattened MuJoCo state before each
-action), ``actions``, ``rewards``, ``dones``, ``obs/<field>`` per step for non-camera fields and
+action), ``actions``, ``rewards``, ``dones``, ``latches`` (JSON of latched task state per step), ``obs/<field>`` per step for non-camera fields and
 ``obs/<camera field>`` for step 0 only (shape (1, ...)), since rendering every step would cost
 more than the demo itself and the agent needs only the initial view to locate targets.
 """
@@ -39,11 +39,12 @@ def record_episode(env, case: Case, builder_kw: dict) -> tuple[dict, bool]:
     expert = make_expert(env)
     builder = ObservationBuilder(env, "full", **builder_kw)
     initial = {f.name: builder.fetch(f.name) for f in present_fields("full") if f.lazy}
-    rows, states, actions, success = [], [], [], False
+    rows, states, actions, latches, success = [], [], [], [], False
     for _ in range(env.horizon_steps):
         builder.begin_step()
         rows.append(_obs_row(builder.eager()))
         states.append(np.array(env.sim.get_state().flatten()))
+        latches.append(json.dumps(env.latch_state()))
         a = np.clip(expert.act(), -1, 1)
         actions.append(a)
         builder.record_action(a)
@@ -52,6 +53,7 @@ def record_episode(env, case: Case, builder_kw: dict) -> tuple[dict, bool]:
             break
     ep = {
         "states": np.array(states), "actions": np.array(actions), "rows": rows, "initial": initial,
+        "latches": latches,
         "model_file": env.model_xml(), "ep_meta": json.dumps(env.ep_meta, default=float),
         "geom_table": json.dumps(builder.table),
     }
@@ -67,6 +69,8 @@ def write_demo(group: h5py.Group, ep: dict) -> None:
     group.attrs["num_samples"] = n
     group.create_dataset("states", data=ep["states"])
     group.create_dataset("actions", data=ep["actions"])
+    # latched task state (not in the MuJoCo state), JSON per step, as recorded before each action
+    group.create_dataset("latches", data=np.array(ep["latches"], dtype=h5py.string_dtype()))
     group.create_dataset("rewards", data=np.r_[np.zeros(n - 1), 1.0])
     group.create_dataset("dones", data=np.r_[np.zeros(n - 1), 1.0].astype(np.int64))
     obs = group.create_group("obs")
@@ -127,7 +131,7 @@ def export_demos(src: Path, dst: Path, obs_option: str) -> None:
                 if k == "geom_table" and "geom_table" not in present:
                     continue
                 og.attrs[k] = v
-            for key in ("states", "actions", "rewards", "dones"):
+            for key in ("states", "actions", "rewards", "dones", "latches"):
                 fi.copy(g[key], og, name=key)
             oo = og.create_group("obs")
             for key, ds in g["obs"].items():
@@ -139,7 +143,8 @@ def replay_demo(env, group: h5py.Group) -> bool:
     """Rebuild the episode from its model XML and first state, step its actions, return success."""
     meta = json.loads(group.attrs["ep_meta"])
     case = Case(**meta["case"])
-    env.restore(group.attrs["model_file"], group["states"][0], case)
+    latches = json.loads(group["latches"][0]) if "latches" in group else {}
+    env.restore(group.attrs["model_file"], group["states"][0], case, latches)
     success = False
     for a in group["actions"][()]:
         success = env.step_action(a)

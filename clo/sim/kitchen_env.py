@@ -116,6 +116,16 @@ class KitchenEnv(ManipulationEnv):
     def instruction(self) -> str:
         raise NotImplementedError
 
+    def update_latches(self) -> None:
+        """Update latched task state (e.g. microwave on) after every control step. Default: none."""
+
+    def latch_state(self) -> dict:
+        """Latched state that is not part of the MuJoCo state; stored with episodes and demos."""
+        return {}
+
+    def set_latch_state(self, state: dict) -> None:
+        """Restore latched state (replay). Default: nothing to restore."""
+
     def task_state(self) -> dict:
         """Task quantities useful to experts, tests and traces (privileged; never to policies)."""
         return {}
@@ -137,9 +147,10 @@ class KitchenEnv(ManipulationEnv):
     def _settle(self) -> None:
         for _ in range(SETTLE_STEPS):
             super().step(neutral_action())
+            self.update_latches()
         self.step_count = 0
 
-    def restore(self, model_xml: str, state: np.ndarray, case: Case) -> None:
+    def restore(self, model_xml: str, state: np.ndarray, case: Case, latches: dict | None = None) -> None:
         """Rebuild a recorded episode: model XML, then the flattened MuJoCo state of step 0."""
         self.case = case
         self._sample_case(case)
@@ -148,6 +159,7 @@ class KitchenEnv(ManipulationEnv):
         self.sim.set_state_from_flattened(np.asarray(state))
         self.sim.forward()
         self.robots[0].composite_controller.reset()
+        self.set_latch_state(latches or {})
         self.step_count = 0
 
     @property
@@ -208,6 +220,7 @@ class KitchenEnv(ManipulationEnv):
     def step_action(self, action: np.ndarray) -> bool:
         """Apply one 12-D action for one control step; return task success after it."""
         super().step(np.asarray(action, dtype=float))
+        self.update_latches()
         self.step_count += 1
         return bool(self.check_success())
 
