@@ -131,7 +131,7 @@ def export_demos(src: Path, dst: Path, obs_option: str) -> None:
                 if k == "geom_table" and "geom_table" not in present:
                     continue
                 og.attrs[k] = v
-            for key in ("states", "actions", "rewards", "dones", "latches"):
+            for key in [k for k in ("states", "actions", "rewards", "dones", "latches") if k in g]:
                 fi.copy(g[key], og, name=key)
             oo = og.create_group("obs")
             for key, ds in g["obs"].items():
