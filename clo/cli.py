@@ -11,21 +11,20 @@ CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 log = logging.getLogger("clo")
 
 
-def run(cfg) -> dict:
-    """Run one job (called by Hydra once per job; also usable from Python with a composed cfg)."""
-    from hydra.core.hydra_config import HydraConfig
+def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
+    """One job in ``run_dir``: validate, build what is missing, run the method, record the outcome."""
     from omegaconf import OmegaConf
 
+    from clo.archive_build import ensure_archive
     from clo.method.setup import make_context
     from clo.results import config_digest
     from clo.validate import validate
 
     validate(cfg)
-    hc = HydraConfig.get()
-    run_dir = Path(hc.runtime.output_dir)
-    run_id = run_dir.name
-    original_cwd = Path(hc.runtime.cwd)
-    ctx = make_context(cfg, run_dir, run_id, config_digest(OmegaConf.to_yaml(cfg)), original_cwd)
+    if cfg.method.name == "iterative" and cfg.ref.name != "none":
+        ensure_archive(cfg, original_cwd)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ctx = make_context(cfg, run_dir, run_dir.name, config_digest(OmegaConf.to_yaml(cfg)), original_cwd)
     try:
         if cfg.method.name == "iterative":
             from clo.method.iterative import run_iterative
@@ -40,6 +39,14 @@ def run(cfg) -> dict:
     log.info("run directory: %s", run_dir)
     log.info("summary: %s", summary)
     return summary
+
+
+def run(cfg) -> dict:
+    """The Hydra task function (one call per job)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    hc = HydraConfig.get()
+    return run_job(cfg, Path(hc.runtime.output_dir), Path(hc.runtime.cwd))
 
 
 def main() -> None:

@@ -98,6 +98,7 @@ class CloConfig:
     split_name: str = "test"               # method=evaluate: which split to score
     archive_root: str = "outputs/archives" # where source runs export initial4/ and best4/
     export_archive: bool = True            # source runs with ref=none and obs=full export to archive_root
+    archive_autobuild: bool = True         # ref=initial4|best4 with no archive: run the source tasks first
     resume: bool = True
 
 

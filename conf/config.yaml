@@ -15,6 +15,9 @@ replicate: 0
 seed: 0
 
 hydra:
+  callbacks:
+    archive:
+      _target_: clo.hydra_callbacks.ArchiveCallback
   job:
     chdir: false
   run:

@@ -144,8 +144,5 @@ def replay_demo(env, group: h5py.Group) -> bool:
     meta = json.loads(group.attrs["ep_meta"])
     case = Case(**meta["case"])
     latches = json.loads(group["latches"][0]) if "latches" in group else {}
-    env.restore(group.attrs["model_file"], group["states"][0], case, latches)
-    success = False
-    for a in group["actions"][()]:
-        success = env.step_action(a)
-    return bool(success)
+    env.restore(group.attrs["model_file"], group["states"][0], case, latches, meta.get("controller_state"))
+    return any(env.step_action(a) for a in group["actions"][()])  # episodes end at the first success

@@ -68,9 +68,11 @@ def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_c
         ws.demos.parent.mkdir(parents=True, exist_ok=True)
         export_demos(demos_full, ws.demos, cfg.obs.option)
         if cfg.ref.name != "none":
-            manifest = archive.require(Path(cfg.ref.archive), cfg.ref.name, source_tasks())
-            link_archive(ws, Path(cfg.ref.archive))
-            recorder.write_run_json(archive_read={"path": str(cfg.ref.archive), "version": manifest.get("version"),
+            ref_dir = Path(cfg.ref.archive)
+            ref_dir = ref_dir if ref_dir.is_absolute() else original_cwd / ref_dir
+            manifest = archive.require(ref_dir, cfg.ref.name, source_tasks())
+            link_archive(ws, ref_dir)
+            recorder.write_run_json(archive_read={"path": str(ref_dir), "version": manifest.get("version"),
                                                   "tasks": sorted(manifest["tasks"])})
     return ctx
 

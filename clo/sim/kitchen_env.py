@@ -74,7 +74,7 @@ class Layout:
     meta: dict = field(default_factory=dict)
 
 
-import robosuite  # noqa: E402,F401
+import clo.sim.quiet_robosuite  # noqa: E402,F401  (before any robosuite import)
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import EmptyArena  # noqa: E402
@@ -149,8 +149,18 @@ class KitchenEnv(ManipulationEnv):
             super().step(neutral_action())
             self.update_latches()
         self.step_count = 0
+        self.start_controller_state = self.controller_state()
 
-    def restore(self, model_xml: str, state: np.ndarray, case: Case, latches: dict | None = None) -> None:
+    def controller_state(self) -> dict:
+        """Controller memory outside the MuJoCo state (the gripper's ramped command)."""
+        return {"gripper_current_action": self.robots[0].gripper["right"].current_action.tolist()}
+
+    def set_controller_state(self, state: dict) -> None:
+        if "gripper_current_action" in state:
+            self.robots[0].gripper["right"].current_action = np.array(state["gripper_current_action"])
+
+    def restore(self, model_xml: str, state: np.ndarray, case: Case, latches: dict | None = None,
+                controller_state: dict | None = None) -> None:
         """Rebuild a recorded episode: model XML, then the flattened MuJoCo state of step 0."""
         self.case = case
         self._sample_case(case)
@@ -160,6 +170,7 @@ class KitchenEnv(ManipulationEnv):
         self.sim.forward()
         self.robots[0].composite_controller.reset()
         self.set_latch_state(latches or {})
+        self.set_controller_state(controller_state or {})
         self.step_count = 0
 
     @property
@@ -169,6 +180,7 @@ class KitchenEnv(ManipulationEnv):
             "task": self.task_name, "case": vars(self.case), "instruction": self.instruction(),
             "robot_base_pos": lay.robot_pos, "robot_base_yaw": lay.robot_yaw,
             "object_cfgs": [vars(o) for o in lay.objects], "fixture_classes": lay.fixture_classes,
+            "controller_state": getattr(self, "start_controller_state", {}),
             **lay.meta,
         }
 
@@ -239,7 +251,8 @@ class KitchenEnv(ManipulationEnv):
         return np.array(self.sim.data.get_site_xpos("gripper0_right_grip_site"))
 
     def model_xml(self) -> str:
-        return self.sim.model.get_xml()
+        """The MJCF source the simulator was compiled from (full precision, unlike a decompile)."""
+        return self.model.get_xml()
 
 def ep_meta_json(env) -> str:
     return json.dumps(env.ep_meta, default=float)

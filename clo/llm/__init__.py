@@ -1,0 +1,11 @@
+"""LLM access for coding agents: a thin litellm client with per-session limits, retries, cost
+accounting, a transcript written call by call, and an on-disk cache that can replay a session.
+
+Importing this package does not import litellm (that happens at the first call), so the CLI
+stays fast and ``model=synth`` runs never load it.
+"""
+from clo.llm.client import (CLIENT_KEYS, Completion, LLMClient, SessionStopped, check_credentials,
+                            client_option)
+
+__all__ = ["LLMClient", "Completion", "SessionStopped", "check_credentials", "client_option",
+           "CLIENT_KEYS"]

@@ -1,0 +1,196 @@
+"""A parametric countertop microwave built from MJCF primitives.
+
+Local frame as in :mod:`clo.sim.fixtures`: x runs along the counter, the front face lies at
+y = 0 and faces -y (towards the robot), z is up; z = 0 is the bottom of the microwave (put the
+body at counter height). The box has a cavity on the hinge side and a control panel on the other
+side. Names follow RoboCasa: the door hinge is ``{name}_microjoint`` (about z, range
+[-pi/2, 0], q = 0 closed, q = -pi/2 open 90 degrees towards the robot), the control panel carries
+box geoms ``{name}_start_button`` and ``{name}_stop_button``, and ``{name}_tray`` is a
+non-colliding region box inside the cavity (RoboCasa's ``tray`` region). Every geom is named
+``{name}_{part}``.
+
+RoboCasa's microwaves are left-hinged (the joint value is negated "as micro joints are left door
+hinges"); ``hinge="right"`` mirrors the fixture (axis -z, so the range stays [-pi/2, 0]).
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+
+from clo.sim.fixtures import _fmt, box, capsule
+
+BODY_WHITE = "0.90 0.90 0.88 1"
+BODY_BLACK = "0.12 0.12 0.13 1"
+BODY_STEEL = "0.62 0.63 0.65 1"
+DOOR_GLASS = "0.08 0.09 0.10 1"
+INTERIOR = "0.80 0.80 0.76 1"
+START_GREEN = "0.15 0.65 0.25 1"
+STOP_RED = "0.80 0.15 0.12 1"
+HANDLE = "0.70 0.71 0.73 1"
+
+
+@dataclass(frozen=True)
+class MicrowaveSpec:
+    """Sizes in metres; ``x, y, z`` place the local frame (front-face centre bottom) in the world."""
+
+    name: str = "microwave"
+    x: float = 0.0
+    y: float = 0.10           # front face (local y = 0) in world y
+    z: float = 0.93           # bottom of the microwave (counter top)
+    width: float = 0.54
+    depth: float = 0.38
+    height: float = 0.30
+    wall: float = 0.015
+    panel_width: float = 0.13
+    hinge: str = "left"       # left | right (RoboCasa: left)
+    door_thickness: float = 0.02
+    handle_offset: float = 0.06   # bar centre in front of the door's front face
+    handle_inset: float = 0.035   # bar centre from the door's free edge
+    handle_radius: float = 0.009
+    button_half: tuple = (0.035, 0.011, 0.016)  # half sizes (x, protrusion / 2, z)
+    damping: float = 1.0
+    rgba: str = BODY_WHITE
+    door_rgba: str = DOOR_GLASS
+
+    # ------------------------------------------------------------ derived geometry
+    @property
+    def sign(self) -> float:
+        """+1 for a left hinge (door free edge towards +x), -1 for a right hinge."""
+        if self.hinge not in ("left", "right"):
+            raise ValueError(f"hinge must be 'left' or 'right', not {self.hinge!r}")
+        return 1.0 if self.hinge == "left" else -1.0
+
+    @property
+    def door_width(self) -> float:
+        return self.width - self.panel_width
+
+    @property
+    def hinge_x(self) -> float:
+        """Local x of the hinge axis (the outer edge of the cavity side)."""
+        return -self.sign * self.width / 2
+
+    @property
+    def panel_x(self) -> float:
+        """Local x of the control panel's centre."""
+        return self.sign * (self.width / 2 - self.panel_width / 2)
+
+    @property
+    def handle_radius_from_hinge(self) -> float:
+        return self.door_width - self.handle_inset
+
+    @property
+    def joint_name(self) -> str:
+        return f"{self.name}_microjoint"
+
+    @property
+    def door_body(self) -> str:
+        return f"{self.name}_door"
+
+    @property
+    def start_button(self) -> str:
+        return f"{self.name}_start_button"
+
+    @property
+    def stop_button(self) -> str:
+        return f"{self.name}_stop_button"
+
+    @property
+    def tray(self) -> str:
+        return f"{self.name}_tray"
+
+    @property
+    def handle_site(self) -> str:
+        return f"{self.name}_handle_site"
+
+    @property
+    def hinge_site(self) -> str:
+        return f"{self.name}_hinge_site"
+
+    @property
+    def cavity(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, half size) of the inner cavity in the local frame."""
+        w, s = self.wall, self.sign
+        x_out = -s * (self.width / 2 - w)              # inner face of the hinge-side wall
+        x_in = s * (self.width / 2 - self.panel_width)  # face of the panel block
+        lo, hi = min(x_out, x_in), max(x_out, x_in)
+        centre = np.array([(lo + hi) / 2, (self.depth - w) / 2, self.height / 2])
+        half = np.array([(hi - lo) / 2, (self.depth - w) / 2, self.height / 2 - w])
+        return centre, half
+
+    @property
+    def tray_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, half size) of the tray region in the local frame: the lower cavity."""
+        c, h = self.cavity
+        hz = min(0.08, h[2])
+        return (np.array([c[0], c[1] + 0.01, self.wall + hz]),
+                np.array([h[0] - 0.02, h[1] - 0.03, hz]))
+
+    def world(self, local) -> np.ndarray:
+        return np.asarray(local, dtype=float) + np.array([self.x, self.y, self.z])
+
+    def button_local(self, which: str) -> np.ndarray:
+        bx, by, bz = self.button_half
+        zc = {"start": 0.56, "stop": 0.30}[which] * self.height
+        return np.array([self.panel_x, -by, zc])
+
+
+def door_fraction(q: float, qmin: float = -np.pi / 2, qmax: float = 0.0) -> float:
+    """RoboCasa's joint normalisation: (q - qmin)/(qmax - qmin), and 1 - that where qmin < 0."""
+    norm = (q - qmin) / (qmax - qmin)
+    if qmin < 0:
+        norm = 1.0 - norm
+    return float(np.clip(norm, 0.0, 1.0))
+
+
+def microwave(spec: MicrowaveSpec) -> ET.Element:
+    s, w, sg = spec, spec.wall, spec.sign
+    body = ET.Element("body", name=s.name, pos=_fmt([s.x, s.y, s.z]))
+    hw, hd, hh = s.width / 2, s.depth / 2, s.height / 2
+    # Shell: bottom, top, back, hinge-side wall, and a solid control-panel block on the other side.
+    box(body, f"{s.name}_bottom", [0, hd, w / 2], [hw, hd, w / 2], s.rgba)
+    box(body, f"{s.name}_top", [0, hd, s.height - w / 2], [hw, hd, w / 2], s.rgba)
+    box(body, f"{s.name}_back", [0, s.depth - w / 2, hh], [hw, w / 2, hh - w], s.rgba)
+    box(body, f"{s.name}_side_wall", [-sg * (hw - w / 2), hd, hh], [w / 2, hd, hh - w], s.rgba)
+    box(body, f"{s.name}_panel", [s.panel_x, hd, hh], [s.panel_width / 2, hd, hh - w], s.rgba)
+    # Cavity interior lining (thin, visual colour only) and a turntable the food sits on.
+    c, ch = s.cavity
+    box(body, f"{s.name}_floor", [c[0], c[1], w + 0.002], [ch[0], ch[1], 0.002], INTERIOR)
+    radius = min(ch[0], ch[1]) - 0.015
+    ET.SubElement(body, "geom", name=f"{s.name}_turntable", type="cylinder",
+                  pos=_fmt([c[0], c[1], w + 0.006]), size=_fmt([radius, 0.002]),
+                  rgba="0.75 0.80 0.82 1", group="1")
+    # Control panel: a display and the two buttons, protruding from the front face.
+    box(body, f"{s.name}_display", [s.panel_x, -0.002, 0.82 * s.height],
+        [s.panel_width / 2 - 0.02, 0.002, 0.025], "0.05 0.15 0.10 1", contype="0", conaffinity="0")
+    bh = s.button_half
+    box(body, s.start_button, s.button_local("start"), bh, START_GREEN)
+    box(body, s.stop_button, s.button_local("stop"), bh, STOP_RED)
+    # The tray region: a non-colliding, invisible box in the lower cavity.
+    tc, th = s.tray_box
+    box(body, s.tray, tc, th, "0 1 0 0", contype="0", conaffinity="0").set("group", "5")
+
+    # The door: hinge on the outer edge of the cavity side, door in front of the face (y < 0).
+    dw, dt = s.door_width, s.door_thickness
+    door = ET.SubElement(body, "body", name=s.door_body, pos=_fmt([s.hinge_x, 0.0, 0.0]))
+    ET.SubElement(door, "inertial", pos=_fmt([sg * dw / 2, -dt / 2, hh]), mass="1.0",
+                  diaginertia="0.02 0.02 0.01")
+    ET.SubElement(door, "joint", name=s.joint_name, type="hinge", axis=_fmt([0, 0, sg]),
+                  range=_fmt([-np.pi / 2, 0.0]), limited="true", damping=_fmt(s.damping),
+                  armature="0.01", frictionloss="0.02")
+    box(door, f"{s.name}_door_panel", [sg * dw / 2, -dt / 2, hh], [dw / 2 - 0.002, dt / 2, hh - 0.003],
+        s.rgba)
+    box(door, f"{s.name}_door_window", [sg * (dw / 2 - 0.02), -dt - 0.001, hh],
+        [dw / 2 - 0.06, 0.001, hh - 0.05], s.door_rgba, contype="0", conaffinity="0")
+    hx = sg * s.handle_radius_from_hinge
+    hy = -dt - s.handle_offset
+    z0, z1 = 0.18 * s.height, 0.90 * s.height
+    capsule(door, f"{s.name}_door_handle", [hx, hy, z0], [hx, hy, z1], s.handle_radius, HANDLE)
+    for part, z in (("bottom", 0.24 * s.height), ("top", 0.62 * s.height)):
+        capsule(door, f"{s.name}_handle_post_{part}", [hx, -dt, z], [hx, hy, z], 0.007, HANDLE)
+    ET.SubElement(door, "site", name=s.handle_site, pos=_fmt([hx, hy, 0.80 * s.height]), size="0.01",
+                  rgba="0 1 0 0", group="5")
+    ET.SubElement(body, "site", name=s.hinge_site, pos=_fmt([s.hinge_x, 0.0, 0.80 * s.height]),
+                  size="0.01", rgba="1 0 0 0", group="5")
+    return body

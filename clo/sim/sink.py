@@ -1,0 +1,207 @@
+"""A procedural kitchen sink: a counter cabinet with a recessed basin and a single-lever faucet.
+
+Local frame as in :mod:`clo.sim.fixtures`: x along the counter, the front face at y = 0 facing -y,
+z up; the body is placed at ``(spec.x, 0, 0)``. Geoms are named ``{name}_{part}`` and drawn in
+group 1. Joint and site names follow RoboCasa's sink:
+
+- ``{name}_handle_joint``: hinge about the fixture's y axis, range [0, 0.52] rad. The lever arm
+  points along -x from the pivot, so a positive angle lifts its knob (lifting turns water on).
+- ``{name}_handle_temp_joint``: hinge about the lever's long axis (x at q = 0), range +-0.785.
+- ``{name}_spout_joint``: hinge about z, range +-1.57.
+- ``{name}_water`` site: a thin cylinder under the spout outlet; tasks show it (alpha 1) when the
+  water is on and hide it (alpha 0) otherwise.
+
+The basin interior is recorded as an axis-aligned box (:meth:`SinkSpec.basin_region`, world frame)
+for ``obj_inside_of``; a ``{name}_basin_region`` site of that size marks it in the model.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+
+from clo.sim.fixtures import PANEL, STEEL, STONE, _fmt, box
+
+BASIN_STEEL = "0.70 0.72 0.74 1"
+CHROME = "0.80 0.81 0.83 1"
+KNOB = "0.15 0.15 0.16 1"
+WATER = "0.45 0.65 0.95 0"
+
+HANDLE_RANGE = (0.0, 0.52)
+TEMP_RANGE = (-0.785, 0.785)
+SPOUT_RANGE = (-1.57, 1.57)
+
+
+@dataclass(frozen=True)
+class SinkSpec:
+    """A sink cabinet of ``width`` along the counter; heights in metres above the floor."""
+
+    name: str
+    x: float
+    width: float = 0.70
+    depth: float = 0.60
+    height: float = 0.90           # cabinet top (under the worktop slab)
+    top_thickness: float = 0.03
+    basin_width: float = 0.50      # interior, along x
+    basin_depth: float = 0.32      # interior, along y
+    basin_height: float = 0.17     # interior, from the worktop surface down to the basin floor
+    basin_front: float = 0.07      # worktop strip between the front face and the basin
+    wall: float = 0.012
+    faucet_x: float = 0.0          # faucet column offset along x from the sink centre
+    faucet_gap: float = 0.05       # column centre behind the basin's back wall
+    column_height: float = 0.30
+    spout_reach: float = 0.20
+    handle_z: float = 0.12         # lever pivot height above the worktop
+    lever_length: float = 0.10
+    knob_radius: float = 0.018
+    rgba: str = PANEL
+    top_rgba: str = STONE
+    basin_rgba: str = BASIN_STEEL
+    faucet_rgba: str = CHROME
+
+    # ------------------------------------------------------------ derived geometry (local frame)
+    @property
+    def top_z(self) -> float:
+        return self.height + self.top_thickness
+
+    @property
+    def floor_z(self) -> float:
+        """Top surface of the basin floor."""
+        return self.top_z - self.basin_height
+
+    @property
+    def basin_y(self) -> tuple[float, float]:
+        return self.basin_front, self.basin_front + self.basin_depth
+
+    @property
+    def faucet_y(self) -> float:
+        return self.basin_y[1] + self.wall + self.faucet_gap
+
+    @property
+    def pivot_local(self) -> np.ndarray:
+        """The lever's hinge point (local frame)."""
+        return np.array([self.faucet_x - 0.03, self.faucet_y, self.top_z + self.handle_z])
+
+    # ------------------------------------------------------------ names
+    @property
+    def handle_joint(self) -> str:
+        return f"{self.name}_handle_joint"
+
+    @property
+    def temp_joint(self) -> str:
+        return f"{self.name}_handle_temp_joint"
+
+    @property
+    def spout_joint(self) -> str:
+        return f"{self.name}_spout_joint"
+
+    @property
+    def water_site(self) -> str:
+        return f"{self.name}_water"
+
+    @property
+    def knob_site(self) -> str:
+        return f"{self.name}_handle_knob_site"
+
+    @property
+    def pivot_site(self) -> str:
+        return f"{self.name}_handle_pivot_site"
+
+    @property
+    def region_site(self) -> str:
+        return f"{self.name}_basin_region"
+
+    # ------------------------------------------------------------ world-frame facts
+    def basin_region(self) -> tuple[list[float], list[float]]:
+        """(lo, hi) corners of the basin interior box in the world frame."""
+        y0, y1 = self.basin_y
+        hw = self.basin_width / 2
+        return ([self.x - hw, y0, self.floor_z], [self.x + hw, y1, self.top_z])
+
+    def counter_span(self) -> tuple[float, float]:
+        return self.x - self.width / 2, self.x + self.width / 2
+
+
+def sink(spec: SinkSpec) -> ET.Element:
+    """Build the sink cabinet, worktop with basin cut-out, basin, and faucet."""
+    s = spec
+    w = s.wall
+    body = ET.Element("body", name=s.name, pos=_fmt([s.x, 0.0, 0.0]))
+    hw, hd = s.width / 2, s.depth / 2
+    bw2 = s.basin_width / 2
+    y0, y1 = s.basin_y
+    zf = s.floor_z
+    zb = zf - w  # underside of the basin floor plate
+    # Cabinet: solid blocks around the basin cavity (cavity = basin interior grown by the wall).
+    box(body, f"{s.name}_cabinet_base", [0, hd, zb / 2], [hw, hd, zb / 2], s.rgba)
+    hz, cz = (s.height - zb) / 2, (s.height + zb) / 2
+    fy = (y0 - w) / 2
+    box(body, f"{s.name}_cabinet_front", [0, fy, cz], [hw, fy, hz], s.rgba)
+    by = (s.depth - (y1 + w)) / 2
+    box(body, f"{s.name}_cabinet_back", [0, y1 + w + by, cz], [hw, by, hz], s.rgba)
+    sw = (hw - (bw2 + w)) / 2
+    my, mh = (y0 + y1) / 2, (y1 - y0) / 2 + w
+    for side, sign in (("left", -1), ("right", 1)):
+        box(body, f"{s.name}_cabinet_{side}", [sign * (bw2 + w + sw), my, cz], [sw, mh, hz], s.rgba)
+    # Basin: floor plate and four walls (open top), lining the cavity up to the worktop surface.
+    zt = s.top_z
+    box(body, f"{s.name}_basin_bottom", [0, my, zb + w / 2], [bw2 + w, mh, w / 2], s.basin_rgba)
+    wz, wh = (zb + zt) / 2, (zt - zb) / 2
+    box(body, f"{s.name}_basin_wall_front", [0, y0 - w / 2, wz], [bw2 + w, w / 2, wh], s.basin_rgba)
+    box(body, f"{s.name}_basin_wall_back", [0, y1 + w / 2, wz], [bw2 + w, w / 2, wh], s.basin_rgba)
+    for side, sign in (("left", -1), ("right", 1)):
+        box(body, f"{s.name}_basin_wall_{side}", [sign * (bw2 + w / 2), my, wz], [w / 2, (y1 - y0) / 2, wh],
+            s.basin_rgba)
+    # Worktop strips around the cut-out; the slab overhangs the front by 0.02 like counter_top.
+    th, tz = s.top_thickness / 2, s.height + s.top_thickness / 2
+    fy0, fy1 = -0.02, y0 - w
+    box(body, f"{s.name}_top_front", [0, (fy0 + fy1) / 2, tz], [hw, (fy1 - fy0) / 2, th], s.top_rgba)
+    box(body, f"{s.name}_top_back", [0, (y1 + w + s.depth) / 2, tz], [hw, (s.depth - y1 - w) / 2, th], s.top_rgba)
+    for side, sign in (("left", -1), ("right", 1)):
+        box(body, f"{s.name}_top_{side}", [sign * (bw2 + w + sw), my, tz], [sw, mh, th], s.top_rgba)
+    ET.SubElement(body, "site", name=s.region_site, type="box", pos=_fmt([0, my, (zf + zt) / 2]),
+                  size=_fmt([bw2, (y1 - y0) / 2, (zt - zf) / 2]), rgba="0 1 0 0", group="5")
+
+    # Faucet: a fixed base and column; the spout swings about z, the lever hinges about y.
+    fx, fyc = s.faucet_x, s.faucet_y
+    faucet = ET.SubElement(body, "body", name=f"{s.name}_faucet", pos=_fmt([fx, fyc, zt]))
+    ET.SubElement(faucet, "geom", name=f"{s.name}_faucet_base", type="cylinder", pos="0 0 0.01",
+                  size="0.035 0.01", rgba=s.faucet_rgba, group="1")
+    spout = ET.SubElement(faucet, "body", name=f"{s.name}_spout", pos="0 0 0.02")
+    ET.SubElement(spout, "inertial", pos="0 0 0.15", mass="0.5", diaginertia="0.005 0.005 0.001")
+    ET.SubElement(spout, "joint", name=s.spout_joint, type="hinge", axis="0 0 1", range=_fmt(SPOUT_RANGE),
+                  limited="true", damping="5", frictionloss="2", armature="0.01")
+    ch = s.column_height
+    ET.SubElement(spout, "geom", name=f"{s.name}_spout_column", type="cylinder", pos=_fmt([0, 0, ch / 2]),
+                  size=_fmt([0.018, ch / 2]), rgba=s.faucet_rgba, group="1")
+    ET.SubElement(spout, "geom", name=f"{s.name}_spout_neck", type="capsule",
+                  fromto=_fmt([0, 0, ch, 0, -s.spout_reach, ch]), size="0.014", rgba=s.faucet_rgba, group="1")
+    ET.SubElement(spout, "geom", name=f"{s.name}_spout_outlet", type="cylinder",
+                  pos=_fmt([0, -s.spout_reach, ch - 0.02]), size="0.018 0.02", rgba=s.faucet_rgba, group="1")
+    stream = ch - 0.04 - (s.floor_z - zt + 0.02)  # from the outlet down to just above the basin floor
+    ET.SubElement(spout, "site", name=s.water_site, type="cylinder",
+                  pos=_fmt([0, -s.spout_reach, ch - 0.04 - stream / 2]), size=_fmt([0.012, stream / 2]),
+                  rgba=WATER, group="1")
+
+    # Lever: the handle body hinges about y at the pivot; the temperature joint spins the lever
+    # about its own long axis (so pushing the knob up or down does not turn it).
+    pv = s.pivot_local - np.array([fx, fyc, zt])
+    ET.SubElement(faucet, "geom", name=f"{s.name}_handle_hub", type="cylinder", pos=_fmt(pv + [0.016, 0, 0]),
+                  size="0.016 0.013", euler="0 1.5708 0", rgba=s.faucet_rgba, group="1")
+    handle = ET.SubElement(faucet, "body", name=f"{s.name}_handle", pos=_fmt(pv))
+    ET.SubElement(handle, "joint", name=s.handle_joint, type="hinge", axis="0 1 0", range=_fmt(HANDLE_RANGE),
+                  limited="true", damping="2", frictionloss="0.3", armature="0.01")
+    lever = ET.SubElement(handle, "body", name=f"{s.name}_handle_lever", pos="0 0 0")
+    L = s.lever_length
+    ET.SubElement(lever, "inertial", pos=_fmt([-L / 2, 0, 0]), mass="0.1", diaginertia="0.0002 0.0002 0.0002")
+    ET.SubElement(lever, "joint", name=s.temp_joint, type="hinge", axis="1 0 0", range=_fmt(TEMP_RANGE),
+                  limited="true", damping="2", frictionloss="0.5", armature="0.01")
+    ET.SubElement(lever, "geom", name=f"{s.name}_handle_lever", type="capsule",
+                  fromto=_fmt([-0.012, 0, 0, -L, 0, 0]), size="0.009", rgba=s.faucet_rgba, group="1")
+    ET.SubElement(lever, "geom", name=f"{s.name}_handle_knob", type="sphere", pos=_fmt([-L, 0, 0]),
+                  size=_fmt(s.knob_radius), rgba=KNOB, group="1")
+    ET.SubElement(lever, "site", name=s.knob_site, pos=_fmt([-L, 0, 0]), size="0.01", rgba="1 0 0 0",
+                  group="5")
+    ET.SubElement(faucet, "site", name=s.pivot_site, pos=_fmt(pv), size="0.01", rgba="1 0 0 0", group="5")
+    return body

@@ -1,0 +1,266 @@
+"""Microwave tasks (RoboCasa TurnOnMicrowave, TurnOffMicrowave, OpenMicrowave), rebuilt from
+MJCF primitives.
+
+The "on" state is a latch (RoboCasa's ``Microwave._turned_on``), updated after every control
+step by :func:`next_latch`: with the door open (``is_open(0.90)``) the microwave is off;
+otherwise the gripper touching ``{name}_start_button`` turns it on and touching
+``{name}_stop_button`` turns it off. It is not part of the MuJoCo state; ``latch_state()``
+returns ``{"turned_on": bool}`` so demos and episodes store it and replays restore it.
+
+Deviations from RoboCasa, by necessity: the microwave is a procedural box (no meshes) with a
+vertical bar handle and two box buttons on a side control panel; it stands on one straight
+counter run (RoboCasa samples kitchen layouts and microwave models, some on a shelf above the
+counter); the container and the object inside are primitives with RoboCasa category names. The
+microwave is left-hinged as RoboCasa's are (``MicrowaveSpec(hinge="right")`` exists but the
+tasks do not sample it).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from clo.sim import fixtures as fx
+from clo.sim import microwave as mw
+from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+
+OPEN_TH = 0.90             # is_open threshold (door open fraction)
+BUTTON_FAR_TH = 0.15       # gripper_button_far threshold (m)
+COUNTER_TOP = 0.93         # worktop surface height (counter_top at z 0.90 + 0.03)
+BASE_CLEARANCE = 0.20      # base front 0.20 m out from the counter front face
+BASE_FRONT_EXTENT = 0.15   # the Omron footprint reaches 0.15 m in front of its origin
+GRIPPER_PREFIX = "gripper0_"
+
+FOODS = [("apple", "ball", [0.032]), ("potato", "ball", [0.03]), ("tomato", "ball", [0.03]),
+         ("bread", "box", [0.045, 0.035, 0.025]), ("cheese", "box", [0.035, 0.03, 0.02]),
+         ("mug", "cylinder", [0.035, 0.045])]
+DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
+               ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
+               ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09])]
+COLOURS = [[0.8, 0.2, 0.2, 1], [0.2, 0.6, 0.2, 1], [0.2, 0.3, 0.8, 1], [0.9, 0.7, 0.1, 1],
+           [0.6, 0.3, 0.7, 1], [0.9, 0.5, 0.2, 1]]
+BODY_COLOURS = [mw.BODY_WHITE, mw.BODY_BLACK, mw.BODY_STEEL]
+
+
+# ---------------------------------------------------------------- pure predicates
+def door_open_fraction(q: float, qmin: float = -np.pi / 2, qmax: float = 0.0) -> float:
+    """RoboCasa's normalisation: (q - qmin)/(qmax - qmin), and 1 - that where qmin < 0."""
+    return mw.door_fraction(q, qmin, qmax)
+
+
+def is_open(q: float, th: float = OPEN_TH) -> bool:
+    return door_open_fraction(q) >= th
+
+
+def next_latch(turned_on: bool, start_pressed: bool, stop_pressed: bool, door_fraction: float,
+               open_th: float = OPEN_TH) -> bool:
+    """RoboCasa's ``Microwave.update_state``: open door -> off; else stop turns off, start on."""
+    if door_fraction >= open_th:
+        return False
+    if turned_on and stop_pressed:
+        return False
+    if not turned_on and start_pressed:
+        return True
+    return bool(turned_on)
+
+
+def turn_on_success(turned_on: bool, eef_to_start: float, th: float = BUTTON_FAR_TH) -> bool:
+    return bool(turned_on) and eef_to_start > th
+
+
+def turn_off_success(turned_on: bool, eef_to_stop: float, th: float = BUTTON_FAR_TH) -> bool:
+    return (not turned_on) and eef_to_stop > th
+
+
+def open_success(door_fraction: float, th: float = OPEN_TH) -> bool:
+    return door_fraction >= th
+
+
+# ---------------------------------------------------------------- shared base
+class MicrowaveTask(KitchenEnv):
+    """A microwave on the counter, door closed, a container with an object inside."""
+
+    task_name = "Microwave"
+    initial_latch = False
+
+    def __init__(self, case=None):
+        self._turned_on = self.initial_latch
+        self._ids_for = None
+        super().__init__(case)
+
+    # ------------------------------------------------------------ layout
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        sx = float(rng.uniform(-0.6, 0.6))        # where along the counter run the microwave stands
+        counter_depth = 0.60
+        width = float(rng.uniform(0.50, 0.58))
+        depth = float(rng.uniform(0.36, 0.40))
+        height = float(rng.uniform(0.28, 0.32))
+        panel = float(rng.uniform(0.12, 0.14))
+        setback = float(rng.uniform(0.08, 0.14))   # microwave front face behind the counter front
+        rgba = BODY_COLOURS[rng.integers(len(BODY_COLOURS))]
+        spec = mw.MicrowaveSpec("microwave", x=sx, y=setback, z=COUNTER_TOP, width=width, depth=depth,
+                                height=height, panel_width=panel, hinge="left", rgba=rgba)
+        self.microwave = spec
+        run = 1.6
+        fixtures = [
+            mw.microwave(spec),
+            fx.counter_block("counter", sx - run, sx + run, depth=counter_depth),
+            fx.counter_top("countertop", sx - run, sx + run, depth=counter_depth + 0.02),
+        ]
+        # Robot: 0.20 m out from the counter front, lined up with the microwave, facing it.
+        lateral = sx + float(rng.uniform(-0.15, 0.15))
+        y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT) + float(rng.uniform(-0.05, 0.05))
+
+        # A container (plate) on the turntable, the object on it.
+        c, ch = spec.cavity
+        floor_top = COUNTER_TOP + spec.wall + 0.008
+        cat, shape, size = FOODS[rng.integers(len(FOODS))]
+        plate_r = float(rng.uniform(0.065, 0.08))
+        cx = sx + c[0] + float(rng.uniform(-0.03, 0.03))
+        cy = setback + c[1] + float(rng.uniform(-0.03, 0.03))
+        plate = ObjectSpec(name="container_plate", category="plate", shape="cylinder",
+                           size=[plate_r, 0.008], rgba=[0.95, 0.95, 0.93, 1],
+                           pos=[cx, cy, floor_top + 0.008 + 0.002], yaw=0.0, density=600.0)
+        obj = ObjectSpec(name=f"obj_{cat}", category=cat, shape=shape, size=list(size),
+                         rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
+                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=600.0)
+        obj.pos = [cx + float(rng.uniform(-0.015, 0.015)), cy + float(rng.uniform(-0.015, 0.015)),
+                   floor_top + 0.016 + obj.half_height + 0.004]
+        objects = [plate, obj]
+        # 1-3 distractors on the counter, clear of the microwave and of the door's swing.
+        clear = width / 2 + 0.12
+        for i in range(int(rng.integers(1, 4))):
+            dcat, dshape, dsize = DISTRACTORS[rng.integers(len(DISTRACTORS))]
+            d = ObjectSpec(name=f"distr_counter_{i}", category=dcat, shape=dshape, size=list(dsize),
+                           rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
+                           yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
+            side = float(rng.choice([-1.0, 1.0]))
+            x = sx + side * float(rng.uniform(clear, run - 0.15))
+            d.pos = [x, float(rng.uniform(0.12, counter_depth - 0.12)), COUNTER_TOP + d.half_height + 0.003]
+            objects.append(d)
+        classes = {"microwave": "microwave", "counter": "counter", "countertop": "counter"}
+        meta = {"microwave_x": sx, "microwave_front_y": setback, "microwave_width": width,
+                "microwave_depth": depth, "microwave_height": height, "microwave_panel_width": panel,
+                "microwave_hinge": spec.hinge, "door_width": spec.door_width,
+                "microwave_joint": spec.joint_name, "obj": obj.name, "container": plate.name,
+                "fixture_refs": {"microwave": "microwave"}}
+        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=[lateral, y],
+                      robot_yaw=float(np.pi / 2), objects=objects, meta=meta)
+
+    def init_articulation(self, rng: np.random.Generator) -> None:
+        self.set_joint_qpos(self.microwave.joint_name, 0.0)
+        self._turned_on = self.initial_latch
+
+    # ------------------------------------------------------------ latch
+    def _contact_ids(self):
+        if self._ids_for is not self.sim:
+            m = self.sim.model
+            self._gripper_ids = {i for i in range(m.ngeom)
+                                 if (m.geom_id2name(i) or "").startswith(GRIPPER_PREFIX)}
+            self._start_id = m.geom_name2id(self.microwave.start_button)
+            self._stop_id = m.geom_name2id(self.microwave.stop_button)
+            self._ids_for = self.sim
+        return self._gripper_ids, self._start_id, self._stop_id
+
+    def button_contacts(self) -> tuple[bool, bool]:
+        """(gripper touches start button, gripper touches stop button) in the current contacts."""
+        grip, start, stop = self._contact_ids()
+        d = self.sim.data
+        on = off = False
+        for k in range(d.ncon):
+            g1, g2 = int(d.contact[k].geom1), int(d.contact[k].geom2)
+            if g1 in grip or g2 in grip:
+                other = g2 if g1 in grip else g1
+                on |= other == start
+                off |= other == stop
+        return on, off
+
+    def update_latches(self) -> None:
+        on, off = self.button_contacts()
+        self._turned_on = next_latch(self._turned_on, on, off, self.door_fraction())
+
+    def latch_state(self) -> dict:
+        return {"turned_on": bool(self._turned_on)}
+
+    def set_latch_state(self, state: dict) -> None:
+        self._turned_on = bool(state.get("turned_on", self.initial_latch))
+
+    @property
+    def turned_on(self) -> bool:
+        return bool(self._turned_on)
+
+    # ------------------------------------------------------------ quantities
+    def door_q(self) -> float:
+        return self.joint_qpos(self.microwave.joint_name)
+
+    def door_fraction(self) -> float:
+        return door_open_fraction(self.door_q())
+
+    def is_open(self, th: float = OPEN_TH) -> bool:
+        return self.door_fraction() >= th
+
+    def geom_pos(self, name: str) -> np.ndarray:
+        return np.array(self.sim.data.geom_xpos[self.sim.model.geom_name2id(name)])
+
+    def button_pos(self, which: str) -> np.ndarray:
+        return self.geom_pos(self.microwave.start_button if which == "start" else self.microwave.stop_button)
+
+    def eef_button_dist(self, which: str) -> float:
+        return float(np.linalg.norm(self.eef_pos() - self.button_pos(which)))
+
+    def task_state(self) -> dict:
+        return {"turned_on": self.turned_on, "door_fraction": self.door_fraction(), "door_q": self.door_q(),
+                "start_button_pos": self.button_pos("start").tolist(),
+                "stop_button_pos": self.button_pos("stop").tolist(),
+                "handle_pos": self.site_pos(self.microwave.handle_site).tolist(),
+                "hinge_pos": self.site_pos(self.microwave.hinge_site).tolist(),
+                "eef_to_start": self.eef_button_dist("start"), "eef_to_stop": self.eef_button_dist("stop")}
+
+
+class TurnOnMicrowave(MicrowaveTask):
+    """RoboCasa TurnOnMicrowave (source): door closed, object on a plate inside, latch off.
+
+    Success: turned_on and the end effector > 0.15 m from the start button.
+    """
+
+    task_name = "TurnOnMicrowave"
+    horizon_steps = 450
+    initial_latch = False
+
+    def check_success(self) -> bool:
+        return turn_on_success(self._turned_on, self.eef_button_dist("start"))
+
+    def instruction(self) -> str:
+        return "Press the start button on the microwave."
+
+
+class TurnOffMicrowave(MicrowaveTask):
+    """RoboCasa TurnOffMicrowave: as TurnOnMicrowave but the latch starts on.
+
+    Success: not turned_on and the end effector > 0.15 m from the stop button.
+    """
+
+    task_name = "TurnOffMicrowave"
+    horizon_steps = 300
+    initial_latch = True
+
+    def check_success(self) -> bool:
+        return turn_off_success(self._turned_on, self.eef_button_dist("stop"))
+
+    def instruction(self) -> str:
+        return "Press the stop button on the microwave."
+
+
+class OpenMicrowave(MicrowaveTask):
+    """RoboCasa OpenMicrowave (OpenSingleDoor on the microwave): door closed, object inside.
+
+    Success: is_open(0.90), the normalised door joint >= 0.90.
+    """
+
+    task_name = "OpenMicrowave"
+    horizon_steps = 600
+    initial_latch = False
+
+    def check_success(self) -> bool:
+        return open_success(self.door_fraction())
+
+    def instruction(self) -> str:
+        return "Open the microwave door."

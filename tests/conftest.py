@@ -1,0 +1,35 @@
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def conf_dir():
+    from clo.cli import CONF_DIR
+    return CONF_DIR
+
+
+@pytest.fixture(scope="session")
+def compose(conf_dir):
+    """compose(overrides) -> a config composed exactly as `clo overrides...` would."""
+    from hydra import compose as hydra_compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from clo.config import register_configs
+
+    register_configs()
+
+    def _compose(overrides=()):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+            return hydra_compose(config_name="config", overrides=list(overrides))
+    return _compose
+
+
+@pytest.fixture(scope="session")
+def drawer_env():
+    from clo.sim.cases import make_case
+    from clo.sim.tasks.open_drawer import OpenDrawer
+    return OpenDrawer(make_case("OpenDrawer", "train", 0))

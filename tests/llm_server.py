@@ -1,0 +1,147 @@
+"""A scripted OpenAI-compatible chat-completions server for tests (stdlib only).
+
+``FakeLLMServer(script)`` listens on 127.0.0.1 (a free port) in a daemon thread and answers
+``POST /v1/chat/completions`` with the next entry of ``script``; every request that reaches it is
+recorded (path, headers, parsed JSON body) in ``server.requests``, also the ones answered with an
+error. A script entry is one of:
+
+``reply(content=..., tool_calls=[...], usage=(prompt, completion))``  a 200 chat completion
+``error(status, message)``  an OpenAI-style error body with that HTTP status (429, 500, 401, ...)
+``hang(seconds)``           accept the request and answer nothing for that long (client timeout)
+a callable ``f(body) -> entry``  decided from the request body
+
+When the script is exhausted the server answers 500 ``script exhausted`` (so a test that makes more
+calls than it scripted fails loudly instead of hanging).
+"""
+from __future__ import annotations
+
+import json
+import threading
+import time
+import uuid
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any, Callable, Union
+
+Entry = Union[dict, Callable[[dict], dict]]
+
+
+def tool_call(name: str, **arguments: Any) -> dict:
+    return {"id": "call_" + uuid.uuid4().hex[:12], "type": "function",
+            "function": {"name": name, "arguments": json.dumps(arguments)}}
+
+
+def reply(content: str | None = None, tool_calls: list[dict] | None = None,
+          usage: tuple[int, int] | None = None, finish_reason: str | None = None) -> dict:
+    return {"kind": "reply", "content": content, "tool_calls": tool_calls or None,
+            "usage": usage, "finish_reason": finish_reason}
+
+
+def error(status: int, message: str = "error", code: str | None = None,
+          type_: str = "server_error") -> dict:
+    return {"kind": "error", "status": status, "message": message, "code": code, "type": type_}
+
+
+def hang(seconds: float) -> dict:
+    return {"kind": "hang", "seconds": seconds}
+
+
+def _completion(body: dict, entry: dict) -> dict:
+    prompt_tokens, completion_tokens = entry["usage"] or (
+        max(1, len(json.dumps(body.get("messages", []))) // 4),
+        max(1, len(json.dumps([entry["content"], entry["tool_calls"]])) // 4))
+    message: dict = {"role": "assistant", "content": entry["content"]}
+    if entry["tool_calls"]:
+        message["tool_calls"] = entry["tool_calls"]
+    finish = entry["finish_reason"] or ("tool_calls" if entry["tool_calls"] else "stop")
+    return {"id": "chatcmpl-" + uuid.uuid4().hex[:16], "object": "chat.completion",
+            "created": int(time.time()), "model": body.get("model", "fake"),
+            "choices": [{"index": 0, "message": message, "finish_reason": finish}],
+            "usage": {"prompt_tokens": prompt_tokens, "completion_tokens": completion_tokens,
+                      "total_tokens": prompt_tokens + completion_tokens}}
+
+
+class FakeLLMServer:
+    def __init__(self, script: list[Entry] | None = None):
+        self.script: list[Entry] = list(script or [])
+        self.requests: list[dict] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        server = self
+
+        class Handler(BaseHTTPRequestHandler):
+            protocol_version = "HTTP/1.1"
+
+            def log_message(self, *args):  # keep test output quiet
+                pass
+
+            def _send(self, status: int, payload: dict) -> None:
+                data = json.dumps(payload).encode()
+                self.send_response(status)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+            def do_GET(self):
+                self._send(404, {"error": {"message": "not found"}})
+
+            def do_POST(self):
+                n = int(self.headers.get("Content-Length") or 0)
+                raw = self.rfile.read(n) if n else b""
+                try:
+                    body = json.loads(raw or b"{}")
+                except ValueError:
+                    body = {"_raw": raw.decode("utf-8", "replace")}
+                with server._lock:
+                    server.requests.append({"path": self.path, "headers": dict(self.headers.items()),
+                                            "body": body, "raw": raw.decode("utf-8", "replace")})
+                    entry = server.script.pop(0) if server.script else error(500, "script exhausted")
+                if callable(entry):
+                    entry = entry(body)
+                if not self.path.rstrip("/").endswith("/chat/completions"):
+                    self._send(404, {"error": {"message": f"no route {self.path}"}})
+                    return
+                if entry["kind"] == "hang":
+                    server._stop.wait(entry["seconds"])
+                    try:
+                        self._send(200, _completion(body, reply("too late")))
+                    except OSError:
+                        pass
+                    return
+                if entry["kind"] == "error":
+                    self._send(entry["status"], {"error": {"message": entry["message"], "type": entry["type"],
+                                                           "code": entry["code"], "param": None}})
+                    return
+                self._send(200, _completion(body, entry))
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.httpd.daemon_threads = True
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+
+    @property
+    def port(self) -> int:
+        return self.httpd.server_address[1]
+
+    @property
+    def base_url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/v1"
+
+    @property
+    def chat_requests(self) -> list[dict]:
+        return [r for r in self.requests if r["path"].rstrip("/").endswith("/chat/completions")]
+
+    def add(self, *entries: Entry) -> None:
+        with self._lock:
+            self.script.extend(entries)
+
+    def __enter__(self) -> "FakeLLMServer":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.httpd.shutdown()
+        self.httpd.server_close()

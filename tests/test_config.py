@@ -1,0 +1,89 @@
+"""Every option of every config group composes, and bad input fails with a message that names it."""
+from pathlib import Path
+
+import pytest
+
+GROUPS = ["task", "obs", "split", "budget", "ref", "model", "method", "experiment"]
+
+
+def options(conf_dir: Path, group: str) -> list[str]:
+    return sorted(p.stem for p in (conf_dir / group).glob("*.yaml"))
+
+
+def test_every_group_has_options(conf_dir):
+    for group in GROUPS:
+        assert options(conf_dir, group), f"conf/{group}/ has no options"
+
+
+@pytest.mark.parametrize("group", GROUPS)
+def test_every_option_composes(compose, conf_dir, group):
+    for option in options(conf_dir, group):
+        cfg = compose([f"{group}={option}"] if group != "experiment" else [f"+experiment={option}"])
+        if group == "obs":
+            assert cfg.obs.option == option
+        if group == "ref":
+            assert cfg.ref.name == option
+        if group == "split":
+            assert cfg.split.name == option and cfg.split.train >= 0
+
+
+def test_defaults_are_the_offline_quick_run(compose):
+    cfg = compose()
+    assert (cfg.model.backend, cfg.method.name, cfg.task.name, cfg.obs.option, cfg.ref.name) == \
+        ("synth", "iterative", "OpenDrawer", "full", "none")
+
+
+def test_paper_protocols(compose):
+    src = compose(["split=source", "budget=source"])
+    assert (src.split.train, src.split.val, src.split.test, src.budget.generations) == (10, 10, 30, 5)
+    abl = compose(["split=ablation", "budget=ablation"])
+    assert (abl.split.train, abl.split.val, abl.split.test, abl.budget.generations) == (5, 5, 10, 3)
+    tr = compose(["split=transfer", "budget=transfer"])
+    assert (tr.split.train, tr.split.val, tr.split.test) == (5, 0, 10)
+
+
+def test_misspelt_key_names_it(compose):
+    with pytest.raises(Exception) as info:
+        compose(["task.horizn=3"])
+    assert "horizn" in str(info.value)
+
+
+def test_wrong_type_names_the_key(compose):
+    with pytest.raises(Exception) as info:
+        compose(["split.train=abc"])
+    assert "split.train" in str(info.value.__cause__ or info.value)
+
+
+def test_validate_rejects_unknown_task(compose):
+    from clo.validate import ConfigError, validate
+    cfg = compose(["task.name=OpenTheFridge"])
+    with pytest.raises(ConfigError, match="known: OpenDrawer"):
+        validate(cfg)
+
+
+def test_evaluate_needs_a_policy(compose, tmp_path):
+    from clo.validate import ConfigError, validate
+    with pytest.raises(ConfigError, match="policy=DIR"):
+        validate(compose(["method=evaluate"]))
+    with pytest.raises(ConfigError, match="no policy.py"):
+        validate(compose(["method=evaluate", f"policy={tmp_path}"]))
+
+
+def test_the_users_sweep_line_composes(compose):
+    """`clo -m obs=rgb_only,full ref=none,initial4,best4`: each job's config composes."""
+    for obs in ("rgb_only", "full"):
+        for ref in ("none", "initial4", "best4"):
+            cfg = compose([f"obs={obs}", f"ref={ref}"])
+            assert cfg.obs.option == obs and cfg.ref.name == ref
+            if ref != "none":
+                assert cfg.ref.archive.endswith(f"archives/{ref}")
+
+
+def test_sweep_callback_reads_swept_refs():
+    from omegaconf import OmegaConf
+
+    from clo.hydra_callbacks import swept_values
+    cfg = OmegaConf.create({"hydra": {"overrides": {"task": ["obs=rgb_only,full", "ref=none,initial4,best4"]},
+                                      "sweeper": {"params": {"ref": "choice(none,best4)"}}}})
+    assert swept_values(cfg, "ref") == {"none", "initial4", "best4"}
+    assert swept_values(cfg, "obs") == {"rgb_only", "full"}
