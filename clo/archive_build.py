@@ -35,18 +35,17 @@ def missing_tasks(root: Path) -> list[str]:
 
 def source_config(cfg, task: str):
     """The run config of one archive-building source run, derived from ``cfg``."""
-    src = OmegaConf.structured(cfg) if not OmegaConf.is_config(cfg) else cfg.copy()
+    src = cfg.copy()
     OmegaConf.set_struct(src, False)
     src.pop("hydra", None)  # the sweep-level config of a callback carries Hydra's own node
-    src.task = OmegaConf.load(CONF_DIR / "task" / f"{config_name(task)}.yaml")
-    src.obs = OmegaConf.load(CONF_DIR / "obs" / "full.yaml")
-    src.ref = OmegaConf.load(CONF_DIR / "ref" / "none.yaml")
-    src.method = OmegaConf.load(CONF_DIR / "method" / "iterative.yaml")
-    src.experiment = "archive_build"
-    src.replicate = 0
-    src.export_archive = True
     OmegaConf.set_struct(src, True)
-    return src
+    return OmegaConf.merge(src, {
+        "task": OmegaConf.load(CONF_DIR / "task" / f"{config_name(task)}.yaml"),
+        "obs": OmegaConf.load(CONF_DIR / "obs" / "full.yaml"),
+        "ref": OmegaConf.load(CONF_DIR / "ref" / "none.yaml"),
+        "method": OmegaConf.load(CONF_DIR / "method" / "iterative.yaml"),
+        "experiment": "archive_build", "replicate": 0, "export_archive": True,
+    })
 
 
 def ensure_archive(cfg, original_cwd: Path) -> None:

@@ -459,7 +459,7 @@ class LLMClient:
                       "estimate_usd": estimate, "prompt_tokens_estimate": n_in, **delta}
             if self.replay:
                 return self._from_cache(key, record)
-            timeout = max(1.0, min(self.timeout_s, self.wall_clock_s - self.elapsed_s))
+            timeout = max(0.1, min(self.timeout_s, self.wall_clock_s - self.elapsed_s))
             try:
                 raw = litellm.completion(
                     model=self.model, messages=messages, tools=tools or None, api_base=self.api_base,

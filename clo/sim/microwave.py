@@ -46,8 +46,8 @@ class MicrowaveSpec:
     panel_width: float = 0.13
     hinge: str = "left"       # left | right (RoboCasa: left)
     door_thickness: float = 0.02
-    handle_offset: float = 0.06   # bar centre in front of the door's front face
-    handle_inset: float = 0.035   # bar centre from the door's free edge
+    handle_offset: float = 0.07   # bar centre in front of the door's front face
+    handle_height: float = 0.80   # bar height as a fraction of the microwave height
     handle_radius: float = 0.009
     button_half: tuple = (0.035, 0.011, 0.016)  # half sizes (x, protrusion / 2, z)
     damping: float = 1.0
@@ -77,8 +77,20 @@ class MicrowaveSpec:
         return self.sign * (self.width / 2 - self.panel_width / 2)
 
     @property
-    def handle_radius_from_hinge(self) -> float:
-        return self.door_width - self.handle_inset
+    def handle_span(self) -> tuple[float, float]:
+        """Distances from the hinge axis of the bar's two ends."""
+        return 0.10, min(0.30, self.door_width - 0.08)
+
+    @property
+    def hook_radius(self) -> float:
+        """Distance from the hinge of the handle site (where the expert hooks the bar)."""
+        r0, r1 = self.handle_span
+        return (r0 + r1) / 2
+
+    @property
+    def slot_offset(self) -> float:
+        """Distance in front of the door face of the middle of the bar-door slot."""
+        return (self.handle_offset - self.handle_radius) / 2
 
     @property
     def joint_name(self) -> str:
@@ -132,7 +144,7 @@ class MicrowaveSpec:
 
     def button_local(self, which: str) -> np.ndarray:
         bx, by, bz = self.button_half
-        zc = {"start": 0.56, "stop": 0.30}[which] * self.height
+        zc = {"start": 0.50, "stop": 0.25}[which] * self.height
         return np.array([self.panel_x, -by, zc])
 
 
@@ -183,13 +195,15 @@ def microwave(spec: MicrowaveSpec) -> ET.Element:
         s.rgba)
     box(door, f"{s.name}_door_window", [sg * (dw / 2 - 0.02), -dt - 0.001, hh],
         [dw / 2 - 0.06, 0.001, hh - 0.05], s.door_rgba, contype="0", conaffinity="0")
-    hx = sg * s.handle_radius_from_hinge
+    # Handle: a horizontal bar across the upper door front, standing off on two posts; the
+    # closed fingertips hook into the slot between the bar and the door from above.
     hy = -dt - s.handle_offset
-    z0, z1 = 0.18 * s.height, 0.90 * s.height
-    capsule(door, f"{s.name}_door_handle", [hx, hy, z0], [hx, hy, z1], s.handle_radius, HANDLE)
-    for part, z in (("bottom", 0.24 * s.height), ("top", 0.62 * s.height)):
-        capsule(door, f"{s.name}_handle_post_{part}", [hx, -dt, z], [hx, hy, z], 0.007, HANDLE)
-    ET.SubElement(door, "site", name=s.handle_site, pos=_fmt([hx, hy, 0.80 * s.height]), size="0.01",
+    hz = s.handle_height * s.height
+    r0, r1 = s.handle_span
+    capsule(door, f"{s.name}_door_handle", [sg * r0, hy, hz], [sg * r1, hy, hz], s.handle_radius, HANDLE)
+    for part, r in (("inner", r0 + 0.01), ("outer", r1 - 0.01)):
+        capsule(door, f"{s.name}_handle_post_{part}", [sg * r, -dt, hz], [sg * r, hy, hz], 0.007, HANDLE)
+    ET.SubElement(door, "site", name=s.handle_site, pos=_fmt([sg * s.hook_radius, hy, hz]), size="0.01",
                   rgba="0 1 0 0", group="5")
     ET.SubElement(body, "site", name=s.hinge_site, pos=_fmt([s.hinge_x, 0.0, 0.80 * s.height]),
                   size="0.01", rgba="1 0 0 0", group="5")

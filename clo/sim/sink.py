@@ -190,11 +190,12 @@ def sink(spec: SinkSpec) -> ET.Element:
     ET.SubElement(faucet, "geom", name=f"{s.name}_handle_hub", type="cylinder", pos=_fmt(pv + [0.016, 0, 0]),
                   size="0.016 0.013", euler="0 1.5708 0", rgba=s.faucet_rgba, group="1")
     handle = ET.SubElement(faucet, "body", name=f"{s.name}_handle", pos=_fmt(pv))
+    ET.SubElement(handle, "inertial", pos="0 0 0", mass="0.02", diaginertia="1e-5 1e-5 1e-5")
     ET.SubElement(handle, "joint", name=s.handle_joint, type="hinge", axis="0 1 0", range=_fmt(HANDLE_RANGE),
-                  limited="true", damping="2", frictionloss="0.3", armature="0.01")
+                  limited="true", damping="3", frictionloss="0.3", armature="0.01")
     lever = ET.SubElement(handle, "body", name=f"{s.name}_handle_lever", pos="0 0 0")
     L = s.lever_length
-    ET.SubElement(lever, "inertial", pos=_fmt([-L / 2, 0, 0]), mass="0.1", diaginertia="0.0002 0.0002 0.0002")
+    ET.SubElement(lever, "inertial", pos="0 0 0", mass="0.1", diaginertia="0.0002 0.0002 0.0002")
     ET.SubElement(lever, "joint", name=s.temp_joint, type="hinge", axis="1 0 0", range=_fmt(TEMP_RANGE),
                   limited="true", damping="2", frictionloss="0.5", armature="0.01")
     ET.SubElement(lever, "geom", name=f"{s.name}_handle_lever", type="capsule",

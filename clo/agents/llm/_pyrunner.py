@@ -55,7 +55,8 @@ def main(argv):
         os._exit(code)
     except BaseException:
         import traceback
-        traceback.print_exc()
+        etype, exc, tb = sys.exc_info()
+        traceback.print_exception(etype, exc, tb.tb_next)
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(1)

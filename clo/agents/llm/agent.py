@@ -1,0 +1,176 @@
+"""The LLM coding agent: a small tool-using loop (mini-swe-agent style) over the workspace.
+
+Each of ``initial`` / ``improve`` / ``repair`` is one *session*: a fresh conversation (system
+prompt + one task message filled from the workspace, see ``prompts/``) under the per-session
+budget (``LLMClient``). Every model turn either calls tools (``list_files``, ``read_file``,
+``write_file`` under policy/, sandboxed ``run_python``, ``submit``) or, for models without tool
+calling (or that answer in text anyway), holds the complete ``policy.py`` in a fenced python
+block, which is written to policy/policy.py and checked like ``submit``. The session ends at a
+successful submit, at ``max_turns``, or when the client stops it (limits, provider errors);
+whatever policy/ then holds is the candidate. Fatal stops (bad key, unknown model, replay miss)
+are re-raised so the run fails with that message.
+
+Files: ``<run_dir>/llm/calls.jsonl`` (every request, appended as it returns) and
+``<run_dir>/llm/cache/`` (responses, for ``replay``), where run_dir is the workspace's parent;
+both can be set with ``transcript_path`` / ``cache_dir``.
+"""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any, Optional
+
+from clo.agents.base import AgentTurn
+from clo.agents.llm import context
+from clo.agents.llm.tools import SPECS, WorkspaceTools, extract_policy
+from clo.llm.client import LLMClient, SessionStopped, client_option
+from clo.method.workspace import Workspace
+
+PROMPTS = Path(__file__).resolve().parent / "prompts"
+NUDGE_TOOLS = ("Continue with the tools: write the policy with write_file('policy/policy.py', ...) and call "
+               "submit(), or answer with the complete policy.py in one ```python block.")
+NUDGE_TEXT = "Answer with the complete policy/policy.py in one ```python fenced block."
+NUDGE_CUT = ("Your answer was cut off (length limit). Write the policy in smaller pieces or more "
+             "compactly, and finish it.")
+
+
+def load_prompt(name: str) -> str:
+    return re.sub(r"<!--.*?-->\n?", "", (PROMPTS / f"{name}.md").read_text(), flags=re.DOTALL).strip() + "\n"
+
+
+def render(name: str, **values: str) -> str:
+    text = load_prompt(name)
+    for key, value in values.items():
+        text = text.replace("{{" + key + "}}", str(value))
+    return text
+
+
+class _DefaultBudget:
+    wall_clock_s, api_calls, cost_usd = 1800.0, 80, 20.0
+
+
+class LLMCodingAgent:
+    name = "llm"
+
+    def __init__(self, model_cfg: Any, seed: int = 0, budget: Any = None, *, sandbox: str = "auto",
+                 transcript_path: Optional[Path] = None, cache_dir: Optional[Path] = None,
+                 replay: Optional[bool] = None):
+        self.cfg, self.seed, self.budget = model_cfg, seed, budget or _DefaultBudget()
+        self.sandbox = sandbox
+        self.transcript_path, self.cache_dir, self.replay = transcript_path, cache_dir, replay
+        self.tool_calling = str(client_option(model_cfg, "tool_calling")).lower() not in ("false", "0", "no")
+        self.max_turns = int(client_option(model_cfg, "max_turns"))
+        self.sessions = 0
+
+    # ------------------------------------------------------------------ CodingAgent
+    def initial(self, ws: Workspace) -> AgentTurn:
+        return self._session(ws, "initial")
+
+    def improve(self, ws: Workspace) -> AgentTurn:
+        return self._session(ws, "improve")
+
+    def repair(self, ws: Workspace) -> AgentTurn:
+        return self._session(ws, "repair")
+
+    # ------------------------------------------------------------------ prompts
+    def prompts(self, ws: Workspace, kind: str) -> tuple[str, str]:
+        b = self.budget
+        budget = (f"at most {int(getattr(b, 'api_calls', 80))} model calls and "
+                  f"{float(getattr(b, 'wall_clock_s', 1800)) / 60:.0f} minutes")
+        system = render("system", protocol=load_prompt("protocol_tools" if self.tool_calling else "protocol_text"),
+                        budget=budget)
+        iface = {}
+        try:
+            iface = ws.interface()
+        except (OSError, ValueError):
+            pass
+        instruction = iface.get("instruction") or iface.get("instruction_example") or \
+            f"task {iface.get('task', '?')} (see interface.md)"
+        archive = ""
+        if ws.archive.exists():
+            archive = render("archive", archive_listing=context.archive_listing(ws, with_code=not self.tool_calling))
+        g = context.feedback_generation(ws, kind)
+        values = dict(instruction=instruction, archive=archive,
+                      interface_md=ws.interface_md.read_text() if ws.interface_md.exists() else "(missing)",
+                      demo_summary=context.demo_summary(ws))
+        if kind != "initial":
+            cur = {}
+            try:
+                cur = ws.current()
+            except (OSError, ValueError):
+                pass
+            values.update(generation=cur.get("generation", "?"), parent=g if g is not None else "?",
+                          policy_code=context.policy_code(ws), history=context.history_summary(ws),
+                          train_feedback=context.train_feedback(ws, g), val_summary=context.val_summary(ws, g))
+        return system, render(kind, **values)
+
+    # ------------------------------------------------------------------ the loop
+    def _session(self, ws: Workspace, kind: str) -> AgentTurn:
+        self.sessions += 1
+        run_dir = Path(ws.root).resolve().parent
+        session = f"{self.sessions:02d}-{kind}"
+        client = LLMClient(self.cfg, self.budget,
+                           transcript_path=self.transcript_path or run_dir / "llm" / "calls.jsonl",
+                           cache_dir=self.cache_dir or client_option(self.cfg, "cache_dir") or run_dir / "llm" / "cache",
+                           replay=self.replay, seed=self.seed, session=session)
+        tools = WorkspaceTools(ws, python_timeout_s=float(client_option(self.cfg, "python_timeout_s")),
+                               sandbox=self.sandbox, max_output_chars=int(client_option(self.cfg, "max_tool_output_chars")))
+        system, user = self.prompts(ws, kind)
+        messages = [{"role": "system", "content": system}, {"role": "user", "content": user}]
+        turn = AgentTurn()
+        ev = turn.transcript.append
+        ev({"event": "session_start", "session": session, "kind": kind, "model": client.model,
+            "tool_calling": self.tool_calling, "system": system, "user": user,
+            "calls_file": str(client.transcript_path)})
+        client.log_event({"event": "session_start", "kind": kind, "model": client.model, "replay": client.replay})
+        stop: Optional[SessionStopped] = None
+        try:
+            for _ in range(self.max_turns):
+                comp = client.complete(messages, tools=SPECS if self.tool_calling else None)
+                msg = {k: v for k, v in comp.message.items() if k in ("role", "content", "tool_calls")}
+                messages.append(msg)
+                ev({"event": "assistant", "content": comp.content, "tool_calls": comp.tool_calls,
+                    "finish_reason": comp.finish_reason, "prompt_tokens": comp.prompt_tokens,
+                    "completion_tokens": comp.completion_tokens, "cost_usd": comp.cost_usd, "cached": comp.cached})
+                if comp.tool_calls:
+                    for tc in comp.tool_calls:
+                        name, args = tc["function"]["name"], tc["function"].get("arguments")
+                        result = tools.call(name, args)
+                        messages.append({"role": "tool", "tool_call_id": tc["id"], "content": result})
+                        ev({"event": "tool", "name": name, "arguments": _short(args, 4000), "result": _short(result, 4000)})
+                    if tools.submitted:
+                        break
+                    continue
+                code = extract_policy(comp.content)
+                if code is not None:
+                    result = tools.submit_code(code)
+                    ev({"event": "text_submission", "result": result})
+                    if tools.submitted:
+                        break
+                    messages.append({"role": "user", "content": result + "\nFix it and answer again."})
+                    continue
+                nudge = NUDGE_CUT if comp.finish_reason == "length" else (NUDGE_TOOLS if self.tool_calling else NUDGE_TEXT)
+                messages.append({"role": "user", "content": nudge})
+        except SessionStopped as exc:
+            stop = exc
+            ev({"event": "session_stopped", "kind": exc.kind, "reason": exc.reason, "fatal": exc.fatal})
+            if exc.fatal:
+                raise
+        finally:
+            u = client.usage
+            turn.llm_calls, turn.prompt_tokens, turn.completion_tokens, turn.cost_usd = \
+                u.calls, u.prompt_tokens, u.completion_tokens, u.cost_usd
+            turn.references_used = list(tools.references)
+            end = {"event": "session_end", "session": session, "kind": kind, "submitted": tools.submitted,
+                   "notes": tools.notes, "files_written": sorted(set(tools.written)),
+                   "stopped": stop.kind if stop else ("max_turns" if not tools.submitted else None),
+                   "totals": client.totals(), "elapsed_s": round(client.elapsed_s, 3)}
+            ev(end)
+            client.log_event(end)
+        return turn
+
+
+def _short(value: Any, n: int) -> Any:
+    text = value if isinstance(value, str) else json.dumps(value, default=str)
+    return text if len(text) <= n else text[:n] + f"... [{len(text) - n} more characters]"

@@ -1,0 +1,171 @@
+"""Scripted experts for the microwave tasks. They read privileged simulator state; policies never can.
+
+Pressing (TurnOnMicrowave, TurnOffMicrowave): pitch the closed gripper forward so that the
+fingertips lead, line up in front of the button, push into it until the latch flips, retreat
+more than 0.15 m. Opening (OpenMicrowave): hook the closed fingertips into the slot between the
+horizontal handle bar and the door from above, then pull the hook point along the door's arc
+around the hinge until the door is open.
+"""
+from __future__ import annotations
+
+import numpy as np
+from robosuite.utils import transform_utils as T
+
+from clo.demos.experts import move_action, world_to_base
+from clo.sim.kitchen_env import KitchenEnv
+
+ROT_SCALE = 0.5    # radians per unit of arm rotation action
+PRESS_PITCH = 0.6  # rad: fingertips tilted forward so they, not the hand, touch the button
+
+
+def gripper_target_rot(env: KitchenEnv, pitch: float) -> np.ndarray:
+    """World rotation of the grip site: fingers across the robot (base y), approach axis pointing
+    down and tilted forward (towards base +x) by ``pitch``."""
+    rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
+    fwd, lat, up = rb[:, 0], rb[:, 1], np.array([0.0, 0.0, 1.0])
+    z = np.sin(pitch) * fwd - np.cos(pitch) * up
+    x = lat
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+def rot_error(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
+    """Axis-angle (world frame) taking the current grip-site orientation to ``target``."""
+    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    return T.quat2axisangle(T.mat2quat(target @ cur.T))
+
+
+def orient(env: KitchenEnv, a: np.ndarray, target: np.ndarray, gain: float = 1.0,
+           max_speed: float = 0.5) -> np.ndarray:
+    """Fill a[3:6] with a proportional rotation towards ``target`` (arm-base frame deltas)."""
+    err = world_to_base(env, rot_error(env, target))
+    a[3:6] = np.clip(gain * err / ROT_SCALE, -max_speed, max_speed)
+    return a
+
+
+class _Stall:
+    def __init__(self):
+        self._recent: list[np.ndarray] = []
+
+    def __call__(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
+        """True when the end effector has moved less than tol over the last window steps."""
+        self._recent = (self._recent + [np.array(eef)])[-window:]
+        return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
+
+    def reset(self):
+        self._recent = []
+
+
+class PressButtonExpert:
+    """Approach in front of the button with the fingertips leading, push in until the latch flips,
+    then back off beyond 0.15 m."""
+
+    button = "start"
+    want_on = True
+
+    def __init__(self, env: KitchenEnv):
+        self.env = env
+        self.phase = "align"
+        self.stalled = _Stall()
+        self.tries = 0
+        self._rot = gripper_target_rot(env, PRESS_PITCH)
+
+    def _done(self) -> bool:
+        return self.env.turned_on == self.want_on
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        spec = env.microwave
+        btn = env.button_pos(self.button)
+        front = btn - np.array([0.0, spec.button_half[1], 0.0])  # button front face centre
+        eef = env.eef_pos()
+        if self.phase == "align":  # line up in front of the button, clear of the door handle
+            out = front + np.array([0.0, -0.16, 0.0])
+            if np.linalg.norm(eef - out) < 0.03:
+                self.phase = "approach"
+            return orient(env, move_action(env, out, gripper=1.0, gain=1.5), self._rot)
+        if self.phase == "approach":
+            pre = front + np.array([0.0, -0.06, 0.0])
+            if self._done():
+                self.phase = "retreat"
+            elif np.linalg.norm(eef - pre) < 0.012 and np.linalg.norm(rot_error(env, self._rot)) < 0.08:
+                self.phase = "press"
+                self.stalled.reset()
+            return orient(env, move_action(env, pre, gripper=1.0, gain=1.5), self._rot)
+        if self.phase == "press":
+            if self._done():
+                self.phase = "retreat"
+            elif self.stalled(eef, window=10, tol=0.001):
+                self.tries += 1
+                self.phase = "approach"
+            target = front + np.array([0.0, 0.03, 0.0])
+            return orient(env, move_action(env, target, gripper=1.0, gain=1.0, max_speed=0.3), self._rot)
+        # retreat: back and up, well clear of the panel
+        target = front + np.array([0.0, -0.22, 0.06])
+        return orient(env, move_action(env, target, gripper=1.0, gain=1.5), self._rot)
+
+
+class TurnOnMicrowaveExpert(PressButtonExpert):
+    button, want_on = "start", True
+
+
+class TurnOffMicrowaveExpert(PressButtonExpert):
+    button, want_on = "stop", False
+
+
+class OpenMicrowaveExpert:
+    """Hook the closed fingertips behind the handle bar from above, pull along the door's arc."""
+
+    LEAD = 0.30  # rad the pull target runs ahead of the door angle
+
+    def __init__(self, env: KitchenEnv):
+        self.env = env
+        self.phase = "approach"
+        self.stalled = _Stall()
+        self._rot = gripper_target_rot(env, 0.0)
+
+    def door_point(self, angle: float, radius: float, out: float, z: float) -> np.ndarray:
+        """World point at ``radius`` along the door and ``out`` in front of its hinge plane, with the
+        door at hinge angle ``angle`` (joint units: 0 closed, -pi/2 open)."""
+        spec = self.env.microwave
+        hinge = self.env.site_pos(spec.hinge_site)
+        sg = spec.sign
+        phi = sg * angle  # rotation of the door about world +z
+        local = np.array([sg * radius, -out])
+        c, s = np.cos(phi), np.sin(phi)
+        xy = hinge[:2] + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+        return np.array([xy[0], xy[1], z])
+
+    def hook_point(self, angle: float) -> np.ndarray:
+        spec = self.env.microwave
+        z_bar = spec.z + spec.handle_height * spec.height
+        return self.door_point(angle, spec.hook_radius, spec.door_thickness + spec.slot_offset, z_bar - 0.006)
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        q = env.door_q()
+        eef = env.eef_pos()
+        hook = self.hook_point(q)
+        if self.phase == "approach":
+            above = hook + np.array([0.0, 0.0, 0.08])
+            if np.linalg.norm(eef - above) < 0.015 and np.linalg.norm(rot_error(env, self._rot)) < 0.08:
+                self.phase = "descend"
+                self.stalled.reset()
+            return orient(env, move_action(env, above, gripper=1.0, gain=1.5), self._rot)
+        if self.phase == "descend":
+            if eef[2] < hook[2] + 0.006 or self.stalled(eef):
+                self.phase = "pull"
+            return orient(env, move_action(env, hook, gripper=1.0, gain=1.2, max_speed=0.5), self._rot)
+        if self.phase == "pull":
+            if env.door_fraction() >= 0.97:
+                self.phase = "release"
+            target = self.hook_point(max(q - self.LEAD, -np.pi / 2 - 0.1))
+            return orient(env, move_action(env, target, gripper=1.0, gain=1.0, max_speed=0.5), self._rot)
+        return move_action(env, eef + np.array([0.0, 0.0, 0.05]), gripper=1.0)
+
+
+MICROWAVE_EXPERTS = {
+    "TurnOnMicrowave": TurnOnMicrowaveExpert,
+    "TurnOffMicrowave": TurnOffMicrowaveExpert,
+    "OpenMicrowave": OpenMicrowaveExpert,
+}

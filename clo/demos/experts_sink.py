@@ -1,0 +1,288 @@
+"""Scripted experts for the sink tasks (privileged state: joint values, site and body positions).
+
+Same style as :class:`clo.demos.experts.OpenDrawerExpert`: a phase machine over ``move_action``
+with stall detection. Besides the arm position deltas the experts use the rotation deltas
+([3:6], to keep the gripper vertical and turn the finger axis) and, when the object or the
+container stands out of the arm's reach, the mobile base (side velocity [8] in base mode [11]).
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from clo.demos.experts import move_action, world_to_base
+from clo.sim.kitchen_env import KitchenEnv, neutral_action
+
+ROT_SCALE = 0.5          # radians per unit of rotation action
+BASE_SPEED_GAIN = 3.0    # side velocity action per metre of lateral error
+REACH = 0.72             # horizontal distance from the base origin the experts grasp from without driving
+
+
+def _finger_axis(env: KitchenEnv) -> np.ndarray:
+    d = env.sim.data
+    v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
+    v[2] = 0.0
+    return v / (np.linalg.norm(v) + 1e-9)
+
+
+def base_xy(env: KitchenEnv) -> np.ndarray:
+    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
+
+
+def _forward(env: KitchenEnv) -> np.ndarray:
+    """The robot's forward direction in the world (horizontal unit vector)."""
+    x = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:, 0]
+    x[2] = 0.0
+    return x / np.linalg.norm(x)
+
+
+def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> np.ndarray:
+    """Grip-site rotation: pointing down, tilted by ``tilt`` rad towards the robot's forward
+    direction, with the finger axis along +-finger_dir (the sign closer to the current axis)."""
+    f = np.array([finger_dir[0], finger_dir[1], 0.0], dtype=float)
+    f /= np.linalg.norm(f)
+    if f @ _finger_axis(env) < 0:
+        f = -f
+    z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * _forward(env)
+    x = -(f - (f @ z) * z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def orient_action(env: KitchenEnv, a: np.ndarray, finger_dir, tilt: float = 0.0, gain: float = 1.0,
+                  max_speed: float = 0.6) -> np.ndarray:
+    """Fill a[3:6] to turn the gripper towards :func:`desired_rotation`."""
+    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    # The grip site's x axis points opposite the finger axis (left - right finger) and z down.
+    err = desired_rotation(env, finger_dir, tilt) @ cur.T
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, err.reshape(9))
+    if q[0] < 0:
+        q = -q
+    angle = 2 * np.arccos(np.clip(q[0], -1.0, 1.0))
+    axis = q[1:] / (np.linalg.norm(q[1:]) + 1e-12)
+    rotvec = world_to_base(env, axis * angle)
+    a[3:6] = np.clip(gain * rotvec / ROT_SCALE, -max_speed, max_speed)
+    return a
+
+
+def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> float:
+    """Rotation angle (rad) from the current grip-site rotation to :func:`desired_rotation`."""
+    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    err = desired_rotation(env, finger_dir, tilt) @ cur.T
+    return float(np.arccos(np.clip((np.trace(err) - 1) / 2, -1.0, 1.0)))
+
+
+class _SinkExpert:
+    def __init__(self, env: KitchenEnv):
+        self.env = env
+        self.phase = "approach"
+        self.t = 0
+        self._recent: list[np.ndarray] = []
+        self._phase_steps = 0
+
+    def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
+        """True when the end effector has moved less than tol over the last window steps."""
+        self._recent = (self._recent + [eef])[-window:]
+        return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
+
+    def goto(self, phase: str) -> None:
+        self.phase = phase
+        self._recent = []
+        self._phase_steps = 0
+
+    tilt = 0.0
+
+    def move(self, target, gripper: float, finger_dir=(1.0, 0.0), gain: float = 1.5, max_speed: float = 1.0):
+        a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)
+        return orient_action(self.env, a, finger_dir, self.tilt)
+
+    def act(self) -> np.ndarray:
+        self.t += 1
+        self._phase_steps += 1
+        return self._act()
+
+    def _act(self) -> np.ndarray:
+        raise NotImplementedError
+
+
+class _FaucetExpert(_SinkExpert):
+    """Straddle the lever knob with the open fingers (finger axis along y, across the lever),
+    then push the knob with the palm: up to turn the water on, down to turn it off."""
+
+    direction = 0.0  # +1 lift (on), -1 press (off)
+    tilt = 0.2       # as in the start pose: the far faucet is easier to reach with a forward tilt
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        st = env.task_state()
+        knob = np.array(st["knob_pos"])
+        eef = env.eef_pos()
+        fdir = (0.0, 1.0)
+        r = env.sink.knob_radius
+        above = knob + np.array([0.0, 0.0, 0.08])
+        if self.phase == "approach":
+            if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
+                self.goto("descend")
+            return self.move(above, -1.0, fdir, gain=1.5)
+        if self.direction > 0:
+            # lift: fingertips go below the knob on both sides of it, then the palm lifts it
+            low = knob + np.array([0.0, 0.0, -0.012])
+            if self.phase == "descend":
+                if np.linalg.norm(eef - low) < 0.008 or (self._phase_steps > 20 and self.stalled(eef)):
+                    self.goto("push")
+                return self.move(low, -1.0, fdir, gain=1.2, max_speed=0.6)
+            # push: servo a target above the current knob position, following its arc
+            target = knob + np.array([0.0, 0.0, 0.06])
+            return self.move(target, -1.0, fdir, gain=1.0, max_speed=0.5)
+        # press: lower the palm onto the knob top and keep pressing down
+        if self.phase == "descend":
+            near = knob + np.array([0.0, 0.0, 0.045 + r])
+            if np.linalg.norm(eef - near) < 0.01:
+                self.goto("push")
+            return self.move(near, -1.0, fdir, gain=1.2, max_speed=0.6)
+        target = knob + np.array([0.0, 0.0, -0.06])
+        return self.move(target, -1.0, fdir, gain=1.0, max_speed=0.5)
+
+
+class TurnOnSinkFaucetExpert(_FaucetExpert):
+    direction = 1.0
+
+
+class TurnOffSinkFaucetExpert(_FaucetExpert):
+    direction = -1.0
+
+
+class _PickPlaceExpert(_SinkExpert):
+    """Approach above the object, descend, close, lift, (drive the base if the goal is out of
+    reach), carry, lower, open, retreat upwards until the gripper is > 0.25 m from the object."""
+
+    carry_clear = 0.10  # object bottom above the worktop while carrying
+
+    def __init__(self, env: KitchenEnv):
+        super().__init__(env)
+        self.spec = next(o for o in env.layout.objects if o.name == "obj")
+        self.hh = self.spec.half_height
+        self.place = None
+        self.base_goal = None
+
+    # subclasses provide these
+    def place_target(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def place_height(self) -> float:
+        raise NotImplementedError
+
+    def base_goal_for(self, p: np.ndarray) -> float | None:
+        """Base x to drive to so that world point p is within reach (None: no driving needed)."""
+        b = base_xy(self.env)
+        d = p[:2] - b
+        if np.hypot(*d) <= REACH:
+            return None
+        dx_max = np.sqrt(max(REACH ** 2 - d[1] ** 2, 0.05))
+        return float(p[0] - np.sign(d[0]) * (dx_max - 0.05))
+
+    def drive_action(self, goal_x: float, gripper: float) -> np.ndarray:
+        a = neutral_action()
+        a[6] = gripper
+        a[11] = 1.0
+        err_world = np.array([goal_x - base_xy(self.env)[0], 0.0, 0.0])
+        err = world_to_base(self.env, err_world)
+        a[7:9] = np.clip(BASE_SPEED_GAIN * err[:2], -0.8, 0.8)
+        return a
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        eef = env.eef_pos()
+        obj = env.obj_pos("obj")
+        top = env.sink.top_z
+        grasp_z = max(obj[2] - 0.005, obj[2] - self.hh + 0.022)
+        carry_z = max(top + self.hh + self.carry_clear, obj[2] + 0.02) if self.phase == "lift" else top + self.hh + self.carry_clear
+        if self.phase == "approach":
+            if self.base_goal is None:
+                self.base_goal = self.base_goal_for(obj) or False
+            if self.base_goal is not False:
+                self.goto("drive_to_obj")
+                return self.drive_action(self.base_goal, -1.0)
+            above = np.array([obj[0], obj[1], max(obj[2] + 0.10, top + self.hh + 0.10)])
+            if np.linalg.norm(eef - above) < 0.015 and orient_error(self.env, (1, 0), self.tilt) < 0.1:
+                self.goto("descend")
+            return self.move(above, -1.0, gain=1.5)
+        if self.phase == "drive_to_obj":
+            if abs(base_xy(env)[0] - self.base_goal) < 0.01 or self._phase_steps > 120:
+                self.base_goal = False
+                self.goto("approach")
+            return self.drive_action(self.base_goal, -1.0)
+        if self.phase == "descend":
+            target = np.array([obj[0], obj[1], grasp_z])
+            if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef)):
+                self.goto("close")
+            return self.move(target, -1.0, gain=1.2, max_speed=0.6)
+        if self.phase == "close":
+            if self._phase_steps >= 12:
+                self.goto("lift")
+            return self.move(np.array([obj[0], obj[1], grasp_z]), 1.0, gain=1.0, max_speed=0.3)
+        if self.phase == "lift":
+            target = np.array([eef[0], eef[1], top + self.hh + self.carry_clear + (eef[2] - obj[2])])
+            if eef[2] > target[2] - 0.02:
+                self.place = self.place_target()
+                goal = self.base_goal_for(self.place)
+                self.base_goal = goal if goal is not None else False
+                self.goto("drive_to_goal" if goal is not None else "carry")
+            return self.move(target, 1.0, gain=1.5, max_speed=0.8)
+        if self.phase == "drive_to_goal":
+            if abs(base_xy(env)[0] - self.base_goal) < 0.01 or self._phase_steps > 120:
+                self.goto("carry")
+            return self.drive_action(self.base_goal, 1.0)
+        off = eef[2] - obj[2]  # grip offset of the held object
+        if self.phase == "carry":
+            target = np.array([self.place[0], self.place[1], top + self.hh + self.carry_clear + off])
+            if np.linalg.norm((eef - target)[:2]) < 0.012 and abs(eef[2] - target[2]) < 0.03:
+                self.goto("lower")
+            return self.move(target, 1.0, gain=1.5, max_speed=0.8)
+        if self.phase == "lower":
+            target = np.array([self.place[0], self.place[1], self.place_height() + off])
+            if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 10 and self.stalled(eef, 8, 0.002)):
+                self.goto("release")
+            return self.move(target, 1.0, gain=1.2, max_speed=0.5)
+        if self.phase == "release":
+            if self._phase_steps >= 10:
+                self.goto("retreat")
+            return self.move(eef, -1.0, gain=0.5)
+        target = np.array([eef[0], eef[1], max(obj[2] + 0.32, top + 0.30)])
+        return self.move(target, -1.0, gain=1.5, max_speed=0.8)
+
+
+class PickPlaceCounterToSinkExpert(_PickPlaceExpert):
+    def place_target(self) -> np.ndarray:
+        """A point in the front half of the basin, on the object's side, clear of the sink distractor."""
+        env = self.env
+        lo, hi = env.sink.basin_region()
+        lo, hi = np.array(lo), np.array(hi)
+        side = -1.0 if env.layout.meta["obj_side"] == "left" else 1.0
+        r = self.spec.size[0]
+        cx = (lo[0] + hi[0]) / 2
+        x = cx + side * max(0.0, (hi[0] - lo[0]) / 2 - r - 0.06)
+        y = lo[1] + r + 0.05
+        return np.array([x, y, 0.0])
+
+    def place_height(self) -> float:
+        return self.env.sink.floor_z + self.hh + 0.02
+
+
+class PickPlaceSinkToCounterExpert(_PickPlaceExpert):
+    def place_target(self) -> np.ndarray:
+        c = self.env.obj_pos("container")
+        return np.array([c[0], c[1], 0.0])
+
+    def place_height(self) -> float:
+        c = next(o for o in self.env.layout.objects if o.name == "container")
+        return self.env.obj_pos("container")[2] + c.half_height + self.hh + 0.015
+
+
+SINK_EXPERTS = {
+    "TurnOffSinkFaucet": TurnOffSinkFaucetExpert,
+    "TurnOnSinkFaucet": TurnOnSinkFaucetExpert,
+    "PickPlaceCounterToSink": PickPlaceCounterToSinkExpert,
+    "PickPlaceSinkToCounter": PickPlaceSinkToCounterExpert,
+}

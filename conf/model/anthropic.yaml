@@ -1,0 +1,11 @@
+# Anthropic through litellm. Needs ANTHROPIC_API_KEY.
+name: anthropic
+backend: litellm
+model: anthropic/claude-sonnet-4-5-20250929
+api_key_env: ANTHROPIC_API_KEY
+api_base: null
+params:
+  temperature: 0.2
+  max_tokens: 16000
+  timeout_s: 600
+  max_retries: 4

@@ -1,0 +1,11 @@
+# Google Gemini (AI Studio) through litellm. Needs GEMINI_API_KEY.
+name: gemini
+backend: litellm
+model: gemini/gemini-2.5-pro
+api_key_env: GEMINI_API_KEY
+api_base: null
+params:
+  temperature: 0.2
+  max_tokens: 32000
+  timeout_s: 600
+  max_retries: 4

@@ -1,0 +1,12 @@
+# OpenAI through litellm. Needs OPENAI_API_KEY. The paper used a reasoning model at high effort.
+# Other models: model=openai model.model=openai/gpt-4.1 (any litellm model string).
+name: openai
+backend: litellm
+model: openai/gpt-5
+api_key_env: OPENAI_API_KEY
+api_base: null
+params:
+  reasoning_effort: high
+  max_tokens: 32000        # completion bound per call (also the cost cap's estimate)
+  timeout_s: 600           # per request; client-side options are not sent to the provider
+  max_retries: 4

@@ -1,0 +1,133 @@
+"""The method end to end on a tiny real run, failure containment, and what the agent may read."""
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pandas as pd
+import pytest
+
+from clo.cli import run_job
+from clo.results import RESULT_COLUMNS
+
+TINY = ["split.train=1", "split.val=1", "split.test=2", "budget.generations=2", "runtime.progress=false"]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(compose, tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    cfg = compose(TINY + [f"archive_root={root / 'archives'}"])
+    summary = run_job(cfg, root / "run", root)
+    return root / "run", summary, root
+
+
+def test_run_directory_has_every_split_for_every_generation(tiny_run):
+    run, summary, _ = tiny_run
+    df = pd.read_parquet(run / "results.parquet")
+    assert set(RESULT_COLUMNS) <= set(df.columns)
+    counts = df.groupby(["generation", "split"]).size().to_dict()
+    assert counts == {(1, "train"): 1, (1, "val"): 1, (1, "test"): 2, (2, "train"): 1, (2, "val"): 1, (2, "test"): 2}
+    info = json.loads((run / "run.json").read_text())
+    assert info["status"] == "done" and info["selected_generation"] == summary["selected_generation"]
+    assert df.loc[df.selected, "generation"].unique().tolist() == [summary["selected_generation"]]
+    for g in (1, 2):
+        assert (run / "generations" / f"g{g:02d}" / "policy" / "policy.py").exists()
+        assert (run / "generations" / f"g{g:02d}" / "transcript.jsonl").stat().st_size > 0
+    assert (run / "selected" / "policy" / "policy.py").exists()
+    sel = json.loads((run / "selected" / "selection.json").read_text())
+    assert sel["generation"] == summary["selected_generation"]
+
+
+def test_generated_policy_is_plain_code_without_simulator_access(tiny_run):
+    run, _, _ = tiny_run
+    code = (run / "selected" / "policy" / "policy.py").read_text() + \
+        (run / "selected" / "policy" / "perception.py").read_text()
+    compile(code, "policy.py", "exec")
+    for forbidden in ("mujoco", "robosuite", "sim.data", "clo.", "import os", "subprocess"):
+        assert forbidden not in code
+
+
+def test_archive_exported_with_manifest(tiny_run):
+    run, summary, root = tiny_run
+    for kind in ("initial4", "best4"):
+        manifest = json.loads((root / "archives" / kind / "manifest.json").read_text())
+        rec = manifest["tasks"]["OpenDrawer"]
+        assert rec["run_dir"] == str(run) and rec["digest"]
+        assert (root / "archives" / kind / "OpenDrawer" / "policy" / "policy.py").exists()
+    best = json.loads((root / "archives" / "best4" / "manifest.json").read_text())["tasks"]["OpenDrawer"]
+    assert best["generation"] == summary["selected_generation"]
+
+
+def test_test_outcomes_never_reach_the_workspace(tiny_run):
+    """Nothing the agent can read mentions a Test case; Validation feedback is aggregate only."""
+    run, _, _ = tiny_run
+    ws = run / "workspace"
+    test_ids = set(pd.read_parquet(run / "results.parquet").query("split == 'test'")["case_id"])
+    val_ids = set(pd.read_parquet(run / "results.parquet").query("split == 'val'")["case_id"])
+    assert test_ids and val_ids
+    for path in ws.rglob("*"):
+        if path.is_symlink() or not path.is_file():
+            continue
+        if path.suffix == ".npz":
+            keys = " ".join(np.load(path).files)
+            assert not any(f"case_{i}" in keys for i in test_ids | val_ids), path
+        elif path.suffix == ".hdf5":
+            with h5py.File(path) as f:
+                for g in f["data"].values():
+                    assert json.loads(g.attrs["ep_meta"])["case"]["split"] == "train"
+        else:
+            text = path.read_text()
+            assert '"split": "test"' not in text and '"split": "val"' not in text, path
+            for i in test_ids:
+                assert str(i) not in text, f"{path} mentions Test case {i}"
+    for summary in ws.glob("feedback/g*/val_summary.json"):
+        assert set(json.loads(summary.read_text())) == {"generation", "successes", "episodes"}
+
+
+def test_analysis_counts_match_results(tiny_run, tmp_path):
+    from multirun_analysis import analyze
+    run, summary, _ = tiny_run
+    written = analyze([run], tmp_path)
+    table = pd.read_csv(written["table1_source.csv"]).set_index("method")
+    df = pd.read_parquet(run / "results.parquet").query("split == 'test'")
+    for label, flag in (("Iterative software (ours)", "selected"), ("First executable software", "first_executable")):
+        assert table.loc[label, "OpenDrawer_successes"] == int(df[df[flag]].success.sum())
+        assert table.loc[label, "OpenDrawer_n"] == 2
+    md = written["table1_source.md"].read_text()
+    assert f"({int(df[df.selected].success.sum())}/2)" in md
+    assert (tmp_path / "fig3_train_validation.png").stat().st_size > 1000
+
+
+RAISES = '''
+class Policy:
+    def __init__(self, interface): pass
+    def reset(self, obs): pass
+    def act(self, obs):
+        raise ValueError("handle not found in this view")
+'''
+HANGS = '''
+class Policy:
+    def __init__(self, interface): pass
+    def reset(self, obs): pass
+    def act(self, obs):
+        while True:
+            pass
+'''
+
+
+@pytest.mark.parametrize("code,kind,needle", [(RAISES, "exception", "handle not found"), (HANGS, "timeout", "")])
+def test_failing_policy_fails_episodes_and_the_run_goes_on(compose, tmp_path, code, kind, needle):
+    policy = tmp_path / "policy"
+    policy.mkdir()
+    (policy / "policy.py").write_text(code)
+    cfg = compose(["method=evaluate", f"policy={policy}", "split_name=val", "split.val=2", "task.horizon=20",
+                   "runtime.step_timeout_s=0.5", "runtime.progress=false"])
+    summary = run_job(cfg, tmp_path / "run", tmp_path)
+    assert summary["episodes"] == 2 and summary["successes"] == 0
+    df = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    assert len(df) == 2 and (df.error_kind == kind).all()
+    episodes = json.loads((tmp_path / "run" / "val" / "episodes.json").read_text())
+    assert all(needle in e["error"] + e["traceback"] for e in episodes)
+    if kind == "exception":
+        assert all("ValueError" in e["traceback"] and "policy.py" in e["traceback"] for e in episodes)
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["status"] == "done"
