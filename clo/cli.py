@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import sys
 import traceback
 from pathlib import Path
@@ -11,20 +12,36 @@ CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 log = logging.getLogger("clo")
 
 
+class ResumeError(RuntimeError):
+    pass
+
+
 def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
     """One job in ``run_dir``: validate, build what is missing, run the method, record the outcome."""
-    from omegaconf import OmegaConf
-
     from clo.archive_build import ensure_archive
     from clo.method.setup import make_context
-    from clo.results import config_digest
+    from clo.results import config_digest, read_run_json
     from clo.validate import validate
 
     validate(cfg)
+    digest = config_digest(cfg)
+    previous = read_run_json(run_dir)
+    if previous and cfg.resume:
+        if previous.get("config_digest") != digest:
+            raise ResumeError(f"{run_dir} holds a run of a different config (digest {previous.get('config_digest')}, "
+                              f"now {digest}); choose another run directory or pass resume=false to start it over")
+        if previous.get("status") == "done":
+            log.info("already done, skipped: %s", run_dir)
+            return {k: previous.get(k) for k in ("selected_generation", "first_executable_generation",
+                                                 "test_successes", "test_episodes")}
+    elif previous:  # resume=false: start over
+        for sub in ("generations", "workspace", "selected", "test", "scratch"):
+            shutil.rmtree(run_dir / sub, ignore_errors=True)
+        (run_dir / "results.parquet").unlink(missing_ok=True)
     if cfg.method.name == "iterative" and cfg.ref.name != "none":
         ensure_archive(cfg, original_cwd)
     run_dir.mkdir(parents=True, exist_ok=True)
-    ctx = make_context(cfg, run_dir, run_dir.name, config_digest(OmegaConf.to_yaml(cfg)), original_cwd)
+    ctx = make_context(cfg, run_dir, run_dir.name, digest, original_cwd)
     try:
         if cfg.method.name == "iterative":
             from clo.method.iterative import run_iterative

@@ -26,8 +26,16 @@ def atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def config_digest(cfg_yaml: str) -> str:
-    return hashlib.sha256(cfg_yaml.encode()).hexdigest()[:16]
+RUNTIME_ONLY_KEYS = ("runtime", "resume")  # change how a run executes, not what it computes
+
+
+def config_digest(cfg) -> str:
+    """Digest of everything that determines a run's results (not the runtime knobs)."""
+    from omegaconf import OmegaConf
+    data = OmegaConf.to_container(cfg, resolve=True)
+    for key in RUNTIME_ONLY_KEYS:
+        data.pop(key, None)
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def package_versions() -> dict[str, str]:
@@ -50,16 +58,34 @@ def git_commit() -> str | None:
         return None
 
 
+def read_run_json(run_dir: Path) -> dict | None:
+    p = Path(run_dir) / "run.json"
+    return json.loads(p.read_text()) if p.exists() else None
+
+
 class RunRecorder:
     """Accumulates episode rows and keeps results.parquet and run.json current on disk."""
 
-    def __init__(self, run_dir: Path, identity: dict, info: dict):
+    def __init__(self, run_dir: Path, identity: dict, info: dict, resume: bool = False):
         self.run_dir = Path(run_dir)
         self.identity = identity
         self.rows: list[dict] = []
+        previous = read_run_json(self.run_dir) if resume else None
+        if previous and (self.run_dir / "results.parquet").exists():
+            df = pd.read_parquet(self.run_dir / "results.parquet")
+            self.rows = df.drop(columns=[c for c in ("selected", "first_executable") if c in df]).to_dict("records")
         self.info = {**identity, **info, "status": "running", "started_at": time.time(),
                      "versions": package_versions(), "git_commit": git_commit()}
+        if previous:
+            self.info["resumed_from"] = {k: previous.get(k) for k in ("status", "started_at", "finished_at")}
         self.write_run_json()
+
+    def keep_generations(self, generations: set[int]) -> None:
+        """Drop rows of generations that did not complete (they are evaluated again)."""
+        self.rows = [r for r in self.rows if r["generation"] in generations]
+
+    def has(self, generation: int, split: str) -> bool:
+        return any(r["generation"] == generation and r["split"] == split for r in self.rows)
 
     def add(self, generation: int, split: str, results: list[EpisodeResult], usage=None, **extra) -> None:
         for r in results:

@@ -15,6 +15,7 @@ from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
 ROT_SCALE = 0.5          # radians per unit of rotation action
 BASE_SPEED_GAIN = 3.0    # side velocity action per metre of lateral error
+TORSO_SCALE = 0.05       # torso metres per unit of action (approximately)
 REACH = 0.72             # horizontal distance from the base origin the experts grasp from without driving
 
 
@@ -73,6 +74,12 @@ def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> float:
     return float(np.arccos(np.clip((np.trace(err) - 1) / 2, -1.0, 1.0)))
 
 
+def torso_action(env: KitchenEnv, height: float) -> float:
+    """Torso delta action towards a torso joint height (0 .. 0.34 m)."""
+    q = float(env.sim.data.get_joint_qpos("mobilebase0_joint_torso_height"))
+    return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
+
+
 class _SinkExpert:
     def __init__(self, env: KitchenEnv):
         self.env = env
@@ -92,9 +99,11 @@ class _SinkExpert:
         self._phase_steps = 0
 
     tilt = 0.0
+    torso = 0.0   # torso height the expert holds (raising the shoulder extends the reach at counter height)
 
     def move(self, target, gripper: float, finger_dir=(1.0, 0.0), gain: float = 1.5, max_speed: float = 1.0):
         a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)
+        a[10] = torso_action(self.env, self.torso)
         return orient_action(self.env, a, finger_dir, self.tilt)
 
     def act(self) -> np.ndarray:
@@ -112,6 +121,7 @@ class _FaucetExpert(_SinkExpert):
 
     direction = 0.0  # +1 lift (on), -1 press (off)
     tilt = 0.2       # as in the start pose: the far faucet is easier to reach with a forward tilt
+    torso = 0.15
 
     def _act(self) -> np.ndarray:
         env = self.env
@@ -120,7 +130,7 @@ class _FaucetExpert(_SinkExpert):
         eef = env.eef_pos()
         fdir = (0.0, 1.0)
         r = env.sink.knob_radius
-        above = knob + np.array([0.0, 0.0, 0.08])
+        above = knob + np.array([0.0, 0.0, 0.055])
         if self.phase == "approach":
             if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
                 self.goto("descend")

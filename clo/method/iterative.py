@@ -54,6 +54,17 @@ def improvement_parent(candidates: list[Candidate]) -> Candidate | None:
     return best_candidate(candidates, use_val=True)
 
 
+def completed_generations(run_dir: Path, K: int) -> list[Candidate]:
+    """Candidates of the generations an earlier, interrupted attempt finished (contiguous from 1)."""
+    out = []
+    for g in range(1, K + 1):
+        p = run_dir / "generations" / f"g{g:02d}" / "candidate.json"
+        if not p.exists():
+            break
+        out.append(Candidate(**json.loads(p.read_text())))
+    return out
+
+
 def write_transcript(path: Path, turn: AgentTurn) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("a") as f:
@@ -66,9 +77,12 @@ def run_iterative(ctx: RunContext) -> dict:
     ws: Workspace = ctx.workspace
     agent = make_agent(cfg.model, cfg.seed)
     K = cfg.budget.generations
-    candidates: list[Candidate] = []
+    candidates = completed_generations(run_dir, K) if cfg.resume else []
+    rec.keep_generations({c.generation for c in candidates})
+    if candidates:
+        log.info("resuming after generation %d", candidates[-1].generation)
 
-    for g in range(1, K + 1):
+    for g in range(len(candidates) + 1, K + 1):
         gen_dir = run_dir / "generations" / f"g{g:02d}"
         if g == 1:
             turn = agent.initial(ws)
@@ -118,6 +132,7 @@ def run_iterative(ctx: RunContext) -> dict:
         cand = Candidate(g, executable, sum(r.success for r in train), len(train),
                          val_summary["successes"], val_summary["episodes"], attempts)
         candidates.append(cand)
+        (gen_dir / "candidate.json").write_text(json.dumps(asdict(cand), indent=1))  # marks g complete
         ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
         log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,
                  cand.val_successes, cand.val_episodes)
@@ -141,6 +156,8 @@ def run_iterative(ctx: RunContext) -> dict:
     to_test = [c for c in candidates if c.executable] if cfg.method.evaluate_all_generations_on_test \
         else sorted({selected.generation: selected, first.generation: first}.values(), key=lambda c: c.generation)
     for c in to_test:
+        if rec.has(c.generation, "test"):  # already evaluated before an interruption
+            continue
         policy = run_dir / "generations" / f"g{c.generation:02d}" / "policy"
         test = ctx.evaluate(policy, "test", f"g{c.generation} test")
         feedback.write_episodes(run_dir / "test" / f"g{c.generation:02d}_episodes.json", test)

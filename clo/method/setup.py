@@ -49,7 +49,7 @@ def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_c
     info = {"task_role": cfg.task.role, "generations": cfg.budget.generations, "config_digest": config_digest,
             "split": cfg.split.name, "budget": cfg.budget.name, "cases": {s: len(c) for s, c in cases.items()},
             "sandbox": cfg.runtime.sandbox}
-    recorder = RunRecorder(run_dir, identity(cfg, run_id), info)
+    recorder = RunRecorder(run_dir, identity(cfg, run_id), info, resume=cfg.resume)
     ws = Workspace(run_dir / "workspace")
     iface_args = (cfg.obs.option, task.name, "", cfg.task.horizon, cfg.obs.height, cfg.obs.width)
     interface = interface_dict(*iface_args)

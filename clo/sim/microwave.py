@@ -29,6 +29,7 @@ INTERIOR = "0.80 0.80 0.76 1"
 START_GREEN = "0.15 0.65 0.25 1"
 STOP_RED = "0.80 0.15 0.12 1"
 HANDLE = "0.70 0.71 0.73 1"
+DOOR_GAP = 0.003
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class MicrowaveSpec:
     hinge: str = "left"       # left | right (RoboCasa: left)
     door_thickness: float = 0.02
     handle_offset: float = 0.07   # bar centre in front of the door's front face
-    handle_height: float = 0.80   # bar height as a fraction of the microwave height
+    handle_height: float = 0.35   # bar height as a fraction of the microwave height
     handle_radius: float = 0.009
     button_half: tuple = (0.035, 0.011, 0.016)  # half sizes (x, protrusion / 2, z)
     damping: float = 1.0
@@ -144,7 +145,7 @@ class MicrowaveSpec:
 
     def button_local(self, which: str) -> np.ndarray:
         bx, by, bz = self.button_half
-        zc = {"start": 0.50, "stop": 0.25}[which] * self.height
+        zc = {"start": 0.74, "stop": 0.50}[which] * self.height
         return np.array([self.panel_x, -by, zc])
 
 
@@ -174,8 +175,8 @@ def microwave(spec: MicrowaveSpec) -> ET.Element:
                   pos=_fmt([c[0], c[1], w + 0.006]), size=_fmt([radius, 0.002]),
                   rgba="0.75 0.80 0.82 1", group="1")
     # Control panel: a display and the two buttons, protruding from the front face.
-    box(body, f"{s.name}_display", [s.panel_x, -0.002, 0.82 * s.height],
-        [s.panel_width / 2 - 0.02, 0.002, 0.025], "0.05 0.15 0.10 1", contype="0", conaffinity="0")
+    box(body, f"{s.name}_display", [s.panel_x, -0.002, s.height - w - 0.02],
+        [s.panel_width / 2 - 0.02, 0.002, 0.013], "0.05 0.15 0.10 1", contype="0", conaffinity="0")
     bh = s.button_half
     box(body, s.start_button, s.button_local("start"), bh, START_GREEN)
     box(body, s.stop_button, s.button_local("stop"), bh, STOP_RED)
@@ -185,7 +186,9 @@ def microwave(spec: MicrowaveSpec) -> ET.Element:
 
     # The door: hinge on the outer edge of the cavity side, door in front of the face (y < 0).
     dw, dt = s.door_width, s.door_thickness
-    door = ET.SubElement(body, "body", name=s.door_body, pos=_fmt([s.hinge_x, 0.0, 0.0]))
+    # The door's back face stands DOOR_GAP in front of the shell: the door body's parent is static,
+    # so MuJoCo's parent filter does not apply and touching faces would rub.
+    door = ET.SubElement(body, "body", name=s.door_body, pos=_fmt([s.hinge_x, -DOOR_GAP, 0.0]))
     ET.SubElement(door, "inertial", pos=_fmt([sg * dw / 2, -dt / 2, hh]), mass="1.0",
                   diaginertia="0.02 0.02 0.01")
     ET.SubElement(door, "joint", name=s.joint_name, type="hinge", axis=_fmt([0, 0, sg]),
@@ -205,6 +208,6 @@ def microwave(spec: MicrowaveSpec) -> ET.Element:
         capsule(door, f"{s.name}_handle_post_{part}", [sg * r, -dt, hz], [sg * r, hy, hz], 0.007, HANDLE)
     ET.SubElement(door, "site", name=s.handle_site, pos=_fmt([sg * s.hook_radius, hy, hz]), size="0.01",
                   rgba="0 1 0 0", group="5")
-    ET.SubElement(body, "site", name=s.hinge_site, pos=_fmt([s.hinge_x, 0.0, 0.80 * s.height]),
+    ET.SubElement(body, "site", name=s.hinge_site, pos=_fmt([s.hinge_x, -DOOR_GAP, 0.80 * s.height]),
                   size="0.01", rgba="1 0 0 0", group="5")
     return body

@@ -98,9 +98,9 @@ class SinkTask(KitchenEnv):
     def _sample_sink(self, rng: np.random.Generator) -> sk.SinkSpec:
         width = float(rng.uniform(0.62, 0.78))
         basin_w = float(width - rng.uniform(0.14, 0.20))
-        basin_d = float(rng.uniform(0.28, 0.33))
-        basin_front = float(rng.uniform(0.05, 0.08))
-        faucet_gap = 0.05
+        basin_d = float(rng.uniform(0.26, 0.31))
+        basin_front = float(rng.uniform(0.04, 0.07))
+        faucet_gap = 0.045
         faucet_y = basin_front + basin_d + 0.012 + faucet_gap
         spout_reach = float(faucet_y - (basin_front + basin_d / 2) - rng.uniform(0.0, 0.04))
         sx = float(rng.uniform(-0.6, 0.6))  # where along the kitchen run the sink stands
