@@ -24,6 +24,9 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
     from clo.validate import validate
 
     validate(cfg)
+    if cfg.method.name == "iterative":
+        from clo.llm import check_credentials  # fails before any simulation; never imports litellm
+        check_credentials(cfg.model)
     digest = config_digest(cfg)
     previous = read_run_json(run_dir)
     if previous and cfg.resume:

@@ -61,7 +61,9 @@ class ModelConfig:
     model: Optional[str] = None  # litellm model string
     api_key_env: Optional[str] = None
     api_base: Optional[str] = None
-    params: dict[str, Any] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)  # provider params + client options (clo/llm/client.py)
+    replay: bool = False         # serve every response from cache_dir; zero requests
+    cache_dir: Optional[str] = None  # response cache; default <run_dir>/llm/cache (set one to share)
 
 
 @dataclass

@@ -21,6 +21,8 @@ def validate(cfg) -> None:
         raise ConfigError(f"ref.name={cfg.ref.name!r} is unknown; choose ref=none|initial4|best4")
     if cfg.ref.name != "none" and not cfg.ref.archive:
         raise ConfigError(f"ref={cfg.ref.name} needs ref.archive (a directory)")
+    if cfg.model.backend not in ("synth", "litellm"):
+        raise ConfigError(f"model.backend={cfg.model.backend!r} is unknown; use synth or litellm")
     if cfg.method.name not in ("iterative", "evaluate"):
         raise ConfigError(f"method={cfg.method.name!r} is not available; choose method=iterative|evaluate")
     if cfg.method.name == "evaluate":

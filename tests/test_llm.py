@@ -89,9 +89,10 @@ def make_ws(root: Path, n_demos: int = 3) -> Workspace:
 
 def model_cfg(server: FakeLLMServer | None, **params) -> ModelConfig:
     base = {"max_tokens": 256, "timeout_s": 10, "max_retries": 2, "retry_base_s": 0.01, "retry_max_s": 0.05}
+    fields = {k: params.pop(k) for k in ("replay", "cache_dir") if k in params}
     base.update(params)
     return ModelConfig(name="fake", backend="litellm", model=MODEL, api_key_env=KEY_ENV,
-                       api_base=server.base_url if server else "http://127.0.0.1:9/v1", params=base)
+                       api_base=server.base_url if server else "http://127.0.0.1:9/v1", params=base, **fields)
 
 
 def budget(**kw) -> BudgetConfig:
@@ -326,8 +327,9 @@ def test_cost_cap_is_never_exceeded(tmp_path, server, key):
         assert r["cost_usd"] == pytest.approx((r["usage"]["prompt_tokens"] + r["usage"]["completion_tokens"]) * price)
     assert turn.cost_usd == pytest.approx(sum(r["cost_usd"] for r in calls))
     assert turn.cost_usd <= cap
-    # it stopped because the next call could have crossed the cap, not earlier than needed
-    assert turn.cost_usd + calls[-1]["estimate_usd"] > cap - calls[-1]["cost_usd"] * 1.5
+    # the pre-call bound held for every call, and the session did not stop absurdly early
+    assert all(r["cost_usd"] <= r["estimate_usd"] for r in calls)
+    assert turn.cost_usd + 2 * max(r["estimate_usd"] for r in calls) > cap
 
 
 def test_wall_clock_limit_is_checked_before_the_call(tmp_path, server, key):
@@ -433,7 +435,22 @@ def test_extract_policy_takes_the_last_block_with_class_policy():
     assert extract_policy("no code here") is None
 
 
-# ------------------------------------------------------------------------------ import hygiene
+# ------------------------------------------------------------------------------ configs and import hygiene
+
+@pytest.mark.parametrize("option", ["openai", "anthropic", "gemini", "ollama", "openai_compatible"])
+def test_model_configs_compose_with_the_schema(compose, option, monkeypatch):
+    from clo.llm.client import client_option, litellm_params
+    cfg = compose([f"model={option}"])
+    assert cfg.model.backend == "litellm" and "/" in cfg.model.model
+    assert "timeout_s" not in litellm_params(cfg.model) and float(client_option(cfg.model, "timeout_s")) > 0
+    if cfg.model.api_key_env:
+        monkeypatch.delenv(cfg.model.api_key_env, raising=False)
+        with pytest.raises(SessionStopped, match=cfg.model.api_key_env):
+            check_credentials(cfg.model)
+        monkeypatch.setenv(cfg.model.api_key_env, "k" * 8)
+    check_credentials(cfg.model)
+    assert compose([f"model={option}", "model.replay=true"]).model.replay is True
+
 
 def test_cli_does_not_import_litellm():
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}

@@ -32,8 +32,11 @@ class CodingAgent(Protocol):
         """Fix ``ws.policy_dir`` after its Train execution raised; it reruns on the same cases."""
 
 
-def make_agent(model_cfg, seed: int) -> CodingAgent:
+def make_agent(model_cfg, seed: int, budget=None, sandbox: str = "auto") -> CodingAgent:
     if model_cfg.backend == "synth":
         from clo.agents.synth.agent import SynthAgent
         return SynthAgent(seed=seed)
-    raise ValueError(f"model backend {model_cfg.backend!r} is not available yet; use model=synth")
+    if model_cfg.backend == "litellm":
+        from clo.agents.llm import LLMCodingAgent
+        return LLMCodingAgent(model_cfg, seed=seed, budget=budget, sandbox=sandbox)
+    raise ValueError(f"model.backend={model_cfg.backend!r} is unknown; use synth or litellm")

@@ -3,8 +3,10 @@
 Pressing (TurnOnMicrowave, TurnOffMicrowave): pitch the closed gripper forward so that the
 fingertips lead, line up in front of the button, push into it until the latch flips, retreat
 more than 0.15 m. Opening (OpenMicrowave): hook the closed fingertips into the slot between the
-horizontal handle bar and the door from above, then pull the hook point along the door's arc
-around the hinge until the door is open.
+horizontal handle bar and the door from above (fingertips tilted towards the door so the wrist
+clears the door face), then pull the hook point along the door's arc around the hinge, turning the
+gripper with the door ([3:6]); the base ([7:9], arm mode) keeps the shoulder 0.45 m behind the
+hook, because the hook comes towards the robot and sideways as the door swings open.
 """
 from __future__ import annotations
 
@@ -15,18 +17,22 @@ from clo.demos.experts import move_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv
 
 ROT_SCALE = 0.5    # radians per unit of arm rotation action
+BASE_SPEED = 0.037       # metres per control step of forward base motion per unit of base action
+BASE_SIDE_SPEED = 0.025  # the same for sideways base motion
 PRESS_PITCH = 0.6  # rad: fingertips tilted forward so they, not the hand, touch the button
 
 
-def gripper_target_rot(env: KitchenEnv, pitch: float) -> np.ndarray:
+def gripper_target_rot(env: KitchenEnv, pitch: float, yaw: float = 0.0) -> np.ndarray:
     """World rotation of the grip site: fingers across the robot (base y), approach axis pointing
-    down and tilted forward (towards base +x) by ``pitch``."""
+    down and tilted forward (towards base +x) by ``pitch``; then turned by ``yaw`` about world z."""
     rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
     fwd, lat, up = rb[:, 0], rb[:, 1], np.array([0.0, 0.0, 1.0])
     z = np.sin(pitch) * fwd - np.cos(pitch) * up
     x = lat
     y = np.cross(z, x)
-    return np.column_stack([x, y, z])
+    c, s = np.cos(yaw), np.sin(yaw)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ np.column_stack([x, y, z])
 
 
 def rot_error(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
@@ -116,13 +122,19 @@ class TurnOffMicrowaveExpert(PressButtonExpert):
 class OpenMicrowaveExpert:
     """Hook the closed fingertips behind the handle bar from above, pull along the door's arc."""
 
-    LEAD = 0.30  # rad the pull target runs ahead of the door angle
+    BASE_STANDOFF = 0.45  # m from the arm's shoulder to the hook point, along the robot's heading
+    LEAD = 0.30   # rad the pull target runs ahead of the door angle
+    PITCH = 0.5   # fingertips tilted towards the door, so the wrist stays clear of the door face
 
     def __init__(self, env: KitchenEnv):
         self.env = env
         self.phase = "approach"
         self.stalled = _Stall()
-        self._rot = gripper_target_rot(env, 0.0)
+        self._release = None
+
+    def rot(self, angle: float) -> np.ndarray:
+        """Hook orientation in the door's frame: turn with the door about the hinge."""
+        return gripper_target_rot(self.env, self.PITCH, yaw=self.env.microwave.sign * angle)
 
     def door_point(self, angle: float, radius: float, out: float, z: float) -> np.ndarray:
         """World point at ``radius`` along the door and ``out`` in front of its hinge plane, with the
@@ -141,17 +153,34 @@ class OpenMicrowaveExpert:
         z_bar = spec.z + spec.handle_height * spec.height
         return self.door_point(angle, spec.hook_radius, spec.door_thickness + spec.slot_offset, z_bar - 0.006)
 
+    def base_action(self, a: np.ndarray, hook: np.ndarray) -> np.ndarray:
+        """Drive the base so the arm's shoulder stays BASE_STANDOFF behind the hook point and lined
+        up with it: the hook comes towards the robot and sideways as the door opens."""
+        env = self.env
+        support = np.array(env.sim.data.get_body_xpos("mobilebase0_support"))
+        rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
+        fwd, lat = rb[:, 0], rb[:, 1]
+        desired = hook - self.BASE_STANDOFF * fwd
+        err = desired - support
+        e_f, e_l = float(np.dot(err[:2], fwd[:2])), float(np.dot(err[:2], lat[:2]))
+        a[7] = float(np.clip(0.5 * e_f / BASE_SPEED, -0.4, 0.4)) if abs(e_f) > 0.01 else 0.0
+        a[8] = float(np.clip(0.5 * e_l / BASE_SIDE_SPEED, -0.4, 0.4)) if abs(e_l) > 0.01 else 0.0
+        return a
+
     def act(self) -> np.ndarray:
         env = self.env
         q = env.door_q()
         eef = env.eef_pos()
         hook = self.hook_point(q)
+        self._rot = self.rot(q)
         if self.phase == "approach":
             above = hook + np.array([0.0, 0.0, 0.08])
-            if np.linalg.norm(eef - above) < 0.015 and np.linalg.norm(rot_error(env, self._rot)) < 0.08:
+            a = self.base_action(orient(env, move_action(env, above, gripper=1.0, gain=1.5), self._rot), hook)
+            if (np.linalg.norm(eef - above) < 0.015 and np.linalg.norm(rot_error(env, self._rot)) < 0.08
+                    and a[7] == 0.0 and a[8] == 0.0):
                 self.phase = "descend"
                 self.stalled.reset()
-            return orient(env, move_action(env, above, gripper=1.0, gain=1.5), self._rot)
+            return a
         if self.phase == "descend":
             if eef[2] < hook[2] + 0.006 or self.stalled(eef):
                 self.phase = "pull"
@@ -160,8 +189,11 @@ class OpenMicrowaveExpert:
             if env.door_fraction() >= 0.97:
                 self.phase = "release"
             target = self.hook_point(max(q - self.LEAD, -np.pi / 2 - 0.1))
-            return orient(env, move_action(env, target, gripper=1.0, gain=1.0, max_speed=0.5), self._rot)
-        return move_action(env, eef + np.array([0.0, 0.0, 0.05]), gripper=1.0)
+            a = orient(env, move_action(env, target, gripper=1.0, gain=1.0, max_speed=0.5), self._rot)
+            return self.base_action(a, hook)
+        if self._release is None:
+            self._release = eef + np.array([0.0, 0.0, 0.08])
+        return move_action(env, self._release, gripper=-1.0)
 
 
 MICROWAVE_EXPERTS = {

@@ -143,7 +143,7 @@ class _FaucetExpert(_SinkExpert):
                     self.goto("push")
                 return self.move(low, -1.0, fdir, gain=1.2, max_speed=0.6)
             # push: servo a target above the current knob position, following its arc
-            target = knob + np.array([0.0, 0.0, 0.06])
+            target = knob + np.array([0.0, 0.0, 0.10])
             return self.move(target, -1.0, fdir, gain=1.0, max_speed=0.5)
         # press: lower the palm onto the knob top and keep pressing down
         if self.phase == "descend":

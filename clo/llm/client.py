@@ -159,7 +159,7 @@ def check_credentials(model_cfg: Any) -> None:
             f"model={_field(model_cfg, 'name', '?')} ({model_cfg.model}) reads its API key from the "
             f"environment variable {env}, which is not set: `export {env}=...` and run again "
             f"(or model.api_key_env=null for a server without keys, or "
-            f"+model.params.replay=true to replay a cached session)", "credentials")
+            f"model.replay=true to replay a cached session)", "credentials")
 
 
 # ---------------------------------------------------------------------------- litellm (lazy)
@@ -171,9 +171,13 @@ def _litellm():
     global _LITELLM
     if _LITELLM is None:
         os.environ["LITELLM_LOCAL_MODEL_COST_MAP"] = "True"  # never fetch the cost map
+        import warnings
+        warnings.filterwarnings("ignore", message=".*ReadOnly.*", category=UserWarning)  # pydantic, on import
         import litellm
         litellm.suppress_debug_info = True
         litellm.telemetry = False
+        for name in ("LiteLLM", "LiteLLM Router", "LiteLLM Proxy"):
+            logging.getLogger(name).setLevel(logging.WARNING)  # one INFO line per call otherwise
         _LITELLM = litellm
     return _LITELLM
 
@@ -315,7 +319,7 @@ class LLMClient:
         self._secrets = [s for s in (self._api_key,) if s and len(s) >= 4]
         self.cache = ResponseCache(Path(cache_dir), self.redact) if cache_dir else None
         if self.replay and self.cache is None:
-            raise SessionStopped("replay=true needs a cache directory (model.params.cache_dir)", "replay_miss")
+            raise SessionStopped("model.replay=true needs a cache directory (model.cache_dir)", "replay_miss")
         if self.replay and not self.cache.root.is_dir():
             raise SessionStopped(f"replay=true but the cache directory {self.cache.root} does not exist",
                                  "replay_miss")

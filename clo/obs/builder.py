@@ -1,7 +1,11 @@
 """Build observations from a live KitchenEnv: cheap fields every step, camera fields on demand.
 
 The runtime sends ``eager()`` each step and calls ``fetch(name)`` only when the policy reads a
-camera field; ``fetch`` renders each (camera, pass) at most once per step. Images are upright.
+camera field; ``fetch`` renders each (camera, pass) at most once per step (``begin_step()``
+starts a step). Images are upright (row 0 is the top; ``mujoco.Renderer`` flips OpenGL's
+bottom-up rows). Nothing else is computed for the policy: robosuite's own observables are
+switched off while a builder is attached (``robosuite_observables=False``), since policies
+never see them. ``render_passes`` counts renderer passes by kind (rgb, depth, segmentation).
 """
 from __future__ import annotations
 
@@ -58,7 +62,8 @@ def geom_table(env: KitchenEnv) -> list[dict]:
 
 class ObservationBuilder:
     def __init__(self, env: KitchenEnv, option: str, height: int = 128, width: int = 128,
-                 shadows: bool = False, reflections: bool = False, history: int = HISTORY):
+                 shadows: bool = False, reflections: bool = False, history: int = HISTORY,
+                 robosuite_observables: bool = False):
         self.env, self.option = env, option
         self.height, self.width = height, width
         self.shadows, self.reflections = shadows, reflections
@@ -70,6 +75,11 @@ class ObservationBuilder:
         self._renderer: mujoco.Renderer | None = None
         self._cache: dict = {}
         self._setup_ids()
+        if not robosuite_observables:
+            # robosuite updates ~15 proprio observables at every physics substep (~10% of a
+            # control step); nothing reads them (a hard reset builds them anew, enabled)
+            for obs in getattr(env, "_observables", {}).values():
+                obs.set_enabled(False)
 
     # ---------------------------------------------------------------- setup
     def _setup_ids(self) -> None:
@@ -87,6 +97,7 @@ class ObservationBuilder:
                                       for g in range(m.ngeom)])
         floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self.floor_geom = floor
+        self._setup_state_ids(m)
         self.table = geom_table(self.env) if "geom_table" in self.present else None
         self.intrinsics = np.stack([self._intrinsic(c) for c in self.cam_ids])
 
@@ -119,6 +130,20 @@ class ObservationBuilder:
 
     def contacts(self) -> dict[str, bool]:
         d = self.env.sim.data._data
+        if d.ncon == 0:
+            return dict(contact_robot=False, contact_gripper=False, contact_left_finger=False,
+                        contact_right_finger=False)
+        g1, g2 = d.contact.geom1, d.contact.geom2
+        a, b = np.concatenate([g1, g2]), np.concatenate([g2, g1])
+        hit = self.robot_geoms[a] & ~self.robot_geoms[b] & (b != self.floor_geom)
+        return dict(contact_robot=bool(hit.any()),
+                    contact_gripper=bool((hit & self.gripper_geoms[a]).any()),
+                    contact_left_finger=bool((hit & self.left_finger[a]).any()),
+                    contact_right_finger=bool((hit & self.right_finger[a]).any()))
+
+    def contacts_reference(self) -> dict[str, bool]:
+        """contacts() as a plain loop over the contacts (for tests)."""
+        d = self.env.sim.data._data
         flags = dict(contact_robot=False, contact_gripper=False, contact_left_finger=False, contact_right_finger=False)
         for i in range(d.ncon):
             g1, g2 = d.contact[i].geom1, d.contact[i].geom2
@@ -130,7 +155,45 @@ class ObservationBuilder:
                     flags["contact_right_finger"] |= bool(self.right_finger[a])
         return flags
 
+    def _setup_state_ids(self, m) -> None:
+        """Indices into qpos/qvel/site/body arrays, so robot_state() is a few numpy reads."""
+        robot = self.env.robots[0]
+        J, S, B = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_BODY
+        self._arm_q = np.asarray(robot._ref_joint_pos_indexes)
+        self._arm_v = np.asarray(robot._ref_joint_vel_indexes)
+        self._eef_site = mujoco.mj_name2id(m, S, "gripper0_right_grip_site")
+        self._base_body = mujoco.mj_name2id(m, B, "robot0_base")
+        grip = [mujoco.mj_name2id(m, J, n) for n in robot.gripper["right"].joints]
+        self._grip_q = np.array([m.jnt_qposadr[j] for j in grip])
+        self._grip_v = np.array([m.jnt_dofadr[j] for j in grip])
+        torso = mujoco.mj_name2id(m, J, "mobilebase0_joint_torso_height")
+        self._torso_q = np.array([m.jnt_qposadr[torso]])
+        base = ["mobilebase0_joint_mobile_forward", "mobilebase0_joint_mobile_side",
+                "mobilebase0_joint_mobile_yaw"]
+        self._mbase_q = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, J, n)] for n in base])
+        if min(self._eef_site, self._base_body, torso, *grip) < 0:
+            raise RuntimeError("robot sites/bodies/joints missing from the model")
+
     def robot_state(self) -> dict[str, np.ndarray]:
+        d = self.env.sim.data._data
+        qpos, qvel = d.qpos, d.qvel
+        eef_pos = d.site_xpos[self._eef_site].copy()
+        eef_mat = d.site_xmat[self._eef_site].reshape(3, 3)
+        base_pos = d.xpos[self._base_body].copy()
+        base_mat = d.xmat[self._base_body].reshape(3, 3)
+        return {
+            "robot0_joint_pos": qpos[self._arm_q], "robot0_joint_vel": qvel[self._arm_v],
+            "robot0_eef_pos": eef_pos, "robot0_eef_quat": _mat_to_quat_xyzw(eef_mat),
+            "robot0_gripper_qpos": qpos[self._grip_q], "robot0_gripper_qvel": qvel[self._grip_v],
+            "robot0_base_pos": base_pos, "robot0_base_quat": _mat_to_quat_xyzw(base_mat),
+            "robot0_base_to_eef_pos": base_mat.T @ (eef_pos - base_pos),
+            "robot0_base_to_eef_quat": _mat_to_quat_xyzw(base_mat.T @ eef_mat),
+            "robot0_torso_qpos": qpos[self._torso_q],
+            "robot0_mobile_base_qpos": qpos[self._mbase_q],
+        }
+
+    def robot_state_reference(self) -> dict[str, np.ndarray]:
+        """robot_state() through robosuite's named accessors (slow; for tests)."""
         env = self.env
         robot = env.robots[0]
         d = env.sim.data
@@ -212,6 +275,10 @@ class ObservationBuilder:
             pts = np.stack([x, y, depth], axis=-1).reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]
             self._cache[key] = pts.reshape(self.height, self.width, 3).astype(np.float32)
         return self._cache[key]
+
+    def frame(self, camera: str = POLICY_CAMERAS[0]) -> np.ndarray:
+        """The RGB image of ``camera`` this step (shared with a policy read of it; for videos)."""
+        return self._render(POLICY_CAMERAS.index(camera), "rgb")
 
     def fetch(self, name: str) -> np.ndarray:
         if name not in self.present or name not in self.lazy:

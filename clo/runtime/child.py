@@ -3,7 +3,8 @@
 Run by :class:`clo.runtime.policy_process.PolicyProcess` inside the sandbox as::
 
     python -B -s -P .../clo/runtime/child.py --in-fd R --out-fd W --policy-dir DIR \
-        [--limits JSON] [--max-in-mb N] [--max-out-mb N] [--pdeathsig]
+        [--limits JSON] [--max-in-mb N] [--max-out-mb N] [--pdeathsig] \
+        [--shm-fd F --shm-size BYTES]
 
 (``python -m clo.runtime.child ...`` works too.) It is run by path, not as ``clo.runtime.child``,
 so that nothing of the ``clo`` package (simulator, configs, agents) is imported into the
@@ -14,7 +15,9 @@ Order of events:
 1. keep the channel fds private (close-on-exec, so the policy's subprocesses do not inherit
    them), point fd 1 at fd 2 (the policy's prints go to stderr, never into the channel) and
    fd 0 at /dev/null;
-2. apply the resource limits to itself, before numpy or the policy are imported;
+2. map the shared-memory segment read-only (``--shm-fd``; large observation arrays arrive
+   there, the pipe carries their headers), then apply the resource limits to itself, before
+   numpy or the policy are imported;
 3. wait for ``init`` (the interface dict), put POLICY_DIR first on sys.path, import
    POLICY_DIR/policy.py as module ``policy`` and build ``Policy(interface)``; reply ``ready``
    or ``error``;
@@ -96,6 +99,10 @@ def _parse_args(argv: list[str]) -> dict:
             opts["max_out_mb"] = int(next(it))
         elif a == "--pdeathsig":
             opts["pdeathsig"] = True
+        elif a == "--shm-fd":
+            opts["shm_fd"] = int(next(it))
+        elif a == "--shm-size":
+            opts["shm_size"] = int(next(it))
         else:
             raise SystemExit(f"clo child: unknown argument {a!r}")
     for k in ("in_fd", "out_fd", "policy_dir"):
@@ -138,13 +145,19 @@ def _format_exception(exc: BaseException) -> tuple[str, str, str]:
 
 class Server:
     def __init__(self, rfd: int, wfd: int, policy_dir: str, protocol, observation,
-                 max_in: int, max_out: int):
+                 max_in: int, max_out: int, shm=None):
         self.rfd, self.wfd = rfd, wfd
         self.policy_dir = policy_dir
         self.P = protocol
         self.O = observation
         self.max_in, self.max_out = max_in, max_out
         self.reader = protocol.FdReader(rfd, max_size=max_in)
+        self.shm = protocol.ShmReader(shm) if shm is not None else None
+        # JSON eager fields, lazy names and removed fields sent by earlier calls: the parent
+        # sends a value again only when it changed
+        self.kept: dict = {}
+        self.lazy: tuple = ()
+        self.absent: dict = {}
         self.policy = None
         self.init_error: str | None = None
 
@@ -154,6 +167,19 @@ class Server:
             return self.reader.recv()
         except self.P.ChannelClosed:
             raise _ChannelBroken("parent closed the channel") from None
+        except self.P.ProtocolError as exc:
+            print(f"clo child: protocol error from parent: {exc}", file=sys.stderr)
+            raise _ChannelBroken(str(exc)) from None
+
+    def _shm_arrays(self, header: dict) -> dict:
+        """Private copies of the arrays the parent put into shared memory for this message."""
+        specs = header.get("shm")
+        if not specs:
+            return {}
+        if self.shm is None:
+            raise _ChannelBroken("shared-memory arrays sent but no segment is mapped")
+        try:
+            return self.shm.read(specs)
         except self.P.ProtocolError as exc:
             print(f"clo child: protocol error from parent: {exc}", file=sys.stderr)
             raise _ChannelBroken(str(exc)) from None
@@ -201,6 +227,8 @@ class Server:
         header, arrays = self._recv()
         op = header.get("op")
         if op == "field" and header.get("name") == name:
+            if "shm" in header:
+                arrays = self._shm_arrays(header)
             if "value" in arrays:
                 return arrays["value"]
             return header.get("value")
@@ -212,16 +240,35 @@ class Server:
               file=sys.stderr)
         raise _ChannelBroken("unexpected reply to fetch")
 
+    def _eager(self, header: dict, arrays: dict) -> dict:
+        """This call's eager fields; updates what is kept for later calls (see the parent)."""
+        kept = self.kept
+        eager = {}
+        for k, v in (header.get("eager") or {}).items():
+            eager[k] = kept[k] = self.O.freeze(v)
+        for k in header.get("keep") or ():
+            if type(k) is not str or k not in kept:
+                print(f"clo child: parent kept unknown field {str(k)[:80]!r}", file=sys.stderr)
+                raise _ChannelBroken("bad keep list")
+            eager[k] = kept[k]
+        eager.update(arrays)
+        if "shm" in header:
+            eager.update(self._shm_arrays(header))
+        if not header.get("keep_lazy"):
+            self.lazy = tuple(header.get("lazy") or ())
+        if not header.get("keep_absent"):
+            self.absent = dict(header.get("absent") or {})
+        return eager
+
     def call(self, op: str, header: dict, arrays: dict) -> None:
         call_id = header.get("id")
+        eager = self._eager(header, arrays)  # always: keeps the kept fields in step
         if self.policy is None:
             self._send({"op": "error", "id": call_id, "where": op, "exc_type": "RuntimeError",
                         "message": f"Policy was not constructed ({self.init_error})",
                         "traceback": ""})
             return
-        eager = {k: self.O.freeze(v) for k, v in (header.get("eager") or {}).items()}
-        eager.update(arrays)
-        obs = self.O.Observation(eager, header.get("lazy") or (), header.get("absent") or {},
+        obs = self.O.Observation(eager, self.lazy, self.absent,
                                  fetch=lambda name: self._fetch(call_id, name))
         try:
             result = getattr(self.policy, op)(obs)
@@ -302,7 +349,17 @@ def main(argv: list[str] | None = None) -> int:
     devnull = os.open(os.devnull, os.O_RDONLY)
     os.dup2(devnull, 0)
     os.close(devnull)
-    # 2. limits before anything big is loaded
+    # 2. the shared segment (read-only), then the limits, before anything big is loaded
+    shm = None
+    if "shm_fd" in opts:
+        import mmap
+        fd = opts["shm_fd"]
+        os.set_inheritable(fd, False)
+        try:
+            shm = mmap.mmap(fd, opts.get("shm_size", 0), flags=mmap.MAP_SHARED,
+                            prot=mmap.PROT_READ)
+        finally:
+            os.close(fd)
     apply_rlimits(opts["limits"])
     if opts["pdeathsig"]:
         _set_pdeathsig()
@@ -325,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     observation = _load_sibling("observation")
     mib = 1024 * 1024
     server = Server(rfd, wfd, os.path.abspath(opts["policy_dir"]), protocol, observation,
-                    max_in=opts["max_in_mb"] * mib, max_out=opts["max_out_mb"] * mib)
+                    max_in=opts["max_in_mb"] * mib, max_out=opts["max_out_mb"] * mib, shm=shm)
     try:
         return server.serve()
     except _ChannelBroken:

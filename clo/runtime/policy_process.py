@@ -14,6 +14,7 @@ the sandbox is bound to its creating thread by ``PR_SET_PDEATHSIG`` (``bwrap
 from __future__ import annotations
 
 import atexit
+import copy
 import errno
 import fcntl
 import json
@@ -42,6 +43,7 @@ STDERR_TAIL_BYTES = 4096
 _F_SETPIPE_SZ = 1031
 
 Fetch = Callable[[str], Any]
+_MISSING = object()
 
 
 class PolicyError(Exception):
@@ -294,6 +296,15 @@ class PolicyProcess:
         self._wfd: Optional[int] = None
         self._rfd: Optional[int] = None
         self._reader: Optional[protocol.FdReader] = None
+        #: shared-memory segment for large observation arrays (None: everything via the pipe)
+        self._shm: Optional[protocol.ShmWriter] = None
+        #: bytes of observation arrays sent through shared memory
+        self.shm_bytes = 0
+        # what the child holds from earlier calls (constant fields are not re-sent): JSON eager
+        # value per name (a private copy), the last lazy list and absent dict
+        self._sent_json: dict[str, Any] = {}
+        self._sent_lazy: Optional[list] = None
+        self._sent_absent: Optional[dict] = None
         self._err: Optional[_StderrTail] = None
         self._owner_pid = os.getpid()
         self._call_id = 0
@@ -367,6 +378,20 @@ class PolicyProcess:
                 "--max-out-mb", str(cfg.max_reply_mb)]
         if self.backend == "none":
             args.append("--pdeathsig")
+        pass_fds = [to_child_r, from_child_w]
+        shm_ro = None
+        if cfg.shm_mb > 0:
+            try:
+                self._shm = protocol.ShmWriter(cfg.shm_mb * 1024 * 1024)
+                shm_ro = self._shm.reader_fd()
+            except OSError as exc:  # no memfd here: everything goes through the pipe
+                log.warning("no shared memory for observation arrays (%s); using the pipe", exc)
+                if self._shm is not None:
+                    self._shm.close()
+                self._shm = None
+            else:
+                pass_fds.append(shm_ro)
+                args += ["--shm-fd", str(shm_ro), "--shm-size", str(self._shm.size)]
         try:
             cmd = build_command(args, self.policy_dir, self.scratch_dir, cfg,
                                 python=self.python, backend=self.backend)
@@ -374,11 +399,16 @@ class PolicyProcess:
             self.sandbox_uid = cmd.uid
             self._proc = subprocess.Popen(
                 cmd.argv, env=cmd.env, stdin=subprocess.DEVNULL, stdout=err_w, stderr=err_w,
-                pass_fds=(to_child_r, from_child_w), start_new_session=True,
+                pass_fds=tuple(pass_fds), start_new_session=True,
                 cwd=str(self.scratch_dir))
         except BaseException as exc:
             for fd in (to_child_r, to_child_w, from_child_r, from_child_w, err_r, err_w):
                 os.close(fd)
+            if shm_ro is not None:
+                os.close(shm_ro)
+            if self._shm is not None:
+                self._shm.close()
+                self._shm = None
             self._closed = True
             if self._cmd is not None:
                 self._cmd.run_cleanup()
@@ -389,6 +419,8 @@ class PolicyProcess:
         os.close(to_child_r)
         os.close(from_child_w)
         os.close(err_w)
+        if shm_ro is not None:
+            os.close(shm_ro)
         self._wfd, self._rfd = to_child_w, from_child_r
         os.set_blocking(self._wfd, False)
         os.set_blocking(self._rfd, False)
@@ -444,6 +476,9 @@ class PolicyProcess:
                     except (ProcessLookupError, PermissionError):
                         pass
         self._close_fds()
+        if self._shm is not None:
+            self._shm.close()
+            self._shm = None
         if self._err is not None:
             self._err.join(1.0)
         if self._cmd is not None:
@@ -582,9 +617,15 @@ class PolicyProcess:
         cfg = self.config
         json_part: dict[str, Any] = {}
         arr_part: dict[str, np.ndarray] = {}
+        big: dict[str, np.ndarray] = {}
+        shm = self._shm
         for k, v in eager.items():
             if isinstance(v, np.ndarray):
-                arr_part[k] = _coerce_array(k, v)
+                v = _coerce_array(k, v)
+                if shm is not None and v.nbytes >= protocol.SHM_MIN_BYTES:
+                    big[k] = v
+                else:
+                    arr_part[k] = v
             elif isinstance(v, np.generic):
                 json_part[k] = v.item()
             else:
@@ -598,12 +639,40 @@ class PolicyProcess:
         if overlap:
             raise ValueError(f"observation fields listed twice (eager/lazy/absent): "
                              f"{sorted(overlap)}")
+        # JSON values equal to what the child already holds (instruction, geom table, camera
+        # names, ...) are not sent again: the child reuses its frozen copy
+        keep = []
+        sent = self._sent_json
+        for k in list(json_part):
+            v = json_part[k]
+            prev = sent.get(k, _MISSING)
+            if prev is not _MISSING and type(prev) is type(v) and prev == v:
+                keep.append(k)
+                del json_part[k]
+        try:
+            fresh = {k: copy.deepcopy(v) for k, v in json_part.items()
+                     if not isinstance(v, (int, float, str, bool, type(None)))}
+        except Exception:  # not copyable (the send will say why it is not JSON either)
+            fresh = {}
         self._call_id += 1
         call_id = self._call_id
         header = {"op": op, "id": call_id, "eager": json_part}
-        if lazy:
+        if keep:
+            header["keep"] = keep
+        if big:
+            specs = shm.put(big)
+            if specs is None:  # does not fit the segment: inline
+                arr_part.update(big)
+            else:
+                header["shm"] = specs
+                self.shm_bytes += sum(a.nbytes for a in big.values())
+        if lazy and lazy == self._sent_lazy:
+            header["keep_lazy"] = True
+        elif lazy:
             header["lazy"] = lazy
-        if absent:
+        if absent and absent == self._sent_absent:
+            header["keep_absent"] = True
+        elif absent:
             header["absent"] = absent
         remaining_episode = cfg.episode_timeout_s - self.episode_policy_s
         if remaining_episode <= 0:
@@ -616,10 +685,14 @@ class PolicyProcess:
         t0 = time.monotonic()
         deadline = t0 + limit
         fetch_s = 0.0
-        fetched: dict[str, tuple[dict, dict]] = {}
+        fetched: dict[str, tuple[dict, Any]] = {}
         self.last_fetches = {}
         pending_exc: Optional[BaseException] = None
         self._send(header, arr_part, deadline, op)
+        # the child has it now (a failed send kills the child, so both sides stay in step)
+        for k, v in json_part.items():
+            sent[k] = fresh.get(k, v)
+        self._sent_lazy, self._sent_absent = lazy, absent
         while True:
             reply, arrays = self._recv(deadline, op, budget)
             rop = reply.get("op")
@@ -634,8 +707,7 @@ class PolicyProcess:
                     try:
                         value = fetch(name)
                         if isinstance(value, np.ndarray):
-                            msg = ({"op": "field", "name": name},
-                                   {"value": _coerce_array(name, value)})
+                            msg = ({"op": "field", "name": name}, _coerce_array(name, value))
                         else:
                             if isinstance(value, np.generic):
                                 value = value.item()
@@ -651,7 +723,23 @@ class PolicyProcess:
                     fetched[name] = msg
                     self.fetch_counts[name] = self.fetch_counts.get(name, 0) + 1
                 self.last_fetches[name] = self.last_fetches.get(name, 0) + 1
-                self._send(msg[0], msg[1], deadline, op)
+                head, value = msg
+                if value is None:
+                    self._send(head, None, deadline, op)
+                    continue
+                if shm is not None and value.nbytes >= protocol.SHM_MIN_BYTES:
+                    tf = time.monotonic()
+                    specs = shm.put({"value": value})
+                    dt = time.monotonic() - tf  # the copy into the segment is ours, too
+                    fetch_s += dt
+                    deadline += dt
+                else:
+                    specs = None
+                if specs is None:
+                    self._send(head, {"value": value}, deadline, op)
+                else:
+                    self.shm_bytes += value.nbytes
+                    self._send(dict(head, shm=specs), None, deadline, op)
                 continue
             if rop in ("done", "error") and reply.get("id") == call_id:
                 break

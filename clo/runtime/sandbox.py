@@ -109,6 +109,10 @@ class SandboxConfig:
     tmpfs_mb: int = 256             #: size of the sandbox's private /tmp (bwrap)
     max_message_mb: int = 256       #: largest message parent -> child (lazy images)
     max_reply_mb: int = 16          #: largest message child -> parent (actions, tracebacks)
+    #: shared-memory segment (memfd, mapped read-only by the child) for large observation
+    #: arrays; the pipe then carries only their headers. 0 = everything through the pipe.
+    #: Only the pages written are allocated; the mapping counts toward the child's RLIMIT_AS.
+    shm_mb: int = 64
     extra_ro_binds: tuple = ()      #: more host paths the policy may read (bwrap)
     extra_env: dict = field(default_factory=dict)  #: more environment variables for the child
 
@@ -119,6 +123,8 @@ class SandboxConfig:
         for name in ("memory_mb", "cpu_s", "fsize_mb", "nproc", "nofile"):
             if int(getattr(self, name)) <= 0:
                 raise ValueError(f"SandboxConfig.{name} must be positive")
+        if int(self.shm_mb) < 0:
+            raise ValueError("SandboxConfig.shm_mb must be >= 0")
         for name in ("step_timeout_s", "episode_timeout_s", "init_timeout_s"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"SandboxConfig.{name} must be positive")

@@ -7,7 +7,6 @@ objects), ``init_articulation`` (joint states at step 0), ``check_success`` and
 from __future__ import annotations
 
 import copy
-import json
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -253,6 +252,3 @@ class KitchenEnv(ManipulationEnv):
     def model_xml(self) -> str:
         """The MJCF source the simulator was compiled from (full precision, unlike a decompile)."""
         return self.model.get_xml()
-
-def ep_meta_json(env) -> str:
-    return json.dumps(env.ep_meta, default=float)

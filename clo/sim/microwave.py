@@ -6,8 +6,12 @@ body at counter height). The box has a cavity on the hinge side and a control pa
 side. Names follow RoboCasa: the door hinge is ``{name}_microjoint`` (about z, range
 [-pi/2, 0], q = 0 closed, q = -pi/2 open 90 degrees towards the robot), the control panel carries
 box geoms ``{name}_start_button`` and ``{name}_stop_button``, and ``{name}_tray`` is a
-non-colliding region box inside the cavity (RoboCasa's ``tray`` region). Every geom is named
-``{name}_{part}``.
+non-colliding region box inside the cavity (RoboCasa's ``tray`` region). The handle
+``{name}_door_handle`` is a horizontal bar on two posts across the lower door front (a
+downward-pointing gripper hooks its closed fingertips into the slot behind it); the start button
+sits above the stop button on the panel, both protruding from the front face. Sites (group 5):
+``{name}_handle_site`` (hook point on the bar), ``{name}_hinge_site`` (on the hinge axis). Every
+geom is named ``{name}_{part}``.
 
 RoboCasa's microwaves are left-hinged (the joint value is negated "as micro joints are left door
 hinges"); ``hinge="right"`` mirrors the fixture (axis -z, so the range stays [-pi/2, 0]).
@@ -47,7 +51,7 @@ class MicrowaveSpec:
     panel_width: float = 0.13
     hinge: str = "left"       # left | right (RoboCasa: left)
     door_thickness: float = 0.02
-    handle_offset: float = 0.07   # bar centre in front of the door's front face
+    handle_offset: float = 0.075  # bar centre in front of the door's front face
     handle_height: float = 0.35   # bar height as a fraction of the microwave height
     handle_radius: float = 0.009
     button_half: tuple = (0.035, 0.011, 0.016)  # half sizes (x, protrusion / 2, z)
@@ -198,7 +202,7 @@ def microwave(spec: MicrowaveSpec) -> ET.Element:
         s.rgba)
     box(door, f"{s.name}_door_window", [sg * (dw / 2 - 0.02), -dt - 0.001, hh],
         [dw / 2 - 0.06, 0.001, hh - 0.05], s.door_rgba, contype="0", conaffinity="0")
-    # Handle: a horizontal bar across the upper door front, standing off on two posts; the
+    # Handle: a horizontal bar across the lower door front, standing off on two posts; the
     # closed fingertips hook into the slot between the bar and the door from above.
     hy = -dt - s.handle_offset
     hz = s.handle_height * s.height

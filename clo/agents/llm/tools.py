@@ -217,5 +217,5 @@ class WorkspaceTools:
             return f"refused: {exc}"
         except TypeError as exc:
             return f"error: bad arguments for {name}: {exc}"
-        except OSError as exc:
-            return f"error: {exc}"
+        except Exception as exc:  # noqa: BLE001 - a tool failure is feedback for the model
+            return f"error: {name} failed: {type(exc).__name__}: {exc}"

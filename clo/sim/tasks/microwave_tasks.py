@@ -8,11 +8,13 @@ otherwise the gripper touching ``{name}_start_button`` turns it on and touching
 returns ``{"turned_on": bool}`` so demos and episodes store it and replays restore it.
 
 Deviations from RoboCasa, by necessity: the microwave is a procedural box (no meshes) with a
-vertical bar handle and two box buttons on a side control panel; it stands on one straight
-counter run (RoboCasa samples kitchen layouts and microwave models, some on a shelf above the
-counter); the container and the object inside are primitives with RoboCasa category names. The
-microwave is left-hinged as RoboCasa's are (``MicrowaveSpec(hinge="right")`` exists but the
-tasks do not sample it).
+side control panel carrying two box buttons (start above stop) and a horizontal bar handle on
+the lower door front, shaped so a downward-pointing Panda gripper can hook it; it always stands
+on one straight counter run (RoboCasa samples kitchen layouts and microwave models, some mounted
+above the counter); the container (a plate) and the object on it are primitives with RoboCasa
+category names. The microwave is left-hinged as RoboCasa's are (``MicrowaveSpec(hinge="right")``
+builds the mirror image, but the tasks do not sample it). The latch follows RoboCasa v1.0's
+``update_state`` (door ``is_open(0.90)`` turns it off; older RoboCasa used ``door > 0.005``).
 """
 from __future__ import annotations
 

@@ -1,0 +1,370 @@
+"""Drawer closing and upper-cabinet tasks (RoboCasa CloseDrawer, OpenCabinet,
+PickPlaceCounterToCabinet), rebuilt from MJCF primitives.
+
+Common deviations from RoboCasa, by necessity: the fixtures are procedural boxes (no meshes);
+the kitchen is one straight counter run with a plain wall behind it; the wall cabinet is the
+parametric fixture of :mod:`clo.sim.cabinet` (one interior compartment, no shelf board, vertical
+bar handles low on the doors); objects are single primitives carrying RoboCasa category names.
+The wall cabinet hangs lower over the counter than RoboCasa's (underside 1.02-1.08 m, 9-15 cm
+above the worktop) so that its shelf region lies in the spec's height band z 1.0-1.5 m.
+
+The success predicates are small pure functions (:func:`drawer_close_success`,
+:func:`joint_norm`, :func:`doors_open`, :func:`bbox_corners`, :func:`obj_inside_region`,
+:func:`gripper_obj_far`, :func:`counter_to_cabinet_success`) so tests can call them with numbers.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from clo.sim import cabinet as cb
+from clo.sim import fixtures as fx
+from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
+
+CLOSE_SUCCESS = 0.05        # CloseDrawer: open fraction <= 0.05
+OPEN_TH = 0.90              # is_open threshold (every door joint)
+GRIPPER_FAR = 0.25          # gripper_obj_far threshold (m)
+INSIDE_FULL_TH = 0.05       # obj_inside_of full check: region grown by 0.05
+COUNTER_TOP = 0.93          # worktop surface (counter_top at z 0.90 + 0.03)
+COUNTER_DEPTH = 0.60
+COUNTER_RUN = 1.6           # counter length on each side of the fixture centre
+BASE_CLEARANCE = 0.20       # base front 0.20 m out from the counter front face
+BASE_FRONT_EXTENT = 0.15    # the Omron footprint reaches 0.15 m in front of its origin
+ROBOT_LATERAL_JITTER = 0.15
+ROBOT_DEPTH_JITTER = 0.05
+# RoboCasa's CloseDrawer range q ~ U(-0.30, -0.27) m is given for its drawers; 0.30 m is the full
+# open travel (0.55 * depth) of a drawer this deep, so we scale by our depth / this reference.
+ROBOCASA_DRAWER_DEPTH = 0.30 / 0.55
+CLOSE_INIT_Q = (-0.30, -0.27)
+
+# Graspable objects (category, shape, size, density kg/m^3): masses 0.08-0.2 kg.
+GRASPABLE = [("cup", "cylinder", [0.036, 0.045], 300.0), ("can", "cylinder", [0.032, 0.058], 450.0),
+             ("box", "box", [0.030, 0.024, 0.045], 350.0), ("mug", "cylinder", [0.038, 0.042], 320.0),
+             ("yogurt", "cylinder", [0.030, 0.040], 500.0)]
+INSIDE = [("cup", "cylinder", [0.036, 0.045]), ("can", "cylinder", [0.032, 0.058]),
+          ("box", "box", [0.04, 0.03, 0.05]), ("bowl", "cylinder", [0.06, 0.025]),
+          ("jar", "cylinder", [0.035, 0.06])]
+DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
+               ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
+               ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09]),
+               ("sponge", "box", [0.045, 0.03, 0.015])]
+COLOURS = [[0.8, 0.2, 0.2, 1], [0.2, 0.6, 0.2, 1], [0.2, 0.3, 0.8, 1], [0.9, 0.7, 0.1, 1],
+           [0.6, 0.3, 0.7, 1], [0.9, 0.5, 0.2, 1], [0.95, 0.95, 0.92, 1], [0.3, 0.75, 0.8, 1]]
+
+
+# ------------------------------------------------------------------ pure success predicates
+def drawer_close_success(open_fraction: float, th: float = CLOSE_SUCCESS) -> bool:
+    """CloseDrawer: the drawer's open fraction <= 0.05."""
+    return float(open_fraction) <= th
+
+
+def joint_norm(q: float, qmin: float, qmax: float) -> float:
+    """RoboCasa's normalisation: (q - qmin)/(qmax - qmin), and 1 - that where qmin < 0."""
+    return cb.joint_norm(q, qmin, qmax)
+
+
+def doors_open(qs, ranges, th: float = OPEN_TH) -> bool:
+    """RoboCasa's is_open(th): every door joint's normalised value >= th."""
+    return all(joint_norm(q, lo, hi) >= th for q, (lo, hi) in zip(qs, ranges, strict=True))
+
+
+def half_extents(shape: str, size) -> np.ndarray:
+    """Half sizes of a primitive's bounding box in its own frame."""
+    if shape == "box":
+        return np.asarray(size[:3], dtype=float)
+    if shape == "cylinder":
+        return np.array([size[0], size[0], size[1]], dtype=float)
+    return np.full(3, float(size[0]))
+
+
+def bbox_corners(pos, rotmat, half) -> np.ndarray:
+    """The 8 world corners of an oriented bounding box (centre, 3x3 rotation, half sizes)."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+    return np.asarray(pos, float) + (signs * np.asarray(half, float)) @ np.asarray(rotmat, float).reshape(3, 3).T
+
+
+def obj_inside_region(corners, lo, hi, th: float = INSIDE_FULL_TH) -> bool:
+    """RoboCasa's obj_inside_of full check: every corner inside the region box grown by th."""
+    c, lo, hi = np.atleast_2d(np.asarray(corners, float)), np.asarray(lo, float), np.asarray(hi, float)
+    return bool(np.all(c >= lo - th) and np.all(c <= hi + th))
+
+
+def gripper_obj_far(eef, obj_pos, th: float = GRIPPER_FAR) -> bool:
+    """RoboCasa: distance from the end-effector site to the object's body position > th."""
+    return bool(np.linalg.norm(np.asarray(eef, float) - np.asarray(obj_pos, float)) > th)
+
+
+def counter_to_cabinet_success(corners, lo, hi, eef, obj_pos) -> bool:
+    """PickPlaceCounterToCabinet: obj_inside_of(obj, shelf, full) and gripper_obj_far."""
+    return obj_inside_region(corners, lo, hi) and gripper_obj_far(eef, obj_pos)
+
+
+def _rgba(rng, lo=0.55, hi=0.95) -> str:
+    return " ".join(f"{c:.3f}" for c in (*rng.uniform(lo, hi, 3), 1.0))
+
+
+# ------------------------------------------------------------------ CloseDrawer
+class CloseDrawer(OpenDrawer):
+    """RoboCasa CloseDrawer (target): OpenDrawer's scene with the drawer partially open.
+
+    Initial state: RoboCasa sets q ~ U(-0.30, -0.27) m. Our drawers are 0.49-0.56 m deep, and the
+    open fraction normalises by 0.55 * depth, so we scale that range by depth / 0.545 (0.545 m is
+    the depth whose full travel 0.55 * depth is 0.30 m): q = U(-0.30, -0.27) * depth / 0.545,
+    i.e. an open fraction U(0.90, 1.00). The utensil inside moves out with the drawer. The robot
+    stands beside the drawer as in OpenDrawer. Success: open fraction <= 0.05.
+    """
+
+    task_name = "CloseDrawer"
+    horizon_steps = 450
+
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        lay = super().sample_layout(rng)
+        depth = self.drawer.drawer_depth
+        q0 = float(rng.uniform(*CLOSE_INIT_Q)) * depth / ROBOCASA_DRAWER_DEPTH
+        q0 = max(q0, -depth)
+        for obj in lay.objects:
+            if obj.name.startswith("obj_"):  # the utensil in the drawer comes out with it
+                obj.pos = [obj.pos[0], obj.pos[1] + q0, obj.pos[2]]
+        lay.meta["drawer_init_q"] = q0
+        lay.meta["drawer_init_fraction"] = drawer_open_fraction(q0, depth)
+        return lay
+
+    def init_articulation(self, rng: np.random.Generator) -> None:
+        self.set_joint_qpos(self.drawer.joint_name, float(self.layout.meta["drawer_init_q"]))
+
+    def check_success(self) -> bool:
+        return drawer_close_success(self.open_fraction())
+
+    def instruction(self) -> str:
+        return f"Close the {self.layout.meta['drawer_side']} drawer."
+
+
+# ------------------------------------------------------------------ upper-cabinet tasks
+class CabinetTask(KitchenEnv):
+    """Shared scene: a wall cabinet above a straight counter run, the robot in front of it."""
+
+    task_name = "Cabinet"
+
+    def _sample_cabinet(self, rng: np.random.Generator) -> cb.WallCabinetSpec:
+        doors = str(rng.choice(["single", "double"]))
+        width = float(rng.uniform(0.40, 0.55) if doors == "single" else rng.uniform(0.60, 0.80))
+        depth = float(rng.uniform(0.30, 0.34))
+        height = float(rng.uniform(0.40, 0.46))
+        z = float(rng.uniform(1.02, 1.08))
+        hinge = str(rng.choice(["left", "right"]))
+        sx = float(rng.uniform(-0.6, 0.6))  # where along the counter run the cabinet hangs
+        rgba = _rgba(rng)
+        return cb.WallCabinetSpec("cabinet", x=sx, y=COUNTER_DEPTH - depth, z=z, width=width, depth=depth,
+                                  height=height, doors=doors, hinge=hinge if doors == "single" else "left",
+                                  rgba=rgba, door_rgba=rgba)
+
+    def _scene(self, rng: np.random.Generator):
+        spec = self._sample_cabinet(rng)
+        self.cabinet = spec
+        sx, run = spec.x, COUNTER_RUN
+        wall = fx.counter_block("wall", sx - run, sx + run, depth=0.02, height=1.0)
+        wall.set("pos", fx._fmt([sx, COUNTER_DEPTH, COUNTER_TOP]))
+        for g in wall.iter("geom"):
+            g.set("rgba", "0.92 0.91 0.88 1")
+        fixtures = [
+            cb.wall_cabinet(spec),
+            fx.counter_block("counter", sx - run, sx + run, depth=COUNTER_DEPTH),
+            fx.counter_top("countertop", sx - run, sx + run, depth=COUNTER_DEPTH + 0.02),
+            wall,
+        ]
+        classes = {"cabinet": "cabinet", "counter": "counter", "countertop": "counter", "wall": "wall"}
+        # Robot: 0.20 m out from the counter front, lined up sideways with the cabinet, facing it.
+        lateral = sx + float(rng.uniform(-ROBOT_LATERAL_JITTER, ROBOT_LATERAL_JITTER))
+        y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT) + float(rng.uniform(-ROBOT_DEPTH_JITTER, ROBOT_DEPTH_JITTER))
+        return spec, fixtures, classes, [lateral, y]
+
+    def _cabinet_meta(self) -> dict:
+        s = self.cabinet
+        lo, hi = s.shelf_region()
+        return {"cabinet_x": s.x, "cabinet_front_y": s.y, "cabinet_bottom_z": s.z, "cabinet_width": s.width,
+                "cabinet_depth": s.depth, "cabinet_height": s.height, "cabinet_doors": s.doors,
+                "cabinet_hinge": s.hinge if s.doors == "single" else "both",
+                "door_joints": s.joint_names,
+                "door_ranges": {d.joint: [d.qmin, d.qmax] for d in s.door_infos},
+                "shelf_region": {"lo": lo, "hi": hi}, "shelf_floor_z": s.floor_z,
+                "counter_top_z": COUNTER_TOP,
+                "fixture_refs": {"cabinet": "cabinet", "counter": "countertop"}}
+
+    @staticmethod
+    def _free(pos, placed, min_dist) -> bool:
+        return all(np.linalg.norm(np.asarray(pos[:2]) - np.asarray(p[:2])) > min_dist + r for p, r in placed)
+
+    def _counter_distractors(self, rng, placed: list, n_range=(1, 4)) -> list[ObjectSpec]:
+        """1-3 distractors on the counter left or right of the cabinet (clear of the door swing)."""
+        s = self.cabinet
+        objs = []
+        for i in range(int(rng.integers(*n_range))):
+            cat, shape, size = DISTRACTORS[rng.integers(len(DISTRACTORS))]
+            obj = ObjectSpec(name=f"distr_counter_{i}", category=cat, shape=shape, size=list(size),
+                             rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
+                             yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
+            for _ in range(200):
+                side = float(rng.choice([-1.0, 1.0]))
+                x = s.x + side * float(rng.uniform(s.width / 2 + 0.12, COUNTER_RUN - 0.15))
+                y = float(rng.uniform(0.10, COUNTER_DEPTH - 0.10))
+                if self._free([x, y], placed, 0.10):
+                    break
+            obj.pos = [x, y, COUNTER_TOP + obj.half_height + 0.003]
+            placed.append((obj.pos, 0.05))
+            objs.append(obj)
+        return objs
+
+    # ---------------------------------------------------------------- doors
+    def door_q(self, key: str) -> float:
+        return self.joint_qpos(self.cabinet.door(key).joint)
+
+    def door_norm(self, key: str) -> float:
+        d = self.cabinet.door(key)
+        return joint_norm(self.door_q(key), d.qmin, d.qmax)
+
+    def door_norms(self) -> dict[str, float]:
+        return {d.key: self.door_norm(d.key) for d in self.cabinet.door_infos}
+
+    def is_open(self, th: float = OPEN_TH) -> bool:
+        s = self.cabinet
+        return doors_open([self.joint_qpos(d.joint) for d in s.door_infos], [(d.qmin, d.qmax) for d in s.door_infos], th)
+
+    def set_door_norm(self, key: str, norm: float) -> None:
+        """Set a door to a normalised opening (0 closed, 1 open 90 degrees)."""
+        self.set_joint_qpos(self.cabinet.door(key).joint, float(norm) * self.cabinet.door(key).open_q)
+
+    # ---------------------------------------------------------------- objects
+    def _obj_index(self, name: str) -> int:
+        return [o.name for o in self.layout.objects].index(name)
+
+    def obj_pos(self, name: str) -> np.ndarray:
+        return np.array(self.sim.data.get_body_xpos(self.objects[self._obj_index(name)].root_body))
+
+    def obj_rot(self, name: str) -> np.ndarray:
+        return np.array(self.sim.data.get_body_xmat(self.objects[self._obj_index(name)].root_body)).reshape(3, 3)
+
+    def obj_corners(self, name: str) -> np.ndarray:
+        spec = self.layout.objects[self._obj_index(name)]
+        return bbox_corners(self.obj_pos(name), self.obj_rot(name), half_extents(spec.shape, spec.size))
+
+    def set_obj_pose(self, name: str, pos, yaw: float = 0.0) -> None:
+        obj = self.objects[self._obj_index(name)]
+        quat = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+        self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.asarray(pos, float), quat]))
+        self.sim.forward()
+
+    def task_state(self) -> dict:
+        s = self.cabinet
+        st = {"door_norms": self.door_norms(), "door_q": {d.key: self.door_q(d.key) for d in s.door_infos},
+              "handle_pos": {d.key: self.site_pos(s.handle_site(d.key)).tolist() for d in s.door_infos},
+              "hinge_pos": {d.key: self.site_pos(s.hinge_site(d.key)).tolist() for d in s.door_infos},
+              "is_open": self.is_open()}
+        return st
+
+
+class OpenCabinet(CabinetTask):
+    """RoboCasa OpenCabinet (target; OpenDoor on a hinge cabinet): a single-door (hinge left or
+    right) or double-door wall cabinet, sampled from the seed; doors closed, one object inside,
+    1-3 distractors on the counter beside the cabinet.
+
+    Success: is_open(0.90): every door joint's normalised value >= 0.90.
+    """
+
+    task_name = "OpenCabinet"
+    horizon_steps = 1050
+
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        spec, fixtures, classes, robot_pos = self._scene(rng)
+        cat, shape, size = INSIDE[rng.integers(len(INSIDE))]
+        obj = ObjectSpec(name=f"obj_{cat}", category=cat, shape=shape, size=list(size),
+                         rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
+                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=400.0)
+        obj.pos = [spec.x + float(rng.uniform(-0.08, 0.08)) * spec.width,
+                   spec.y + spec.depth / 2 + float(rng.uniform(-0.03, 0.03)),
+                   spec.floor_z + obj.half_height + 0.003]
+        placed = [(obj.pos, 0.06), (robot_pos + [0.0], 0.35)]
+        objects = [obj] + self._counter_distractors(rng, placed)
+        meta = {**self._cabinet_meta(), "obj": obj.name}
+        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot_pos,
+                      robot_yaw=float(np.pi / 2), objects=objects, meta=meta)
+
+    def init_articulation(self, rng: np.random.Generator) -> None:
+        for d in self.cabinet.door_infos:
+            self.sim.data.set_joint_qpos(d.joint, 0.0)
+        self.sim.forward()
+
+    def check_success(self) -> bool:
+        return self.is_open(OPEN_TH)
+
+    def instruction(self) -> str:
+        return "Open the cabinet door." if self.cabinet.doors == "single" else "Open the cabinet doors."
+
+
+class PickPlaceCounterToCabinet(CabinetTask):
+    """RoboCasa PickPlaceCounterToCabinet (target): the cabinet's doors already open 90-100%
+    (normalised U(0.90, 1.00) per door), a graspable object on the counter in front of the cabinet,
+    1-2 distractors on the counter beside it and one at the back of the cabinet.
+
+    Deviation: RoboCasa samples the object in a 0.60 x 0.30 box at the front of the counter in front
+    of the cabinet; ours is 0.60 wide at most (narrower where the cabinet is: it stays 0.08 m inside
+    the cabinet's sides, clear of the open doors) and its centre lies 0.06-0.20 m behind the counter
+    front, since our lower wall cabinet overhangs the back of the counter.
+    Success: obj_inside_of(obj, shelf region, full: all 8 bounding-box corners inside the region
+    grown by 0.05) and gripper_obj_far (end effector > 0.25 m from the object).
+    """
+
+    task_name = "PickPlaceCounterToCabinet"
+    horizon_steps = 750
+
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        spec, fixtures, classes, robot_pos = self._scene(rng)
+        cat, shape, size, density = GRASPABLE[rng.integers(len(GRASPABLE))]
+        obj = ObjectSpec(name="obj", category=cat, shape=shape, size=list(size),
+                         rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
+                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=density)
+        half_x = min(0.30, spec.width / 2 - 0.08)
+        region = [spec.x - half_x, spec.x + half_x, 0.06, 0.20]
+        obj.pos = [float(rng.uniform(region[0], region[1])), float(rng.uniform(region[2], region[3])),
+                   COUNTER_TOP + obj.half_height + 0.003]
+        placed = [(obj.pos, 0.06), (robot_pos + [0.0], 0.35)]
+        objects = [obj]
+        # one distractor at the back of the cabinet
+        dcat, dshape, dsize = INSIDE[rng.integers(len(INSIDE))]
+        back = ObjectSpec(name="distr_cab", category=dcat, shape=dshape, size=list(dsize),
+                          rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
+                          yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
+        hr = float(np.linalg.norm(half_extents(dshape, dsize)[:2]))
+        lo, hi = spec.interior
+        back.pos = [spec.x + float(rng.uniform(lo[0] + hr + 0.02, hi[0] - hr - 0.02)),
+                    spec.y + hi[1] - hr - 0.01, spec.floor_z + back.half_height + 0.003]
+        objects.append(back)
+        objects += self._counter_distractors(rng, placed, n_range=(1, 3))
+        norms = {d.key: float(rng.uniform(0.90, 1.00)) for d in spec.door_infos}
+        lo_r, hi_r = spec.shelf_region()
+        meta = {**self._cabinet_meta(), "obj": obj.name, "obj_category": cat, "door_init_norms": norms,
+                "obj_region": {"x0": region[0], "x1": region[1], "y0": region[2], "y1": region[3]}}
+        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot_pos,
+                      robot_yaw=float(np.pi / 2), objects=objects, meta=meta)
+
+    def init_articulation(self, rng: np.random.Generator) -> None:
+        for d in self.cabinet.door_infos:
+            self.sim.data.set_joint_qpos(d.joint, self.layout.meta["door_init_norms"][d.key] * d.open_q)
+        self.sim.forward()
+
+    def obj_inside(self) -> bool:
+        r = self.layout.meta["shelf_region"]
+        return obj_inside_region(self.obj_corners("obj"), r["lo"], r["hi"])
+
+    def check_success(self) -> bool:
+        r = self.layout.meta["shelf_region"]
+        return counter_to_cabinet_success(self.obj_corners("obj"), r["lo"], r["hi"], self.eef_pos(),
+                                          self.obj_pos("obj"))
+
+    def instruction(self) -> str:
+        return f"Pick the {self.layout.meta['obj_category']} from the counter and place it in the cabinet."
+
+    def task_state(self) -> dict:
+        st = super().task_state()
+        st.update(obj_pos=self.obj_pos("obj").tolist(), obj_inside=self.obj_inside(),
+                  eef_obj_dist=float(np.linalg.norm(self.eef_pos() - self.obj_pos("obj"))))
+        return st

@@ -1,0 +1,411 @@
+"""Stove and coffee-machine tasks (RoboCasa TurnOnStove, CoffeeSetupMug, StartCoffeeMachine),
+rebuilt from MJCF primitives.
+
+The success predicates are small pure functions (:func:`stove_on_success`,
+:func:`coffee_setup_mug_success`, :func:`start_coffee_success`, :func:`next_coffee_latch`) so tests
+can call them with numbers.
+
+Common deviations from RoboCasa, by necessity: the kitchen is one straight counter run; the
+stove (:mod:`clo.sim.stove`) and the coffee machine (:mod:`clo.sim.coffee`) are procedural
+fixtures; cookware, the mug and the distractors are primitives with RoboCasa category names.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from clo.sim import coffee as cf
+from clo.sim import fixtures as fx
+from clo.sim import stove as st
+from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+
+BASE_CLEARANCE = 0.20       # base front 0.20 m out from the fixture front face
+BASE_FRONT_EXTENT = 0.15    # the Omron footprint reaches 0.15 m in front of its origin
+ROBOT_LATERAL_JITTER = 0.15
+ROBOT_DEPTH_JITTER = 0.05
+COUNTER_RUN = 1.6           # counter length on each side of the reference fixture's centre
+COUNTER_DEPTH = 0.60
+COUNTER_TOP = 0.93          # worktop surface (counter_top at z 0.90 + 0.03)
+KNOB_ON_MIN = st.ON_MIN     # 0.35 rad
+MUG_XY_TH = 0.04
+MUG_Z_TH = 0.10
+GRIPPER_FAR = 0.25
+BUTTON_FAR_TH = 0.15
+GRIPPER_PREFIX = "gripper0_"
+
+DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
+               ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
+               ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09]),
+               ("sponge", "box", [0.045, 0.03, 0.015])]
+COOKWARE = [("pan", (0.085, 0.10), (0.018, 0.025)), ("pot", (0.075, 0.09), (0.045, 0.06))]
+COLOURS = [[0.8, 0.2, 0.2, 1], [0.2, 0.6, 0.2, 1], [0.2, 0.3, 0.8, 1], [0.9, 0.7, 0.1, 1],
+           [0.6, 0.3, 0.7, 1], [0.9, 0.5, 0.2, 1], [0.95, 0.95, 0.92, 1], [0.3, 0.75, 0.8, 1]]
+COOKWARE_COLOURS = [[0.25, 0.25, 0.27, 1], [0.55, 0.56, 0.58, 1], [0.45, 0.20, 0.12, 1]]
+
+
+# ------------------------------------------------------------------ pure success predicates
+def knob_on(q: float, th: float = KNOB_ON_MIN) -> bool:
+    """RoboCasa: a knob is on when 0.35 <= abs(q mod 2pi) <= 2pi - 0.35."""
+    return st.knob_on(q, th)
+
+
+def stove_on_success(q: float) -> bool:
+    """TurnOnStove: the target knob is on."""
+    return knob_on(q)
+
+
+def gripper_obj_far(eef, obj_pos, th: float = GRIPPER_FAR) -> bool:
+    """RoboCasa: distance from the end-effector site to the object's body position > th."""
+    return bool(np.linalg.norm(np.asarray(eef, float) - np.asarray(obj_pos, float)) > th)
+
+
+def mug_under_dispenser(mug_pos, site_pos, xy_th: float = MUG_XY_TH, z_th: float = MUG_Z_TH) -> bool:
+    """RoboCasa CoffeeSetupMug: xy distance mug-site < 0.04 and abs(z difference) < 0.10."""
+    m, s = np.asarray(mug_pos, float), np.asarray(site_pos, float)
+    return bool(np.linalg.norm(m[:2] - s[:2]) < xy_th and abs(m[2] - s[2]) < z_th)
+
+
+def coffee_setup_mug_success(mug_pos, site_pos, eef) -> bool:
+    """CoffeeSetupMug: the mug is under the dispenser and the gripper is > 0.25 m from it."""
+    return mug_under_dispenser(mug_pos, site_pos) and gripper_obj_far(eef, mug_pos)
+
+
+def next_coffee_latch(turned_on: bool, button_pressed: bool) -> bool:
+    """RoboCasa CoffeeMachine.update_state: touching any start button turns it on; it stays on."""
+    return bool(turned_on or button_pressed)
+
+
+def start_coffee_success(turned_on: bool, eef_to_buttons, th: float = BUTTON_FAR_TH) -> bool:
+    """StartCoffeeMachine: turned_on and the gripper > 0.15 m from every start button."""
+    d = np.atleast_1d(np.asarray(eef_to_buttons, float))
+    return bool(turned_on) and bool(np.all(d > th))
+
+
+def _rgba(rng, lo=0.55, hi=0.95) -> str:
+    return " ".join(f"{c:.3f}" for c in (*rng.uniform(lo, hi, 3), 1.0))
+
+
+# ------------------------------------------------------------------ shared scene helpers
+class _CounterScene(KitchenEnv):
+    """A straight counter run around a reference fixture; the robot faces the fixture."""
+
+    def _robot_pose(self, rng, ref_x: float) -> list[float]:
+        lateral = ref_x + float(rng.uniform(-ROBOT_LATERAL_JITTER, ROBOT_LATERAL_JITTER))
+        y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT) + float(rng.uniform(-ROBOT_DEPTH_JITTER, ROBOT_DEPTH_JITTER))
+        return [lateral, y]
+
+    @staticmethod
+    def _free(pos, placed, min_dist) -> bool:
+        return all(np.linalg.norm(np.asarray(pos[:2]) - np.asarray(p[:2])) > min_dist + r for p, r in placed)
+
+    def _counter_distractors(self, rng, intervals, placed: list, n_range=(1, 4)) -> list[ObjectSpec]:
+        """1-3 distractors on the worktop, with x inside one of ``intervals`` [(x0, x1), ...]."""
+        objs = []
+        for i in range(int(rng.integers(*n_range))):
+            cat, shape, size = DISTRACTORS[rng.integers(len(DISTRACTORS))]
+            obj = ObjectSpec(name=f"distr_counter_{i}", category=cat, shape=shape, size=list(size),
+                             rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
+                             yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
+            for _ in range(200):
+                x0, x1 = intervals[rng.integers(len(intervals))]
+                x = float(rng.uniform(x0, x1))
+                y = float(rng.uniform(0.10, COUNTER_DEPTH - 0.08))
+                if self._free([x, y], placed, 0.10):
+                    break
+            obj.pos = [x, y, COUNTER_TOP + obj.half_height + 0.003]
+            placed.append((obj.pos, 0.05))
+            objs.append(obj)
+        return objs
+
+    # contacts
+    def _gripper_geom_ids(self) -> set[int]:
+        m = self.sim.model
+        return {i for i in range(m.ngeom) if (m.geom_id2name(i) or "").startswith(GRIPPER_PREFIX)}
+
+    def geom_pos(self, name: str) -> np.ndarray:
+        return np.array(self.sim.data.geom_xpos[self.sim.model.geom_name2id(name)])
+
+    def obj_pos(self, name: str) -> np.ndarray:
+        idx = [o.name for o in self.layout.objects].index(name)
+        return np.array(self.sim.data.get_body_xpos(self.objects[idx].root_body))
+
+
+# ------------------------------------------------------------------ stove
+class TurnOnStove(_CounterScene):
+    """RoboCasa TurnOnStove (target task).
+
+    A six-burner cooktop is built into the counter run, the robot in front of it. The target
+    knob is sampled from the seed (``Layout.meta["knob"]``) and set off (q = 0); the other knobs
+    are off too. Cookware (a pan or a pot) stands on the target burner with p = 0.5, else on a
+    random burner. Success: ``0.35 <= abs(q mod 2pi) <= 2pi - 0.35`` for the target knob; the
+    flame sites' alpha follows the knobs after every control step.
+
+    Deviations: procedural cooktop with front-face lever knobs (:mod:`clo.sim.stove`); the
+    cookware is one flat cylinder; RoboCasa does not place distractors for this task but the
+    project's common protocol adds 1-3 on the counter.
+    """
+
+    task_name = "TurnOnStove"
+    horizon_steps = 450
+
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        sx = float(rng.uniform(-0.6, 0.6))
+        width = float(rng.uniform(0.76, 0.90))
+        spec = st.StoveSpec("stove", x=sx, width=width, depth=COUNTER_DEPTH,
+                            knob_z=float(rng.uniform(0.835, 0.855)),
+                            knob_pitch=float(rng.uniform(0.09, 0.10)),
+                            burner_x=float(width * rng.uniform(0.30, 0.33)),
+                            burner_radius=float(rng.uniform(0.075, 0.09)), rgba=_rgba(rng))
+        self.stove = spec
+        hw, run = width / 2, COUNTER_RUN
+        fixtures = [
+            st.stove(spec),
+            fx.counter_block("counter_left", sx - run, sx - hw, depth=COUNTER_DEPTH),
+            fx.counter_block("counter_right", sx + hw, sx + run, depth=COUNTER_DEPTH),
+            fx.counter_top("countertop_left", sx - run, sx - hw, depth=COUNTER_DEPTH + 0.02),
+            fx.counter_top("countertop_right", sx + hw, sx + run, depth=COUNTER_DEPTH + 0.02),
+        ]
+        classes = {"stove": "stove", "counter_left": "counter", "counter_right": "counter",
+                   "countertop_left": "counter", "countertop_right": "counter"}
+        robot = self._robot_pose(rng, sx)
+        knob = str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
+        on_target = bool(rng.random() < 0.5)
+        pan_loc = knob if on_target else str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
+        cat, (r0, r1), (h0, h1) = COOKWARE[rng.integers(len(COOKWARE))]
+        r, hh = float(rng.uniform(r0, r1)), float(rng.uniform(h0, h1))
+        c = spec.burner_local(pan_loc)
+        pan = ObjectSpec(name="obj_cookware", category=cat, shape="cylinder", size=[r, hh],
+                         rgba=COOKWARE_COLOURS[rng.integers(len(COOKWARE_COLOURS))],
+                         pos=[sx + float(c[0]), float(c[1]), spec.top_z + hh + 0.002],
+                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=700.0)
+        distr = self._counter_distractors(
+            rng, [(sx - run + 0.15, sx - hw - 0.08), (sx + hw + 0.08, sx + run - 0.15)], placed=[])
+        meta = {"stove_x": sx, "stove_width": width, "knob": knob, "knob_joint": spec.joint_name(knob),
+                "knob_order": list(st.KNOB_ORDER), "cookware_loc": pan_loc, "cookware_category": cat,
+                "cookware_on_target": pan_loc == knob,
+                "fixture_refs": {"stove": "stove", "counter": "countertop_left"}}
+        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot,
+                      robot_yaw=float(np.pi / 2), objects=[pan, *distr], meta=meta)
+
+    @property
+    def knob(self) -> str:
+        return self.layout.meta["knob"]
+
+    def knob_q(self, loc: str | None = None) -> float:
+        return self.joint_qpos(self.stove.joint_name(loc or self.knob))
+
+    def _update_flames(self) -> None:
+        m = self.sim.model
+        for loc in st.BURNER_LOCS:
+            sid = m.site_name2id(self.stove.flame_site(loc))
+            m.site_rgba[sid][3] = st.flame_alpha(self.knob_q(loc))
+
+    def init_articulation(self, rng: np.random.Generator) -> None:
+        for loc in st.BURNER_LOCS:
+            self.sim.data.set_joint_qpos(self.stove.joint_name(loc), 0.0)
+        self.sim.forward()
+        self._update_flames()
+
+    def update_latches(self) -> None:
+        self._update_flames()
+
+    def set_latch_state(self, state: dict) -> None:
+        self._update_flames()  # flames are derived from the knobs, nothing latched
+
+    def check_success(self) -> bool:
+        return stove_on_success(self.knob_q())
+
+    def instruction(self) -> str:
+        return f"Turn on the {st.loc_words(self.knob)} burner of the stove."
+
+    def task_state(self) -> dict:
+        s = self.stove
+        return {"knob": self.knob, "knob_q": self.knob_q(), "knob_on": knob_on(self.knob_q()),
+                "knob_pos": self.site_pos(s.knob_site(self.knob)).tolist(),
+                "fin_tip_pos": self.site_pos(f"{s.name}_knob_{self.knob}_fin_site").tolist()}
+
+
+# ------------------------------------------------------------------ coffee machine
+class _CoffeeTask(_CounterScene):
+    """A coffee machine standing on the counter, the robot in front of it."""
+
+    def _machine(self, rng) -> tuple[cf.CoffeeMachineSpec, list, dict]:
+        sx = float(rng.uniform(-0.6, 0.6))
+        spec = cf.CoffeeMachineSpec(
+            "coffee_machine", x=sx, y=float(rng.uniform(0.10, 0.14)), z=COUNTER_TOP,
+            width=float(rng.uniform(0.20, 0.24)), depth=float(rng.uniform(0.30, 0.34)),
+            height=float(rng.uniform(0.36, 0.40)), rgba=cf.BODY_COLOURS[rng.integers(len(cf.BODY_COLOURS))])
+        self.coffee_machine = spec
+        run = COUNTER_RUN
+        fixtures = [
+            cf.coffee_machine(spec),
+            fx.counter_block("counter", sx - run, sx + run, depth=COUNTER_DEPTH),
+            fx.counter_top("countertop", sx - run, sx + run, depth=COUNTER_DEPTH + 0.02),
+        ]
+        classes = {"coffee_machine": "coffee_machine", "counter": "counter", "countertop": "counter"}
+        return spec, fixtures, classes
+
+    def _meta(self) -> dict:
+        s = self.coffee_machine
+        return {"coffee_machine_x": s.x, "coffee_machine_front_y": s.y, "coffee_machine_width": s.width,
+                "coffee_machine_height": s.height, "receptacle_site": s.receptacle_site,
+                "start_buttons": [s.start_button],
+                "fixture_refs": {"coffee_machine": "coffee_machine", "counter": "countertop"}}
+
+    def _load_model(self):
+        """As KitchenEnv's, but the mug (an ObjectSpec with category "mug") gets its handle."""
+        super()._load_model()
+        if not any(o.category == "mug" for o in self.layout.objects):
+            return
+        from robosuite.models.tasks import ManipulationTask
+        arena = self.model.mujoco_arena
+        robot = self.robots[0].robot_model
+        self.objects = [cf.mug_object(o) if o.category == "mug" else obj
+                        for o, obj in zip(self.layout.objects, self.objects)]
+        self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot], mujoco_objects=self.objects)
+
+    def mug_pos(self) -> np.ndarray:
+        return self.obj_pos("obj_mug")
+
+    def receptacle_pos(self) -> np.ndarray:
+        return self.site_pos(self.coffee_machine.receptacle_site)
+
+    def _mug_spec(self, rng, pos, yaw) -> ObjectSpec:
+        r = float(rng.uniform(0.033, 0.036))
+        hh = float(rng.uniform(0.042, 0.048))
+        return ObjectSpec(name="obj_mug", category="mug", shape="cylinder", size=[r, hh],
+                          rgba=COLOURS[rng.integers(len(COLOURS))], pos=[pos[0], pos[1], COUNTER_TOP + hh + 0.002],
+                          yaw=float(yaw), density=cf.MUG_DENSITY)
+
+
+class CoffeeSetupMug(_CoffeeTask):
+    """RoboCasa CoffeeSetupMug (target task).
+
+    A mug stands on the counter beside the coffee machine, inside a 0.30 x 0.40 box at the front
+    of the counter next to the machine (left or right, ``Layout.meta["mug_side"]``), yaw
+    U(pi/4, pi/2) relative to the fixture; 1-3 counter distractors. Success: xy distance between
+    the mug body and ``coffee_machine_receptacle_place_site`` < 0.04, abs(z difference) < 0.10 and
+    gripper_obj_far(mug, 0.25).
+
+    Deviations: the mug is a solid cylinder with a box handle (RoboCasa samples mug meshes); the
+    procedural machine's dispenser head leaves the space above the back half of the mug free
+    only at the top (see :mod:`clo.sim.coffee`).
+    """
+
+    task_name = "CoffeeSetupMug"
+    horizon_steps = 600
+
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        spec, fixtures, classes = self._machine(rng)
+        robot = self._robot_pose(rng, spec.x)
+        side = float(rng.choice([-1.0, 1.0]))
+        edge = spec.x + side * spec.width / 2
+        r = 0.04
+        xa, xb = edge + side * (r + 0.04), edge + side * (0.30 - r)
+        x = float(rng.uniform(min(xa, xb), max(xa, xb)))
+        y = float(rng.uniform(r + 0.06, 0.40 - r))
+        mug = self._mug_spec(rng, [x, y], rng.uniform(np.pi / 4, np.pi / 2))
+        lo, hi = min(xa, xb) - 0.10, max(xa, xb) + 0.10
+        run = COUNTER_RUN
+        intervals = [(spec.x - run + 0.15, min(lo, spec.x - spec.width / 2 - 0.05)),
+                     (max(hi, spec.x + spec.width / 2 + 0.05), spec.x + run - 0.15)]
+        distr = self._counter_distractors(rng, intervals, placed=[(mug.pos, 0.10)])
+        meta = {**self._meta(), "mug_side": "left" if side < 0 else "right", "obj": "obj_mug",
+                "mug_radius": mug.size[0], "mug_half_height": mug.size[1]}
+        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot, robot_yaw=float(np.pi / 2),
+                      objects=[mug, *distr], meta=meta)
+
+    def check_success(self) -> bool:
+        return coffee_setup_mug_success(self.mug_pos(), self.receptacle_pos(), self.eef_pos())
+
+    def instruction(self) -> str:
+        return "Pick the mug from the counter and place it under the coffee machine dispenser."
+
+    def task_state(self) -> dict:
+        m, s = self.mug_pos(), self.receptacle_pos()
+        return {"mug_pos": m.tolist(), "receptacle_pos": s.tolist(),
+                "mug_under_dispenser": mug_under_dispenser(m, s),
+                "gripper_obj_far": gripper_obj_far(self.eef_pos(), m)}
+
+
+class StartCoffeeMachine(_CoffeeTask):
+    """RoboCasa StartCoffeeMachine (excluded in the paper for an evaluation issue).
+
+    The mug already stands under the dispenser (on the receptacle site, yaw U(pi/4, pi/2)); the
+    ``turned_on`` latch starts False and flips to True (for good) in any control step in which a
+    gripper geom touches a ``{name}_start_button`` geom (:func:`next_coffee_latch`). Success:
+    turned_on and the gripper > 0.15 m from every start button. ``latch_state()`` returns
+    ``{"turned_on": bool}``; demos store it and replays restore it.
+
+    Deviations: one box start button on the dispenser head's front face.
+    """
+
+    task_name = "StartCoffeeMachine"
+    horizon_steps = 300
+
+    def __init__(self, case=None):
+        self._turned_on = False
+        self._ids_for = None
+        super().__init__(case)
+
+    def sample_layout(self, rng: np.random.Generator) -> Layout:
+        spec, fixtures, classes = self._machine(rng)
+        robot = self._robot_pose(rng, spec.x)
+        site = spec.world(spec.receptacle_local)
+        mug = self._mug_spec(rng, [site[0], site[1]], rng.uniform(np.pi / 4, np.pi / 2))
+        mug.pos[2] = site[2] + mug.size[1] + 0.002
+        run = COUNTER_RUN
+        intervals = [(spec.x - run + 0.15, spec.x - spec.width / 2 - 0.10),
+                     (spec.x + spec.width / 2 + 0.10, spec.x + run - 0.15)]
+        distr = self._counter_distractors(rng, intervals, placed=[(mug.pos, 0.10)])
+        meta = {**self._meta(), "obj": "obj_mug", "mug_radius": mug.size[0], "mug_half_height": mug.size[1]}
+        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot, robot_yaw=float(np.pi / 2),
+                      objects=[mug, *distr], meta=meta)
+
+    def init_articulation(self, rng: np.random.Generator) -> None:
+        self._turned_on = False
+
+    # latch
+    def _contact_ids(self):
+        if self._ids_for is not self.sim:
+            m = self.sim.model
+            self._grip_ids = self._gripper_geom_ids()
+            self._button_ids = {m.geom_name2id(b) for b in self.layout.meta["start_buttons"]}
+            self._ids_for = self.sim
+        return self._grip_ids, self._button_ids
+
+    def button_pressed(self) -> bool:
+        grip, buttons = self._contact_ids()
+        d = self.sim.data
+        for k in range(d.ncon):
+            g1, g2 = int(d.contact[k].geom1), int(d.contact[k].geom2)
+            if (g1 in grip and g2 in buttons) or (g2 in grip and g1 in buttons):
+                return True
+        return False
+
+    def update_latches(self) -> None:
+        self._turned_on = next_coffee_latch(self._turned_on, self.button_pressed())
+
+    def latch_state(self) -> dict:
+        return {"turned_on": bool(self._turned_on)}
+
+    def set_latch_state(self, state: dict) -> None:
+        self._turned_on = bool(state.get("turned_on", False))
+
+    @property
+    def turned_on(self) -> bool:
+        return bool(self._turned_on)
+
+    def eef_button_dists(self) -> list[float]:
+        eef = self.eef_pos()
+        return [float(np.linalg.norm(eef - self.geom_pos(b))) for b in self.layout.meta["start_buttons"]]
+
+    def check_success(self) -> bool:
+        return start_coffee_success(self._turned_on, self.eef_button_dists())
+
+    def instruction(self) -> str:
+        return "Press the button on the coffee machine to serve coffee."
+
+    def task_state(self) -> dict:
+        return {"turned_on": self.turned_on, "eef_to_buttons": self.eef_button_dists(),
+                "button_pos": self.geom_pos(self.coffee_machine.start_button).tolist(),
+                "mug_pos": self.mug_pos().tolist(), "receptacle_pos": self.receptacle_pos().tolist()}

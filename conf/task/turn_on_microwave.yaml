@@ -1,0 +1,4 @@
+# TurnOnMicrowave (source): "Press the start button on the microwave."; success: turned_on latch and end effector > 0.15 m from the start button.
+name: TurnOnMicrowave
+role: source
+horizon: 450
