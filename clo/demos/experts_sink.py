@@ -14,8 +14,10 @@ from clo.demos.experts import move_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
 ROT_SCALE = 0.5          # radians per unit of rotation action
-BASE_SPEED_GAIN = 3.0    # side velocity action per metre of lateral error
+BASE_SPEED_GAIN = 2.0    # extra base velocity action per metre of position error
 TORSO_SCALE = 0.05       # torso metres per unit of action (approximately)
+FAUCET_REACH = 0.72      # the faucet experts drive forward until the knob is this far ahead (y)
+MAX_BASE_Y = -0.27       # ... but keep the base front >= 0.10 m from the counter (base at y <= -0.27)
 REACH = 0.72             # horizontal distance from the base origin the experts grasp from without driving
 
 
@@ -93,6 +95,19 @@ class _SinkExpert:
         self._recent = (self._recent + [eef])[-window:]
         return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
 
+    def drive_action(self, goal_xy, gripper: float) -> np.ndarray:
+        """Base mode: drive the mobile base towards a world xy goal (the arm holds its pose)."""
+        a = neutral_action()
+        a[6] = gripper
+        a[11] = 1.0
+        b = base_xy(self.env)
+        err = world_to_base(self.env, np.array([goal_xy[0] - b[0], goal_xy[1] - b[1], 0.0]))
+        # the base barely moves for commands below ~0.3 (joint friction): use a floor on the speed
+        e = err[:2]
+        a[7:9] = np.where(np.abs(e) > 0.008, np.sign(e) * np.clip(0.4 + BASE_SPEED_GAIN * np.abs(e), 0.4, 0.8), 0.0)
+        a[10] = torso_action(self.env, self.torso)
+        return a
+
     def goto(self, phase: str) -> None:
         self.phase = phase
         self._recent = []
@@ -116,8 +131,8 @@ class _SinkExpert:
 
 
 class _FaucetExpert(_SinkExpert):
-    """Straddle the lever knob with the open fingers (finger axis along y, across the lever),
-    then push the knob with the palm: up to turn the water on, down to turn it off."""
+    """Turn the finger axis along y (across the lever). On: grasp the knob and lift it along its
+    arc. Off: straddle the knob with the open fingers and press it down with the palm."""
 
     direction = 0.0  # +1 lift (on), -1 press (off)
     tilt = 0.2       # as in the start pose: the far faucet is easier to reach with a forward tilt
@@ -131,20 +146,39 @@ class _FaucetExpert(_SinkExpert):
         fdir = (0.0, 1.0)
         r = env.sink.knob_radius
         above = knob + np.array([0.0, 0.0, 0.055])
+        if self.phase == "approach" and self.t == 1:
+            # the faucet stands at the back of the sink: if it is far, drive a little closer
+            b = base_xy(env)
+            self.base_goal = np.array([b[0], min(MAX_BASE_Y, knob[1] - FAUCET_REACH)])
+            if self.base_goal[1] > b[1] + 0.01:
+                self.goto("drive")
+        if self.phase == "drive":
+            if abs(base_xy(env)[1] - self.base_goal[1]) < 0.01 or self._phase_steps > 60:
+                self.goto("approach")
+            return self.drive_action(self.base_goal, -1.0)
         if self.phase == "approach":
-            if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
+            xy_ok = np.linalg.norm((eef - above)[:2]) < 0.006 and abs(eef[2] - above[2]) < 0.015
+            if xy_ok and orient_error(env, fdir, self.tilt) < 0.08:
                 self.goto("descend")
             return self.move(above, -1.0, fdir, gain=1.5)
         if self.direction > 0:
-            # lift: fingertips go below the knob on both sides of it, then the palm lifts it
-            low = knob + np.array([0.0, 0.0, -0.012])
+            # lift: the open fingers close on the knob from its front and back (the pinch axis is
+            # the hinge axis, so the knob turns freely in the grip), then the hand lifts it
             if self.phase == "descend":
-                if np.linalg.norm(eef - low) < 0.008 or (self._phase_steps > 20 and self.stalled(eef)):
+                if np.linalg.norm(eef - knob) < 0.006:
+                    self.goto("grasp")
+                elif self._phase_steps > 20 and self.stalled(eef):
+                    # landed on the knob instead of around it: back up and line up again
+                    self.goto("approach" if eef[2] > knob[2] + 0.01 else "grasp")
+                return self.move(knob, -1.0, fdir, gain=1.2, max_speed=0.6)
+            if self.phase == "grasp":
+                if self._phase_steps >= 10:
                     self.goto("push")
-                return self.move(low, -1.0, fdir, gain=1.2, max_speed=0.6)
-            # push: servo a target above the current knob position, following its arc
-            target = knob + np.array([0.0, 0.0, 0.10])
-            return self.move(target, -1.0, fdir, gain=1.0, max_speed=0.5)
+                return self.move(knob, 1.0, fdir, gain=1.0, max_speed=0.3)
+            if eef[2] > knob[2] + 0.03 and self._phase_steps > 10:
+                self.goto("approach")  # the knob slipped out of the grip: open and try again
+            target = knob + np.array([0.0, 0.0, 0.05])
+            return self.move(target, 1.0, fdir, gain=1.0, max_speed=0.5)
         # press: lower the palm onto the knob top and keep pressing down
         if self.phase == "descend":
             near = knob + np.array([0.0, 0.0, 0.045 + r])
@@ -157,6 +191,7 @@ class _FaucetExpert(_SinkExpert):
 
 class TurnOnSinkFaucetExpert(_FaucetExpert):
     direction = 1.0
+    tilt = 0.0  # the knob is low at q = 0; a vertical hand keeps both fingertips level with it
 
 
 class TurnOffSinkFaucetExpert(_FaucetExpert):
@@ -192,14 +227,8 @@ class _PickPlaceExpert(_SinkExpert):
         dx_max = np.sqrt(max(REACH ** 2 - d[1] ** 2, 0.05))
         return float(p[0] - np.sign(d[0]) * (dx_max - 0.05))
 
-    def drive_action(self, goal_x: float, gripper: float) -> np.ndarray:
-        a = neutral_action()
-        a[6] = gripper
-        a[11] = 1.0
-        err_world = np.array([goal_x - base_xy(self.env)[0], 0.0, 0.0])
-        err = world_to_base(self.env, err_world)
-        a[7:9] = np.clip(BASE_SPEED_GAIN * err[:2], -0.8, 0.8)
-        return a
+    def finger_gap(self) -> float:
+        return float(self.env.sim.data.get_joint_qpos("gripper0_right_finger_joint1"))
 
     def _act(self) -> np.ndarray:
         env = self.env
@@ -207,51 +236,67 @@ class _PickPlaceExpert(_SinkExpert):
         obj = env.obj_pos("obj")
         top = env.sink.top_z
         grasp_z = max(obj[2] - 0.005, obj[2] - self.hh + 0.022)
-        carry_z = max(top + self.hh + self.carry_clear, obj[2] + 0.02) if self.phase == "lift" else top + self.hh + self.carry_clear
+        carry_z = top + self.hh + self.carry_clear  # object centre height while carrying
         if self.phase == "approach":
             if self.base_goal is None:
-                self.base_goal = self.base_goal_for(obj) or False
-            if self.base_goal is not False:
-                self.goto("drive_to_obj")
-                return self.drive_action(self.base_goal, -1.0)
-            above = np.array([obj[0], obj[1], max(obj[2] + 0.10, top + self.hh + 0.10)])
-            if np.linalg.norm(eef - above) < 0.015 and orient_error(self.env, (1, 0), self.tilt) < 0.1:
+                goal = self.base_goal_for(obj)
+                self.base_goal = False if goal is None else goal
+                if goal is not None:
+                    self.goto("drive_to_obj")
+                    return self.drive_action((goal, base_xy(env)[1]), -1.0)
+            above = np.array([obj[0], obj[1], max(obj[2] + self.hh + 0.05, grasp_z + 0.06)])
+            xy_err = np.linalg.norm((eef - above)[:2])
+            if xy_err < 0.005 and abs(eef[2] - above[2]) < 0.02 and orient_error(env, (1, 0), self.tilt) < 0.06:
                 self.goto("descend")
             return self.move(above, -1.0, gain=1.5)
         if self.phase == "drive_to_obj":
             if abs(base_xy(env)[0] - self.base_goal) < 0.01 or self._phase_steps > 120:
-                self.base_goal = False
                 self.goto("approach")
-            return self.drive_action(self.base_goal, -1.0)
+            return self.drive_action((self.base_goal, base_xy(env)[1]), -1.0)
         if self.phase == "descend":
             target = np.array([obj[0], obj[1], grasp_z])
-            if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef)):
+            if np.linalg.norm(eef - target) < 0.008:
                 self.goto("close")
-            return self.move(target, -1.0, gain=1.2, max_speed=0.6)
+            elif self._phase_steps > 15 and self.stalled(eef):
+                # stuck on the object's rim: line up again from above; else close where we are
+                self.goto("approach" if eef[2] > grasp_z + 0.02 else "close")
+            return self.move(target, -1.0, gain=1.2, max_speed=0.5)
         if self.phase == "close":
             if self._phase_steps >= 12:
-                self.goto("lift")
+                if self.finger_gap() < 0.004:  # closed on nothing: open and try again
+                    self.goto("reopen")
+                else:
+                    self.grip_off = eef[2] - obj[2]
+                    self.lift_xy = eef[:2].copy()
+                    self.goto("lift")
             return self.move(np.array([obj[0], obj[1], grasp_z]), 1.0, gain=1.0, max_speed=0.3)
+        if self.phase == "reopen":
+            if self._phase_steps >= 8:
+                self.goto("approach")
+            return self.move(eef + np.array([0.0, 0.0, 0.03]), -1.0, gain=1.0, max_speed=0.3)
+        held = self.phase in ("lift", "drive_to_goal", "carry", "lower")
+        if held and self.phase != "lower" and (eef[2] - obj[2]) > self.grip_off + 0.05:
+            self.goto("reopen")  # dropped it on the way: pick it up again
+            return self.move(eef, -1.0)
         if self.phase == "lift":
-            target = np.array([eef[0], eef[1], top + self.hh + self.carry_clear + (eef[2] - obj[2])])
+            target = np.array([self.lift_xy[0], self.lift_xy[1], carry_z + self.grip_off])
             if eef[2] > target[2] - 0.02:
                 self.place = self.place_target()
                 goal = self.base_goal_for(self.place)
-                self.base_goal = goal if goal is not None else False
+                self.base_goal = goal
                 self.goto("drive_to_goal" if goal is not None else "carry")
             return self.move(target, 1.0, gain=1.5, max_speed=0.8)
         if self.phase == "drive_to_goal":
             if abs(base_xy(env)[0] - self.base_goal) < 0.01 or self._phase_steps > 120:
                 self.goto("carry")
-            return self.drive_action(self.base_goal, 1.0)
-        off = eef[2] - obj[2]  # grip offset of the held object
+            return self.drive_action((self.base_goal, base_xy(env)[1]), 1.0)
         if self.phase == "carry":
-            target = np.array([self.place[0], self.place[1], top + self.hh + self.carry_clear + off])
+            target = np.array([self.place[0], self.place[1], carry_z + self.grip_off])
             if np.linalg.norm((eef - target)[:2]) < 0.012 and abs(eef[2] - target[2]) < 0.03:
                 self.goto("lower")
             return self.move(target, 1.0, gain=1.5, max_speed=0.8)
         if self.phase == "lower":
-            target = np.array([self.place[0], self.place[1], self.place_height() + off])
+            target = np.array([self.place[0], self.place[1], self.place_height() + self.grip_off])
             if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 10 and self.stalled(eef, 8, 0.002)):
                 self.goto("release")
             return self.move(target, 1.0, gain=1.2, max_speed=0.5)

@@ -4,8 +4,8 @@ The runtime sends ``eager()`` each step and calls ``fetch(name)`` only when the 
 camera field; ``fetch`` renders each (camera, pass) at most once per step (``begin_step()``
 starts a step). Images are upright (row 0 is the top; ``mujoco.Renderer`` flips OpenGL's
 bottom-up rows). Nothing else is computed for the policy: robosuite's own observables are
-switched off while a builder is attached (``robosuite_observables=False``), since policies
-never see them. ``render_passes`` counts renderer passes by kind (rgb, depth, segmentation).
+switched off while a builder is open (``robosuite_observables=False``; ``close()`` switches
+them back on), since policies never see them. ``render_passes`` counts renderer passes by kind (rgb, depth, segmentation).
 """
 from __future__ import annotations
 
@@ -75,11 +75,14 @@ class ObservationBuilder:
         self._renderer: mujoco.Renderer | None = None
         self._cache: dict = {}
         self._setup_ids()
+        # robosuite updates ~15 proprio observables at every physics substep (~10% of a control
+        # step); policies never see them: off while this builder is open, back on at close()
+        self._paused_observables = []
         if not robosuite_observables:
-            # robosuite updates ~15 proprio observables at every physics substep (~10% of a
-            # control step); nothing reads them (a hard reset builds them anew, enabled)
             for obs in getattr(env, "_observables", {}).values():
-                obs.set_enabled(False)
+                if obs.is_enabled():
+                    obs.set_enabled(False)
+                    self._paused_observables.append(obs)
 
     # ---------------------------------------------------------------- setup
     def _setup_ids(self) -> None:
@@ -110,6 +113,9 @@ class ObservationBuilder:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        for obs in self._paused_observables:
+            obs.set_enabled(True)
+        self._paused_observables = []
 
     # ---------------------------------------------------------------- per step
     def begin_step(self) -> None:

@@ -1,8 +1,23 @@
-"""Evaluate a policy package on a list of cases, with a progress bar; one simulator reused."""
+"""Evaluate a policy package on a list of cases, with a progress bar.
+
+``runtime.workers == 1``: episodes run one after the other in this process, on one reused
+simulator. ``workers > 1``: a pool of that many worker processes (``spawn`` context: MuJoCo and
+EGL do not survive ``fork``), each with its own simulator, builds its own sandboxed policy
+processes (in its main thread) and runs whole episodes; results come back in case order and
+are the same as a serial run's (an episode is a function of its case). The pool is started at
+the first parallel ``run`` and kept for later ones (each worker keeps its simulator); ``close()``
+ends it.
+"""
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -13,6 +28,9 @@ from clo.sim.registry import make_env
 
 log = logging.getLogger(__name__)
 
+#: multiprocessing start method of the worker pool
+START_METHOD = "spawn"
+
 
 def sandbox_config(runtime_cfg) -> SandboxConfig:
     return SandboxConfig(memory_mb=runtime_cfg.memory_mb, step_timeout_s=runtime_cfg.step_timeout_s,
@@ -20,30 +38,169 @@ def sandbox_config(runtime_cfg) -> SandboxConfig:
                          episode_timeout_s=runtime_cfg.episode_timeout_s, backend=runtime_cfg.sandbox)
 
 
+@dataclass(frozen=True)
+class ObsSettings:
+    """The observation settings an episode needs (a plain, picklable copy of ``cfg.obs``)."""
+
+    option: str = "full"
+    height: int = 128
+    width: int = 128
+    shadows: bool = False
+    reflections: bool = False
+
+    @classmethod
+    def from_cfg(cls, obs_cfg) -> "ObsSettings":
+        return cls(option=str(obs_cfg.option), height=int(obs_cfg.height), width=int(obs_cfg.width),
+                   shadows=bool(getattr(obs_cfg, "shadows", False)),
+                   reflections=bool(getattr(obs_cfg, "reflections", False)))
+
+
+def episode_name(case: Case) -> str:
+    """File stem of a case's scratch dir and video: ``{split}_{case_id}``."""
+    return f"{case.split}_{case.case_id}"
+
+
+# ---------------------------------------------------------------------------------------------
+# worker side (runs in the pool's processes)
+
+_worker_envs: dict = {}
+
+
+def _worker_env(task: str, case: Case):
+    env = _worker_envs.get(task)
+    if env is None:
+        env = _worker_envs[task] = make_env(task, case)
+    return env
+
+
+def _worker_episode(task: str, case: Case, policy_dir: str, interface: dict, obs: ObsSettings,
+                    sandbox: SandboxConfig, scratch_dir: str, horizon: int,
+                    video_path: Optional[str]) -> EpisodeResult:
+    # runs in the worker's main thread: the sandbox is tied to its creating thread
+    return run_episode(_worker_env(task, case), case, Path(policy_dir), interface, obs, sandbox,
+                       Path(scratch_dir), horizon, Path(video_path) if video_path else None)
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    logging.basicConfig(level=logging.WARNING)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
 class Evaluator:
     def __init__(self, task: str, horizon: int, obs_cfg, runtime_cfg, scratch_root: Path):
         self.task, self.horizon, self.obs_cfg = task, horizon, obs_cfg
+        self.obs = ObsSettings.from_cfg(obs_cfg)
         self.sandbox = sandbox_config(runtime_cfg)
         self.progress = runtime_cfg.progress
-        self.scratch_root = Path(scratch_root)
+        self.workers = max(1, int(getattr(runtime_cfg, "workers", 1) or 1))
+        self.scratch_root = Path(scratch_root).resolve()
         self._env = None
+        self._pool: Optional[ProcessPoolExecutor] = None
 
     def env(self, case: Case):
+        """This process's simulator (serial episodes, demos, instructions)."""
         if self._env is None:
             self._env = make_env(self.task, case)
         return self._env
 
-    def run(self, policy_dir: Path, interface: dict, cases: list[Case], label: str) -> list[EpisodeResult]:
-        results: list[EpisodeResult] = []
+    # -- life cycle -----------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the worker pool (if one was started). The evaluator stays usable."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> "Evaluator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            pool = self._pool
+            if pool is not None:
+                pool.shutdown(wait=False, cancel_futures=True)
+        except Exception:
+            pass
+
+    def _get_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            ctx = multiprocessing.get_context(START_METHOD)
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
+                                             initializer=_worker_init)
+        return self._pool
+
+    # -- running --------------------------------------------------------------------------
+    def run(self, policy_dir: Path, interface: dict, cases: list[Case], label: str,
+            video_dir: Optional[Path] = None) -> list[EpisodeResult]:
+        """One episode per case, results in case order. ``video_dir``: also write an MP4 of
+        the left camera per episode there, as ``{split}_{case_id}.mp4`` (off by default)."""
+        policy_dir = Path(policy_dir).resolve()
+        video_dir = Path(video_dir).resolve() if video_dir is not None else None
         columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("ok {task.fields[ok]}"), TimeElapsedColumn()]
         with Progress(*columns, disable=not self.progress, transient=False) as bar:
             tid = bar.add_task(label, total=len(cases), ok=0)
-            for case in cases:
-                r = run_episode(self.env(case), case, Path(policy_dir), interface, self.obs_cfg, self.sandbox,
-                                self.scratch_root / f"{case.split}_{case.case_id}", self.horizon)
-                results.append(r)
+            ok = 0
+
+            def done(r: EpisodeResult) -> None:
+                nonlocal ok
+                ok += bool(r.success)
                 if r.error:
-                    log.info("%s case %s: %s", label, case.case_id, r.error)
-                bar.update(tid, advance=1, ok=sum(x.success for x in results))
+                    log.info("%s case %s: %s", label, r.case.case_id, r.error)
+                bar.update(tid, advance=1, ok=ok)
+
+            if self.workers == 1 or len(cases) <= 1:
+                return self._run_serial(policy_dir, interface, cases, video_dir, done)
+            return self._run_pool(policy_dir, interface, cases, video_dir, done)
+
+    def _video_path(self, video_dir: Optional[Path], case: Case) -> Optional[Path]:
+        return video_dir / f"{episode_name(case)}.mp4" if video_dir is not None else None
+
+    def _run_serial(self, policy_dir, interface, cases, video_dir, done) -> list[EpisodeResult]:
+        results = []
+        for case in cases:
+            r = run_episode(self.env(case), case, policy_dir, interface, self.obs, self.sandbox,
+                            self.scratch_root / episode_name(case), self.horizon,
+                            self._video_path(video_dir, case))
+            results.append(r)
+            done(r)
         return results
+
+    def _run_pool(self, policy_dir, interface, cases, video_dir, done) -> list[EpisodeResult]:
+        pool = self._get_pool()
+        futures = {}
+        try:
+            for i, case in enumerate(cases):
+                video = self._video_path(video_dir, case)
+                fut = pool.submit(_worker_episode, self.task, case, str(policy_dir), dict(interface),
+                                  self.obs, self.sandbox, str(self.scratch_root / episode_name(case)),
+                                  self.horizon, str(video) if video else None)
+                futures[fut] = i
+            results: list[Optional[EpisodeResult]] = [None] * len(cases)
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    r = fut.result()  # a simulator-side error propagates, as in a serial run
+                    results[futures[fut]] = r
+                    done(r)
+            return results  # type: ignore[return-value]
+        except BrokenProcessPool as exc:
+            self._abandon_pool(futures)
+            raise RuntimeError(f"an evaluation worker process died ({exc}); the simulator "
+                               "crashed or was killed (out of memory?)") from exc
+        except BaseException:
+            self._abandon_pool(futures)
+            raise
+
+    def _abandon_pool(self, futures) -> None:
+        for fut in futures:
+            fut.cancel()
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)

@@ -478,6 +478,7 @@ class ShmWriter:
             raise ValueError("shared memory size must be positive")
         self.fd = os.memfd_create(name, os.MFD_CLOEXEC | getattr(os, "MFD_ALLOW_SEALING", 2))
         try:
+            os.fchmod(self.fd, 0o400)  # no re-open for writing through /proc by another uid
             os.ftruncate(self.fd, self.size)
             self.map = mmap.mmap(self.fd, self.size)
             seals = fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW
@@ -531,7 +532,11 @@ class ShmWriter:
 
 
 class ShmReader:
-    """Child side: the segment mapped read-only; ``read(specs)`` returns private RO copies."""
+    """Child side: the segment mapped read-only; ``read(specs)`` returns private RO copies.
+
+    (CPython's ``mmap`` keeps a duplicate of the descriptor: read-only, the segment sealed, so
+    it allows nothing beyond reading.)
+    """
 
     def __init__(self, mapping: mmap.mmap):
         self.map = mapping

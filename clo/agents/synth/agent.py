@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import pprint
 import shutil
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -46,61 +47,64 @@ class SynthAgent:
         return turn
 
     def synthesize(self, demos, iface: dict, log) -> dict:
-        waypoints, reasons, durations, speeds, grips = [], [], [], [], []
-        for d in demos:
-            kf = analysis.rdp(d.eef, tol=0.01)
-            k, why = analysis.interaction_index(d, kf)
-            pre = d.eef[kf[k - 1]] if k > 1 else d.eef[kf[k]] + np.array([0, 0, 0.10])
-            t_pre = kf[k - 1] if k > 1 else 0
-            wps = np.array([pre, d.eef[kf[k]], d.eef[-1]])
-            waypoints.append(wps)
-            reasons.append(why)
-            durations.append([t_pre, kf[k] - t_pre, len(d.eef) - kf[k]])
-            speeds.append([analysis.segment_speed(d, 0, t_pre), analysis.segment_speed(d, t_pre, kf[k]),
-                           analysis.segment_speed(d, kf[k], len(d.eef) - 1)])
-            grips.append([np.median(d.gripper_cmd[:max(t_pre, 1)]), np.median(d.gripper_cmd[t_pre:kf[k] + 1]),
-                          np.median(d.gripper_cmd[kf[k]:])])
-        log({"step": "keyframes", "interaction": reasons,
-             "waypoints_world": [np.round(w, 3).tolist() for w in waypoints]})
-        z_prior = float(np.mean([w[1][2] for w in waypoints]))
+        demos, anchors, reasons = analysis.consistent_demos(demos)
+        log({"step": "anchors", "demos_used": len(demos), "how": reasons,
+             "anchors": [f"{a.role}:{a.slot}" + (f":{a.event}" if a.event else "") for a in anchors[0]]})
         groups = set(iface["groups"])
-        if "gt_geom" in groups:
-            candidates = analysis.label_candidates(demos)
-        else:
-            candidates = analysis.colour_candidates(demos, k=10, seed=self.seed)
-        scored = []
-        for spec in candidates:
-            score, located = analysis.score_target(spec, demos, waypoints, z_prior)
-            scored.append((score, spec, located))
-        scored.sort(key=lambda s: s[0])
-        log({"step": "choose_target", "candidates": len(candidates),
-             "best": [{"spec": s, "spread_m": round(v, 4)} for v, s, _ in scored[:5]]})
-        score, target, located = scored[0]
-        if not np.isfinite(score):
-            # Nothing perceivable explains the motion: move relative to the robot base instead.
-            target = {"mode": "none"}
-            located = [d.base_pos + np.array([0.0, 0.0, 0.0]) for d in demos]
-        offsets = np.mean([w - p for w, p in zip(waypoints, located)], axis=0)
-        from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
-        dur = np.mean(durations, axis=0)
-        spd = np.mean(speeds, axis=0) / POS_SCALE
-        grip = np.sign(np.mean(grips, axis=0))
-        grip[grip == 0] = -1.0
-        part = target.get("part", "target").split("_")[0]
-        names = [f"approach_{part}", f"engage_{part}", f"move_{part}"]
+        n_slots = max(a.slot for a in anchors[0]) + 1
+        targets, offsets = [], {}
+        for slot in range(n_slots):
+            idx = [j for j, a in enumerate(anchors[0]) if a.slot == slot]
+            ref = next(k for k, j in enumerate(idx) if anchors[0][j].role == "at")
+            pos = [np.array([d.eef[anchors[i][j].t] for j in idx]) for i, d in enumerate(demos)]
+            if "gt_geom" in groups:
+                candidates = analysis.label_candidates(demos)
+            else:
+                candidates = analysis.colour_candidates(demos, [p[ref] for p in pos], k=4, seed=self.seed + slot)
+            scored = sorted(((*analysis.score_target(c, demos, pos, ref), c) for c in candidates),
+                            key=lambda x: x[0])
+            log({"step": "choose_target", "slot": slot, "candidates": len(candidates),
+                 "best": [{"spec": c, "spread_m": round(v, 4)} for v, _, c in scored[:5]]})
+            if scored and np.isfinite(scored[0][0]):
+                spread, located, spec = scored[0]
+            else:  # nothing perceivable explains the motion: move relative to the robot base
+                spread, located, spec = float("nan"), [d.base_pos for d in demos], {"mode": "none"}
+            from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
+            err = max(np.linalg.norm(p - d.base_pos - from_base) for p, d in zip(located, demos))
+            part = spec.get("part", spec.get("class", "target" if spec["mode"] == "none" else "colour"))
+            targets.append({"name": f"{spec.get('class', 'target')}_{part}".replace("target_", "")
+                            if spec["mode"] == "label" else part,
+                            "spec": spec, "from_base": [round(float(x), 4) for x in from_base],
+                            "search_radius": round(float(np.clip(err + 0.12, 0.15, 0.8)), 3),
+                            "demo_spread_m": None if not np.isfinite(spread) else round(spread, 4)})
+            mean = np.mean([p - loc for p, loc in zip(pos, located)], axis=0)
+            offsets.update({j: mean[k] for k, j in enumerate(idx)})
         phases = []
-        for i, name in enumerate(names):
+        has_events = any(a.event for a in anchors[0])
+        role_names = {"pre": "approach", "at": "reach", "via": "carry", "final": "retreat" if has_events else "move"}
+        for j, a in enumerate(anchors[0]):
+            prev = [anchors[i][j - 1].t if j else 0 for i in range(len(demos))]
+            dur = np.mean([anchors[i][j].t - prev[i] for i in range(len(demos))])
+            speed = np.mean([analysis.segment_speed(d, prev[i], anchors[i][j].t) for i, d in enumerate(demos)]) / POS_SCALE
+            tname = targets[a.slot]["name"]
             phases.append({
-                "name": name, "offset": [round(float(x), 4) for x in offsets[i]],
-                "gripper": float(grip[i]), "tol": [0.02, 0.012, 0.01][i],
-                "gain": [1.5, 1.2, 1.0][i],
-                "max_speed": round(float(np.clip(spd[i] * 1.3, 0.3, 1.0)), 3),
-                "max_steps": int(2 * dur[i] + 40), "extend": 0.0,
+                "name": f"{role_names[a.role]}_{tname}", "target": a.slot,
+                "offset": [round(float(x), 4) for x in offsets[j]], "gripper": a.gripper,
+                "tol": {"pre": 0.02, "at": 0.01 if a.event else 0.012, "via": 0.03, "final": 0.02 if has_events else 0.01}[a.role],
+                "gain": 1.5 if a.role in ("pre", "via") else 1.0,
+                "max_speed": round(float(np.clip(speed * 1.3, 0.3, 1.0)), 3),
+                "max_steps": int(2 * dur + 40), "extend": 0.0, "hold": False,
             })
-        return {"task": iface["task"], "target": target, "target_z_prior": round(z_prior, 4),
-                "target_from_base": [round(float(x), 4) for x in from_base],
-                "stall_window": 15, "stall_tol": 0.002, "phases": phases,
-                "demo_spread_m": round(float(score), 4) if np.isfinite(score) else None}
+            if a.event:
+                phases.append({
+                    "name": f"{'grasp' if a.event == 'close' else 'release'}_{tname}", "target": a.slot,
+                    "offset": phases[-1]["offset"], "gripper": 1.0 if a.event == "close" else -1.0,
+                    "tol": 0.0, "gain": 1.0, "max_speed": 0.3,
+                    "max_steps": int(max(8, np.median([anchors[i][j].dwell for i in range(len(demos))]))),
+                    "extend": 0.0, "hold": True,
+                })
+        return {"task": iface["task"], "targets": targets, "stall_window": 15, "stall_tol": 0.002,
+                "phases": phases}
 
     # ------------------------------------------------------------ later generations
     def improve(self, ws: Workspace) -> AgentTurn:
@@ -139,9 +143,16 @@ class SynthAgent:
         eef = traces[f"{key}_eef_pos"]
         if any("target_not_seen" in p for p in phases):
             return "target_not_seen"
-        last = phases[-1].split(" ")[0] if phases else ""
-        final = params["phases"][-1]["name"]
-        if last != final:
+        names = [p["name"] for p in params["phases"]]
+        reached = [p.split(" ")[0] for p in phases]
+        grasps = [i for i, p in enumerate(params["phases"]) if p["hold"] and p["gripper"] > 0]
+        if grasps and names[grasps[0]] in reached:
+            after = [i for i, p in enumerate(reached) if p == names[grasps[0]]][-1]
+            width = np.abs(traces[f"{key}_gripper_qpos"][after:]).sum(axis=1)
+            if len(width) and np.median(width) < 0.004:
+                return "missed_grasp"
+        last = reached[-1] if reached else ""
+        if last != names[-1]:
             return f"stuck:{last}"
         moving = np.linalg.norm(eef[-1] - eef[-min(20, len(eef))]) > 0.01
         return "final_still_moving" if moving else "final_reached_not_done"
@@ -149,11 +160,19 @@ class SynthAgent:
     @staticmethod
     def revise(params: dict, diagnoses: list[str]) -> list[str]:
         changes = []
-        phases = {p["name"]: p for p in params["phases"]}
-        final = params["phases"][-1]
-        counts = {d: diagnoses.count(d) for d in sorted(set(diagnoses))}
-        for diag, n in sorted(counts.items(), key=lambda kv: -kv[1]):
-            if diag == "final_reached_not_done":
+        phases = params["phases"]
+        by_name = {p["name"]: p for p in phases}
+        final = phases[-1]
+        releases = [p for p in phases if p["hold"] and p["gripper"] < 0]
+        grasp_reach = [phases[i - 1] for i, p in enumerate(phases) if p["hold"] and p["gripper"] > 0]
+        counts = Counter(diagnoses)
+        for diag, n in counts.most_common():
+            if diag == "final_reached_not_done" and releases:
+                place = phases[phases.index(releases[-1]) - 1]
+                for p in (place, releases[-1]):
+                    p["offset"][2] = round(p["offset"][2] - 0.02, 4)
+                changes.append(f"{n} episode(s) released without success: release 2 cm lower")
+            elif diag == "final_reached_not_done":
                 final["extend"] = round(final["extend"] + 0.04, 4)
                 changes.append(f"{n} episode(s) finished the last phase without success: move "
                                f"{final['extend']:.2f} m further along it")
@@ -161,20 +180,23 @@ class SynthAgent:
                 final["max_speed"] = round(min(1.0, final["max_speed"] * 1.3), 3)
                 final["gain"] = round(final["gain"] * 1.2, 3)
                 changes.append(f"{n} episode(s) ran out of time in the last phase: faster ({final['max_speed']})")
-            elif diag.startswith("stuck:") and diag[6:] in phases:
-                p = phases[diag[6:]]
+            elif diag == "missed_grasp" and grasp_reach:
+                p = grasp_reach[0]
+                p["offset"][2] = round(p["offset"][2] - 0.01, 4)
+                p["tol"] = round(p["tol"] * 0.7, 4)
+                changes.append(f"{n} episode(s) closed the gripper on nothing: grasp 1 cm lower, tolerance {p['tol']} m")
+            elif diag.startswith("stuck:") and diag[6:] in by_name:
+                p = by_name[diag[6:]]
                 p["tol"] = round(p["tol"] * 1.5, 4)
                 p["max_steps"] = int(p["max_steps"] * 0.7) + 5
                 changes.append(f"{n} episode(s) stuck in {p['name']}: looser tolerance {p['tol']} m, "
                                f"advance after {p['max_steps']} steps")
             elif diag == "target_not_seen":
-                t = params["target"]
-                if t.get("mode") == "colour":
-                    t["tol"] = round(t["tol"] * 1.3, 2)
-                    changes.append(f"{n} episode(s) did not see the target: colour tolerance {t['tol']}")
-                elif t.get("mode") == "label" and "_" in t["part"]:
-                    t["part"] = t["part"].split("_")[0]
-                    changes.append(f"{n} episode(s) did not see the target: match any '{t['part']}' part")
+                for t in params["targets"]:
+                    t["search_radius"] = round(min(0.5, t["search_radius"] * 1.3), 3)
+                    if t["spec"].get("mode") == "colour":
+                        t["spec"]["tol"] = round(t["spec"]["tol"] * 1.3, 2)
+                changes.append(f"{n} episode(s) did not see a target: wider search")
             elif diag == "error":
                 changes.append(f"{n} episode(s) raised; code re-rendered from the parameter block")
         return changes
@@ -185,16 +207,21 @@ class SynthAgent:
         out = ws.policy_dir
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir(parents=True)
-        t = params["target"]
-        target_text = (f"GT-Geom label class={t['class']!r} part~{t['part']!r}" if t["mode"] == "label"
-                       else f"colour {t.get('rgb')} +- {t.get('tol')}" if t["mode"] == "colour"
-                       else "none (offsets from the robot base)")
+        def describe(t: dict) -> str:
+            spec = t["spec"]
+            if spec["mode"] == "label":
+                return f"{t['name']}: GT-Geom label class={spec['class']!r} part~{spec['part']!r}"
+            if spec["mode"] == "colour":
+                return f"{t['name']}: colour {spec['rgb']} +- {spec['tol']}"
+            return f"{t['name']}: not perceived (offsets from the robot base)"
         doc = "\n".join([
             f"Policy for {params['task']}, written by clo's offline synthesizer (model=synth).", "",
-            f"Target: {target_text}, located once from the agent-view cameras.",
-            "Phases: " + " -> ".join(p["name"] for p in params["phases"]) + "; each moves the end effector",
-            "to a waypoint offset from the target (offsets averaged over the demos) and advances when",
-            "the waypoint is reached, progress stalls, or its step budget runs out.", "",
+            "Targets (located once from the agent-view cameras, near where the demos had them):",
+            *[f"- {describe(t)}" for t in params["targets"]],
+            "Phases: " + " -> ".join(p["name"] for p in params["phases"]) + ".",
+            "Each moves the end effector to a waypoint offset from its target (offsets averaged over",
+            "the demos) and advances when the waypoint is reached, progress stalls, or its step budget",
+            "runs out; grasp/release phases wait for the gripper.", "",
             "Changelog:", *[f"- {c}" for c in changelog],
         ])
         template = (TEMPLATES / "waypoint_policy.py").read_text()

@@ -1,10 +1,16 @@
-"""Demo analysis: keyframes, the interaction point, and which perceived target explains the motion.
+"""Demo analysis: keyframes, gripper events, anchors, and which perceived target explains them.
 
-The synthesizer looks for the scene element relative to which the demonstrated waypoints are
-most consistent across demos; that element becomes the policy's target, and the waypoints are
-stored as offsets from it, so the policy reacts to where the target is in a new case.
+Each demo is cut into *anchors*: waypoints the end effector passes (before a grasp or release,
+at it, the highest point of a carry, the end). Every anchor belongs to a *slot*: the target it
+is relative to (the thing grasped, then the place it is released). For each slot the
+synthesizer looks for the scene element (a GT-Geom label, else a colour) relative to which the
+slot's anchors are most consistent across demos; the policy then moves relative to that
+element as it perceives it in a new case.
 """
 from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -12,6 +18,16 @@ from clo.agents.synth.demos import Demo
 from clo.agents.synth.templates import perception
 
 EXCLUDED_CLASSES = {"robot", "floor", "world"}
+
+
+@dataclass
+class Anchor:
+    role: str                # pre | at | via | final
+    t: int                   # demo step
+    slot: int                # index of the target this waypoint is relative to
+    gripper: float           # gripper command while moving to it
+    event: str | None = None # close | open on arrival
+    dwell: int = 0           # steps the demo waited after the event
 
 
 def rdp(points: np.ndarray, tol: float) -> list[int]:
@@ -23,10 +39,7 @@ def rdp(points: np.ndarray, tol: float) -> list[int]:
         ab = b - a
         n = np.linalg.norm(ab)
         seg = points[i + 1:j]
-        if n < 1e-9:
-            d = np.linalg.norm(seg - a, axis=1)
-        else:
-            d = np.linalg.norm(np.cross(seg - a, ab / n), axis=1)
+        d = np.linalg.norm(seg - a, axis=1) if n < 1e-9 else np.linalg.norm(np.cross(seg - a, ab / n), axis=1)
         k = int(np.argmax(d))
         if d[k] > tol:
             return rec(i, i + 1 + k) + rec(i + 1 + k, j)
@@ -34,61 +47,118 @@ def rdp(points: np.ndarray, tol: float) -> list[int]:
     return rec(0, len(points) - 1) + [len(points) - 1]
 
 
+def gripper_events(cmd: np.ndarray) -> list[tuple[int, str]]:
+    closed = cmd > 0
+    return [(t, "close" if closed[t] else "open") for t in range(1, len(cmd)) if closed[t] != closed[t - 1]]
+
+
 def interaction_index(demo: Demo, keyframes: list[int]) -> tuple[int, str]:
-    """Keyframe where the robot starts acting on something: grasp, else contact, else lowest point."""
-    cmd = demo.gripper_cmd
-    closes = np.nonzero((cmd[1:] > 0) & (cmd[:-1] <= 0))[0]
+    """Without gripper events: the keyframe where the robot starts acting on something."""
     final_len = np.linalg.norm(demo.eef[keyframes[-1]] - demo.eef[keyframes[-2]])
-    if len(closes):
-        t, why = int(closes[0]) + 1, "gripper closes"
-    elif len(keyframes) >= 3 and final_len > 0.05:
+    if len(keyframes) >= 3 and final_len > 0.05:
         return len(keyframes) - 2, f"start of the final straight motion ({final_len:.2f} m)"
-    elif demo.contact is not None and demo.contact.any():
+    if demo.contact is not None and demo.contact.any():
         c = demo.contact
-        # onset of the contact that lasts to the end, else of the first contact
-        run_start = (len(c) - int(np.argmax(~c[::-1])) if (~c).any() else 0) if c[-1] else int(np.argmax(c))
-        t, why = int(run_start), "onset of the last gripper contact"
+        t = (len(c) - int(np.argmax(~c[::-1])) if (~c).any() else 0) if c[-1] else int(np.argmax(c))
+        why = "onset of the last gripper contact"
     else:
         t, why = int(keyframes[int(np.argmin(demo.eef[keyframes, 2]))]), "lowest keyframe"
-    k = min(range(1, len(keyframes)), key=lambda i: abs(keyframes[i] - t))
-    return k, why
+    return min(range(1, len(keyframes)), key=lambda i: abs(keyframes[i] - t)), why
+
+
+def dwell_after(demo: Demo, t: int, moved: float = 0.01) -> int:
+    d = np.linalg.norm(demo.eef[t:] - demo.eef[t], axis=1)
+    far = np.nonzero(d > moved)[0]
+    return int(far[0]) if len(far) else len(d)
+
+
+def demo_anchors(demo: Demo) -> tuple[list[Anchor], str]:
+    """Anchors of one demo and a short description of how they were found."""
+    kf = rdp(demo.eef, tol=0.01)
+    events = gripper_events(demo.gripper_cmd)
+    grip = 1.0 if demo.gripper_cmd[0] > 0 else -1.0
+    end = len(demo.eef) - 1
+    if not events:
+        k, why = interaction_index(demo, kf)
+        pre = kf[k - 1] if k > 1 else max(0, kf[k] - 10)
+        return [Anchor("pre", pre, 0, grip), Anchor("at", kf[k], 0, grip), Anchor("final", end, 0, grip)], why
+    anchors, prev = [], 0
+    for i, (t, kind) in enumerate(events):
+        before = [x for x in kf if prev < x < t - 2]
+        if i > 0:
+            stop = before[-1] if before else t
+            if stop > prev + 1:
+                via = prev + int(np.argmax(demo.eef[prev:stop, 2]))
+                anchors.append(Anchor("via", via, i, grip))
+        anchors.append(Anchor("pre", before[-1] if before else max(prev, t - 10), i, grip))
+        anchors.append(Anchor("at", t, i, grip, kind, dwell_after(demo, t)))
+        grip = 1.0 if kind == "close" else -1.0
+        prev = t
+    anchors.append(Anchor("final", end, len(events) - 1, grip))
+    return anchors, "gripper events: " + ", ".join(k for _, k in events)
+
+
+def signature(anchors: list[Anchor]) -> tuple:
+    return tuple((a.role, a.slot, a.event) for a in anchors)
+
+
+def consistent_demos(demos: list[Demo]) -> tuple[list[Demo], list[list[Anchor]], list[str]]:
+    """The demos sharing the most common anchor structure (others are left out, and said so)."""
+    found = [demo_anchors(d) for d in demos]
+    common = Counter(signature(a) for a, _ in found).most_common(1)[0][0]
+    keep = [i for i, (a, _) in enumerate(found) if signature(a) == common]
+    return [demos[i] for i in keep], [found[i][0] for i in keep], [found[i][1] for i in keep]
 
 
 def label_candidates(demos: list[Demo]) -> list[dict]:
-    seen: dict[tuple, int] = {}
+    seen: set[tuple] = set()
     for d in demos:
         table = {r["id"]: r for r in d.obs0["geom_table"]}
         for cam in perception.AGENT_CAMERAS:
-            ids, counts = np.unique(d.obs0[cam + "_segmentation"], return_counts=True)
-            for gid, n in zip(ids, counts):
+            for gid in np.unique(d.obs0[cam + "_segmentation"]):
                 row = table.get(int(gid))
                 if row and row["class"] not in EXCLUDED_CLASSES:
-                    key = (row["class"], row["part"])
-                    seen[key] = seen.get(key, 0) + int(n)
+                    seen.add((row["class"], row["part"]))
     return [{"mode": "label", "class": c, "part": p} for (c, p) in sorted(seen)]
 
 
-def colour_candidates(demos: list[Demo], k: int, seed: int) -> list[dict]:
-    pix = np.concatenate([d.obs0[cam + "_image"].reshape(-1, 3) for d in demos for cam in perception.AGENT_CAMERAS])
+def colour_candidates(demos: list[Demo], points: list[np.ndarray], k: int, seed: int, window: int = 5) -> list[dict]:
+    """Colours seen around where each demo's anchor projects into the images (k-means)."""
+    pix = []
+    for d, p in zip(demos, points):
+        for cam in perception.AGENT_CAMERAS:
+            proj = perception.project(d.obs0, cam, p)
+            if proj is None:
+                continue
+            img = d.obs0[cam + "_image"]
+            u, v = int(round(proj[0])), int(round(proj[1]))
+            if 0 <= u < img.shape[1] and 0 <= v < img.shape[0]:
+                pix.append(img[max(0, v - window):v + window + 1, max(0, u - window):u + window + 1].reshape(-1, 3))
+    if not pix:
+        return []
+    pix = np.concatenate(pix).astype(float)
     rng = np.random.default_rng(seed)
-    pix = pix[rng.choice(len(pix), size=min(len(pix), 20000), replace=False)].astype(float)
-    centres = pix[rng.choice(len(pix), size=k, replace=False)]
+    centres = pix[rng.choice(len(pix), size=min(k, len(pix)), replace=False)]
     for _ in range(15):  # plain k-means
         lab = np.argmin(((pix[:, None] - centres[None]) ** 2).sum(-1), axis=1)
-        centres = np.array([pix[lab == j].mean(0) if (lab == j).any() else centres[j] for j in range(k)])
-    return [{"mode": "colour", "rgb": [round(float(x), 1) for x in c], "tol": 22.0} for c in centres]
+        centres = np.array([pix[lab == j].mean(0) if (lab == j).any() else centres[j] for j in range(len(centres))])
+    return [{"mode": "colour", "rgb": [round(float(x), 1) for x in c], "tol": 20.0} for c in centres]
 
 
-def score_target(spec: dict, demos: list[Demo], waypoints: list[np.ndarray], z_prior: float,
-                 locality: float = 0.35) -> tuple[float, list]:
-    """Spread across demos of the waypoint offsets from this target (lower is better)."""
+def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], ref: int,
+                 radius: float = 0.3) -> tuple[float, list]:
+    """Spread across demos of the anchors' offsets from this target (lower is better).
+
+    ``anchor_pos[d]`` is (n_anchors, 3) for demo d; ``ref`` is the anchor the target must be near.
+    """
     located = []
-    for d, wps in zip(demos, waypoints):
-        p = perception.locate(d.obs0, spec, z_prior=z_prior)
-        if p is None or np.linalg.norm(p - wps[1]) > locality:
+    for d, pos in zip(demos, anchor_pos):
+        near = None if spec["mode"] == "label" else pos[ref]
+        p = perception.locate(d.obs0, spec, prior=near, radius=radius, z_prior=pos[ref][2])
+        if p is None or np.linalg.norm(p - pos[ref]) > radius:
             return float("inf"), []
         located.append(p)
-    offsets = np.array([wps - p for wps, p in zip(waypoints, located)])  # (demos, waypoints, 3)
+    offsets = np.array([pos - p for pos, p in zip(anchor_pos, located)])
     return float(offsets.std(axis=0).sum(axis=-1).mean()), located
 
 

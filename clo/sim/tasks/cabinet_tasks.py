@@ -37,13 +37,16 @@ ROBOT_DEPTH_JITTER = 0.05
 ROBOCASA_DRAWER_DEPTH = 0.30 / 0.55
 CLOSE_INIT_Q = (-0.30, -0.27)
 
-# Graspable objects (category, shape, size, density kg/m^3): masses 0.08-0.2 kg.
-GRASPABLE = [("cup", "cylinder", [0.036, 0.045], 300.0), ("can", "cylinder", [0.032, 0.058], 450.0),
-             ("box", "box", [0.030, 0.024, 0.045], 350.0), ("mug", "cylinder", [0.038, 0.042], 320.0),
-             ("yogurt", "cylinder", [0.030, 0.040], 500.0)]
+# Graspable objects (category, shape, size, density kg/m^3): 5.6-6.6 cm across (the Panda
+# gripper opens 8 cm), masses 0.06-0.17 kg.
+GRASPABLE = [("cup", "cylinder", [0.032, 0.045], 300.0), ("can", "cylinder", [0.031, 0.058], 450.0),
+             ("box", "box", [0.028, 0.024, 0.045], 350.0), ("mug", "cylinder", [0.033, 0.042], 320.0),
+             ("yogurt", "cylinder", [0.029, 0.040], 500.0)]
 INSIDE = [("cup", "cylinder", [0.036, 0.045]), ("can", "cylinder", [0.032, 0.058]),
           ("box", "box", [0.04, 0.03, 0.05]), ("bowl", "cylinder", [0.06, 0.025]),
           ("jar", "cylinder", [0.035, 0.06])]
+BACK_DISTRACTORS = [("cup", "cylinder", [0.036, 0.045]), ("can", "cylinder", [0.032, 0.058]),
+                    ("box", "box", [0.035, 0.025, 0.05]), ("jar", "cylinder", [0.035, 0.06])]
 DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
                ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
                ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09]),
@@ -329,11 +332,11 @@ class PickPlaceCounterToCabinet(CabinetTask):
         placed = [(obj.pos, 0.06), (robot_pos + [0.0], 0.35)]
         objects = [obj]
         # one distractor at the back of the cabinet
-        dcat, dshape, dsize = INSIDE[rng.integers(len(INSIDE))]
+        dcat, dshape, dsize = BACK_DISTRACTORS[rng.integers(len(BACK_DISTRACTORS))]
         back = ObjectSpec(name="distr_cab", category=dcat, shape=dshape, size=list(dsize),
                           rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
                           yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-        hr = float(np.linalg.norm(half_extents(dshape, dsize)[:2]))
+        hr = float(np.linalg.norm(dsize[:2]) if dshape == "box" else dsize[0])
         lo, hi = spec.interior
         back.pos = [spec.x + float(rng.uniform(lo[0] + hr + 0.02, hi[0] - hr - 0.02)),
                     spec.y + hi[1] - hr - 0.01, spec.floor_z + back.half_height + 0.003]

@@ -30,14 +30,15 @@ RECEPTACLE_FRAC = 0.7
 INSIDE_PARTIAL_TH = 0.0     # RoboCasa's obj_inside_of: partial check uses th = 0 (centre inside)
 
 # Graspable and washable (RoboCasa "washable" groups), as primitives: (category, shape, size, density).
-WASHABLE = [("cup", "cylinder", [0.034, 0.045], 250.0), ("mug", "cylinder", [0.036, 0.048], 300.0),
-            ("can", "cylinder", [0.032, 0.058], 400.0), ("apple", "ball", [0.036], 600.0),
-            ("orange", "ball", [0.037], 600.0), ("lemon", "ball", [0.030], 600.0),
-            ("peach", "ball", [0.034], 600.0), ("bottle", "cylinder", [0.030, 0.075], 300.0)]
-FOOD = [("apple", "ball", [0.036], 600.0), ("orange", "ball", [0.037], 600.0),
-        ("lemon", "ball", [0.030], 600.0), ("peach", "ball", [0.034], 600.0),
-        ("tomato", "ball", [0.032], 600.0), ("onion", "ball", [0.035], 600.0),
-        ("potato", "cylinder", [0.032, 0.040], 700.0), ("yogurt", "cylinder", [0.030, 0.040], 500.0)]
+# Radii stay <= 0.034 m so the Panda's 0.08 m opening clears them by >= 6 mm a side.
+WASHABLE = [("cup", "cylinder", [0.030, 0.045], 250.0), ("mug", "cylinder", [0.031, 0.048], 300.0),
+            ("can", "cylinder", [0.029, 0.058], 400.0), ("apple", "ball", [0.033], 600.0),
+            ("orange", "ball", [0.034], 600.0), ("lemon", "ball", [0.028], 600.0),
+            ("peach", "ball", [0.032], 600.0), ("bottle", "cylinder", [0.027, 0.075], 300.0)]
+FOOD = [("apple", "ball", [0.033], 600.0), ("orange", "ball", [0.034], 600.0),
+        ("lemon", "ball", [0.028], 600.0), ("peach", "ball", [0.032], 600.0),
+        ("tomato", "ball", [0.031], 600.0), ("onion", "ball", [0.032], 600.0),
+        ("potato", "cylinder", [0.029, 0.040], 700.0), ("yogurt", "cylinder", [0.028, 0.040], 500.0)]
 # Wide, flat receptacles: (category, radius range, half-height).
 CONTAINERS = [("plate", (0.095, 0.115), 0.010), ("bowl", (0.080, 0.095), 0.022)]
 DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
@@ -302,7 +303,7 @@ class PickPlaceCounterToSink(SinkTask):
         spec, fixtures, classes, robot = self._scene(rng)
         side = float(rng.choice([-1.0, 1.0]))
         cat, shape, size, dens = WASHABLE[rng.integers(len(WASHABLE))]
-        size = [float(v * rng.uniform(0.95, 1.05)) for v in size]
+        size = [float(v * rng.uniform(0.95, 1.0)) for v in size]
         obj = ObjectSpec(name="obj", category=cat, shape=shape, size=size,
                          rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
                          yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=dens)
@@ -359,7 +360,7 @@ class PickPlaceSinkToCounter(SinkTask):
         spec, fixtures, classes, robot = self._scene(rng)
         side = float(rng.choice([-1.0, 1.0]))
         cat, shape, size, dens = FOOD[rng.integers(len(FOOD))]
-        size = [float(v * rng.uniform(0.95, 1.05)) for v in size]
+        size = [float(v * rng.uniform(0.95, 1.0)) for v in size]
         lo, hi = spec.basin_region()
         r = size[0]
         cx = (lo[0] + hi[0]) / 2

@@ -233,7 +233,7 @@ class _CoffeeTask(_CounterScene):
         spec = cf.CoffeeMachineSpec(
             "coffee_machine", x=sx, y=float(rng.uniform(0.10, 0.14)), z=COUNTER_TOP,
             width=float(rng.uniform(0.20, 0.24)), depth=float(rng.uniform(0.30, 0.34)),
-            height=float(rng.uniform(0.36, 0.40)), rgba=cf.BODY_COLOURS[rng.integers(len(cf.BODY_COLOURS))])
+            height=float(rng.uniform(0.38, 0.42)), rgba=cf.BODY_COLOURS[rng.integers(len(cf.BODY_COLOURS))])
         self.coffee_machine = spec
         run = COUNTER_RUN
         fixtures = [
@@ -270,7 +270,7 @@ class _CoffeeTask(_CounterScene):
         return self.site_pos(self.coffee_machine.receptacle_site)
 
     def _mug_spec(self, rng, pos, yaw) -> ObjectSpec:
-        r = float(rng.uniform(0.033, 0.036))
+        r = float(rng.uniform(0.031, 0.034))
         hh = float(rng.uniform(0.042, 0.048))
         return ObjectSpec(name="obj_mug", category="mug", shape="cylinder", size=[r, hh],
                           rgba=COLOURS[rng.integers(len(COLOURS))], pos=[pos[0], pos[1], COUNTER_TOP + hh + 0.002],
@@ -300,7 +300,7 @@ class CoffeeSetupMug(_CoffeeTask):
         side = float(rng.choice([-1.0, 1.0]))
         edge = spec.x + side * spec.width / 2
         r = 0.04
-        xa, xb = edge + side * (r + 0.04), edge + side * (0.30 - r)
+        xa, xb = edge + side * (r + 0.05), edge + side * (0.30 - r)
         x = float(rng.uniform(min(xa, xb), max(xa, xb)))
         y = float(rng.uniform(r + 0.06, 0.40 - r))
         mug = self._mug_spec(rng, [x, y], rng.uniform(np.pi / 4, np.pi / 2))

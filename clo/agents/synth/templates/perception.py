@@ -3,8 +3,10 @@
 A *target spec* says how to find the thing a phase acts on:
   {"mode": "label", "class": "drawer", "part": "handle"}   GT-Geom: pixels whose geom matches
   {"mode": "colour", "rgb": [r, g, b], "tol": 30.0}        colour: pixels near a reference colour
-The pixels are lifted to 3D with the point map when Metric 3D is present, else triangulated from
-two calibrated views, else intersected with a horizontal plane at the expected height.
+  {"mode": "none"}                                          not perceived (use the prior)
+Pixels are searched near a *prior* (where the target is expected, e.g. from the robot base),
+lifted to 3D with the point map when Metric 3D is present, else triangulated from two
+calibrated views, else intersected with a horizontal plane at the expected height.
 """
 import numpy as np
 
@@ -27,25 +29,28 @@ def world_to_base(obs, vec):
     return quat_to_mat(obs["robot0_base_quat"]).T @ np.asarray(vec, dtype=float)
 
 
-def label_ids(geom_table, spec):
-    return [row["id"] for row in geom_table
-            if row["class"] == spec["class"] and spec["part"] in row["part"]]
+def has(obs, name):
+    return name in obs.keys()
 
 
-def target_mask(obs, cam, spec):
-    if spec["mode"] == "label":
-        ids = label_ids(obs["geom_table"], spec)
-        return np.isin(obs[cam + "_segmentation"], ids)
-    img = obs[cam + "_image"].astype(float)
-    return np.linalg.norm(img - np.asarray(spec["rgb"], dtype=float), axis=-1) < spec["tol"]
+def camera(obs, cam):
+    i = list(obs["camera_names"]).index(cam)
+    return np.asarray(obs["camera_intrinsics"][i]), np.asarray(obs["camera_extrinsics"][i])
+
+
+def project(obs, cam, point):
+    """Pixel (u, v) and depth of a world point in a camera, or None when it is behind it."""
+    K, T = camera(obs, cam)
+    p = T[:3, :3].T @ (np.asarray(point, dtype=float) - T[:3, 3])
+    if p[2] <= 1e-3:
+        return None
+    return K[0, 0] * p[0] / p[2] + K[0, 2] - 0.5, K[1, 1] * p[1] / p[2] + K[1, 2] - 0.5, p[2]
 
 
 def pixel_ray(obs, cam, u, v):
     """World-frame origin and unit direction of the ray through pixel (u, v) of a camera."""
-    i = list(obs["camera_names"]).index(cam)
-    K, T = np.asarray(obs["camera_intrinsics"][i]), np.asarray(obs["camera_extrinsics"][i])
-    d_cam = np.array([(u + 0.5 - K[0, 2]) / K[0, 0], (v + 0.5 - K[1, 2]) / K[1, 1], 1.0])
-    d = T[:3, :3] @ d_cam
+    K, T = camera(obs, cam)
+    d = T[:3, :3] @ np.array([(u + 0.5 - K[0, 2]) / K[0, 0], (v + 0.5 - K[1, 2]) / K[1, 1], 1.0])
     return T[:3, 3], d / np.linalg.norm(d)
 
 
@@ -59,20 +64,44 @@ def triangulate(rays):
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
-def has(obs, name):
-    return name in obs.keys()
+def target_mask(obs, cam, spec):
+    if spec["mode"] == "label":
+        ids = [row["id"] for row in obs["geom_table"]
+               if row["class"] == spec["class"] and spec["part"] in row["part"]]
+        return np.isin(obs[cam + "_segmentation"], ids)
+    img = obs[cam + "_image"].astype(float)
+    return np.linalg.norm(img - np.asarray(spec["rgb"], dtype=float), axis=-1) < spec["tol"]
 
 
-def locate(obs, spec, z_prior=None, cameras=AGENT_CAMERAS):
-    """World-frame position of the target, or None when no camera sees it."""
+def near_prior(obs, cam, mask, prior, radius):
+    """Keep only mask pixels within ``radius`` metres (at the prior's depth) of the prior."""
+    if prior is None:
+        return mask
+    proj = project(obs, cam, prior)
+    if proj is None:
+        return np.zeros_like(mask)
+    u, v, depth = proj
+    K, _ = camera(obs, cam)
+    r_px = K[0, 0] * radius / depth
+    vs, us = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+    return mask & ((us - u) ** 2 + (vs - v) ** 2 <= r_px ** 2)
+
+
+def locate(obs, spec, prior=None, radius=0.25, z_prior=None, cameras=AGENT_CAMERAS):
+    """World-frame position of the target, or None when no camera sees it near the prior."""
+    if spec.get("mode") not in ("label", "colour"):
+        return None
     points, rays = [], []
     for cam in cameras:
-        mask = target_mask(obs, cam, spec)
+        mask = near_prior(obs, cam, target_mask(obs, cam, spec), prior, radius)
         if mask.sum() < MIN_PIXELS:
             continue
         if has(obs, cam + "_points"):
             pts = obs[cam + "_points"][mask]
-            points.append((np.median(pts, axis=0), int(mask.sum())))
+            if prior is not None:
+                pts = pts[np.linalg.norm(pts - prior, axis=1) < radius]
+            if len(pts) >= MIN_PIXELS:
+                points.append((np.median(pts, axis=0), len(pts)))
         else:
             vs, us = np.nonzero(mask)
             rays.append(pixel_ray(obs, cam, us.mean(), vs.mean()))

@@ -10,7 +10,7 @@ POS_SCALE = 0.05  # metres per unit of position action (interface: +-1 -> +-0.05
 
 
 class Policy:
-    """Phases in order; each moves the end effector to a waypoint relative to the perceived target."""
+    """Phases in order; each moves the end effector to a waypoint relative to a perceived target."""
 
     def __init__(self, interface):
         self.interface = interface
@@ -18,22 +18,30 @@ class Policy:
 
     def reset(self, obs):
         self.index = 0
-        self.target = None
+        self.targets = None
+        self.unseen = set()
         self.recent = []
         self.steps_in_phase = 0
         self.phase = self.phases[0]["name"]
-        self.target_seen = True
 
     # ------------------------------------------------------------ perception
-    def find_target(self, obs):
-        """Locate the target once, from the first observation that shows it."""
-        perceive = PARAMS["target"]["mode"] != "none"
-        found = locate(obs, PARAMS["target"], z_prior=PARAMS["target_z_prior"]) if perceive else None
-        if found is None:
-            # Not visible: fall back to where the demos had it relative to the robot base.
-            found = np.asarray(obs["robot0_base_pos"]) + np.asarray(PARAMS["target_from_base"])
-            self.target_seen = not perceive
-        return np.asarray(found, dtype=float)
+    def find_targets(self, obs):
+        """Locate every target once, in the first observation, near where the demos had it."""
+        base = np.asarray(obs["robot0_base_pos"], dtype=float)
+        found = []
+        for i, t in enumerate(PARAMS["targets"]):
+            prior = base + np.asarray(t["from_base"])
+            # Labels name the target exactly; colours are searched near the prior first.
+            near = None if t["spec"]["mode"] == "label" else prior
+            pos = locate(obs, t["spec"], prior=near, radius=t["search_radius"], z_prior=prior[2])
+            if pos is None and near is not None:
+                pos = locate(obs, t["spec"], z_prior=prior[2])
+            if pos is None:  # not visible: fall back to where the demos had it relative to the base
+                pos = prior
+                if t["spec"]["mode"] != "none":
+                    self.unseen.add(i)
+            found.append(np.asarray(pos, dtype=float))
+        return found
 
     # ------------------------------------------------------------ control
     def stalled(self, eef):
@@ -41,31 +49,35 @@ class Policy:
         self.recent = (self.recent + [eef])[-window:]
         return len(self.recent) == window and np.linalg.norm(self.recent[-1] - self.recent[0]) < PARAMS["stall_tol"]
 
-    def goal(self, phase):
-        goal = self.target + np.asarray(phase["offset"])
-        if phase.get("extend", 0.0) and self.index > 0:
-            prev = self.target + np.asarray(self.phases[self.index - 1]["offset"])
-            direction = goal - prev
+    def goal(self, index):
+        phase = self.phases[index]
+        goal = self.targets[phase["target"]] + np.asarray(phase["offset"])
+        if phase["extend"] and index > 0:  # go further along the direction of approach
+            direction = goal - self.goal(index - 1)
             norm = np.linalg.norm(direction)
             if norm > 1e-6:
                 goal = goal + direction / norm * phase["extend"]
         return goal
 
+    def done_with(self, phase, eef, goal):
+        if phase["hold"]:  # wait for the gripper to close or open
+            return self.steps_in_phase >= phase["max_steps"]
+        reached = np.linalg.norm(goal - eef) < phase["tol"]
+        return reached or self.stalled(eef) or self.steps_in_phase > phase["max_steps"]
+
     def act(self, obs):
-        if self.target is None:
-            self.target = self.find_target(obs)
+        if self.targets is None:
+            self.targets = self.find_targets(obs)
         eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
         phase = self.phases[self.index]
-        goal = self.goal(phase)
-        last = self.index == len(self.phases) - 1
+        goal = self.goal(self.index)
         self.steps_in_phase += 1
-        reached = np.linalg.norm(goal - eef) < phase["tol"]
-        if not last and (reached or self.stalled(eef) or self.steps_in_phase > phase["max_steps"]):
+        if self.index < len(self.phases) - 1 and self.done_with(phase, eef, goal):
             self.index += 1
             self.recent, self.steps_in_phase = [], 0
             phase = self.phases[self.index]
-            goal = self.goal(phase)
-        self.phase = phase["name"] if self.target_seen else phase["name"] + " (target_not_seen)"
+            goal = self.goal(self.index)
+        self.phase = phase["name"] + (" (target_not_seen)" if phase["target"] in self.unseen else "")
         delta = world_to_base(obs, goal - eef)
         action = np.zeros(12)
         action[0:3] = np.clip(phase["gain"] * delta / POS_SCALE, -phase["max_speed"], phase["max_speed"])

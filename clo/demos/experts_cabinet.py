@@ -1,0 +1,336 @@
+"""Scripted experts for CloseDrawer, OpenCabinet and PickPlaceCounterToCabinet. They read
+privileged simulator state (joint values, site and body positions); policies never can.
+
+Same style as :class:`clo.demos.experts.OpenDrawerExpert`: a phase machine over ``move_action``
+with stall detection, plus rotation deltas ([3:6]) to keep the gripper pointing down and to turn
+the finger axis (with the door being opened, across the box being grasped).
+"""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from clo.demos.experts import move_action, world_to_base
+from clo.sim.kitchen_env import KitchenEnv, neutral_action
+
+ROT_SCALE = 0.5  # radians per unit of rotation action
+TORSO_SCALE = 0.05
+
+
+# ------------------------------------------------------------------ helpers
+def finger_axis(env: KitchenEnv) -> np.ndarray:
+    d = env.sim.data
+    v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
+    v[2] = 0.0
+    return v / (np.linalg.norm(v) + 1e-9)
+
+
+def forward_dir(env: KitchenEnv) -> np.ndarray:
+    x = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:, 0]
+    x[2] = 0.0
+    return x / np.linalg.norm(x)
+
+
+def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> np.ndarray:
+    """Grip-site rotation: pointing down (tilted by ``tilt`` rad towards the robot's forward
+    direction), finger axis along +-finger_dir (the sign closer to the current axis)."""
+    f = np.array([finger_dir[0], finger_dir[1], 0.0], dtype=float)
+    f /= np.linalg.norm(f)
+    if f @ finger_axis(env) < 0:
+        f = -f
+    z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * forward_dir(env)
+    x = -(f - (f @ z) * z)  # the grip site's x axis points opposite the finger axis
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _rot_err(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
+    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, (target @ cur.T).reshape(9))
+    if q[0] < 0:
+        q = -q
+    angle = 2 * np.arccos(np.clip(q[0], -1.0, 1.0))
+    return q[1:] / (np.linalg.norm(q[1:]) + 1e-12) * angle
+
+
+def orient_action(env: KitchenEnv, a: np.ndarray, finger_dir, tilt: float = 0.0, gain: float = 1.0,
+                  max_speed: float = 0.6) -> np.ndarray:
+    """Fill a[3:6] to turn the gripper towards :func:`desired_rotation`."""
+    rotvec = world_to_base(env, _rot_err(env, desired_rotation(env, finger_dir, tilt)))
+    a[3:6] = np.clip(gain * rotvec / ROT_SCALE, -max_speed, max_speed)
+    return a
+
+
+def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> float:
+    return float(np.linalg.norm(_rot_err(env, desired_rotation(env, finger_dir, tilt))))
+
+
+def torso_action(env: KitchenEnv, height: float) -> float:
+    q = float(env.sim.data.get_joint_qpos("mobilebase0_joint_torso_height"))
+    return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
+
+
+def rot_z(v, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    v = np.asarray(v, dtype=float)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+
+
+class _Expert:
+    torso = 0.0
+    tilt = 0.0
+
+    def __init__(self, env: KitchenEnv):
+        self.env = env
+        self.phase = "approach"
+        self.t = 0
+        self._recent: list[np.ndarray] = []
+        self._phase_steps = 0
+
+    def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
+        """True when the end effector has moved less than tol over the last window steps."""
+        self._recent = (self._recent + [np.array(eef)])[-window:]
+        return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
+
+    def goto(self, phase: str) -> None:
+        self.phase = phase
+        self._recent = []
+        self._phase_steps = 0
+
+    def move(self, target, gripper: float, finger_dir=(1.0, 0.0), gain: float = 1.5, max_speed: float = 1.0,
+             rot_speed: float = 0.6):
+        a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)
+        a[10] = torso_action(self.env, self.torso)
+        return orient_action(self.env, a, finger_dir, self.tilt, max_speed=rot_speed)
+
+    def act(self) -> np.ndarray:
+        self.t += 1
+        self._phase_steps += 1
+        return self._act()
+
+    def _act(self) -> np.ndarray:
+        raise NotImplementedError
+
+
+# ------------------------------------------------------------------ CloseDrawer
+class CloseDrawerExpert(_Expert):
+    """Closed gripper in front of the handle bar at its height, then push it in (+y) until closed."""
+
+    STANDOFF = 0.06
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        h = env.site_pos(env.drawer.handle_site)
+        eef = env.eef_pos()
+        front = np.array([h[0], h[1] - self.STANDOFF, h[2] + 0.004])
+        if self.phase == "approach":
+            above = front + np.array([0.0, 0.0, 0.10])
+            if np.linalg.norm(eef - above) < 0.03:
+                self.goto("descend")
+            return self.move(above, 1.0, gain=1.5)
+        if self.phase == "descend":
+            if np.linalg.norm(eef - front) < 0.012 or (self._phase_steps > 20 and self.stalled(eef)):
+                self.goto("push")
+            return self.move(front, 1.0, gain=1.2, max_speed=0.6)
+        if self.phase == "push":
+            target = np.array([h[0], h[1] + 0.10, h[2] + 0.004])
+            return self.move(target, 1.0, gain=1.0, max_speed=0.5)
+        return self.move(eef, 1.0)
+
+
+# ------------------------------------------------------------------ OpenCabinet
+class OpenCabinetExpert(_Expert):
+    """For each door in turn: straddle the top of the vertical handle bar with the open fingers
+    (finger axis along the door), close, pull the grasp point along the door's arc about the
+    hinge (the target leads the door by LEAD rad, the finger axis turns with the door), open the
+    gripper, lift clear, and go on to the next door."""
+
+    LEAD = 0.35
+    DONE_NORM = 0.95     # pull until this open (success needs 0.90)
+    OPEN_ENOUGH = 0.915  # when the pull stalls beyond this, the door counts as done
+
+    def __init__(self, env: KitchenEnv):
+        super().__init__(env)
+        self.doors = [d.key for d in env.cabinet.door_infos]
+        self.k = 0
+        self._lift_to = None
+        self.regrasp = False
+        self._waypoints: list[np.ndarray] = []
+
+    @property
+    def door(self):
+        return self.env.cabinet.door(self.doors[self.k])
+
+    def door_dir(self, q: float) -> np.ndarray:
+        """Door plane direction (hinge -> free edge) at joint value q."""
+        return rot_z([self.door.sign, 0.0, 0.0], q)[:2]
+
+    def handle_at(self, q: float) -> np.ndarray:
+        """Grasp point on the handle with the door at joint value q."""
+        env, key = self.env, self.doors[self.k]
+        hinge = env.site_pos(env.cabinet.hinge_site(key))
+        h = env.site_pos(env.cabinet.handle_site(key))
+        return hinge + rot_z(h - hinge, q - env.door_q(key))
+
+    def around_door(self, q: float) -> list[np.ndarray]:
+        """Waypoints from the released handle of the open door to in front of the next handle:
+        away from the door face, past its free edge, then across to the next handle's x."""
+        env, d = self.env, self.door
+        key = self.doors[self.k]
+        hinge = env.site_pos(env.cabinet.hinge_site(key))
+        eef = env.eef_pos()
+        normal = rot_z([0.0, -1.0, 0.0], q)  # outward normal of the door's front face
+        along = rot_z([d.sign, 0.0, 0.0], q)
+        z = eef[2]
+        out = eef + 0.06 * normal
+        past = hinge + (d.width + 0.14) * along + (self.env.cabinet.handle_out + 0.06) * normal
+        nxt = env.site_pos(env.cabinet.handle_site(self.doors[self.k + 1]))
+        across = np.array([nxt[0], past[1], 0.0])
+        return [np.array([out[0], out[1], z]), np.array([past[0], past[1], z]), np.array([across[0], across[1], z])]
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        key = self.doors[self.k]
+        q = env.door_q(key)
+        eef = env.eef_pos()
+        grasp = env.site_pos(env.cabinet.handle_site(key))
+        fdir = self.door_dir(q)
+        if self.phase == "approach":
+            above = grasp + np.array([0.0, 0.0, 0.09])
+            if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
+                self.goto("descend")
+            return self.move(above, -1.0, fdir, gain=1.5)
+        if self.phase == "descend":
+            if np.linalg.norm(eef - grasp) < 0.006 or (self._phase_steps > 20 and self.stalled(eef)):
+                self.goto("close")
+            return self.move(grasp, -1.0, fdir, gain=1.2, max_speed=0.5)
+        if self.phase == "close":
+            if self._phase_steps >= 10:
+                self.goto("pull")
+            return self.move(grasp, 1.0, fdir, gain=1.0, max_speed=0.3)
+        if self.phase == "pull":
+            norm = env.door_norm(key)
+            if norm >= self.DONE_NORM or (self._phase_steps > 20 and self.stalled(eef, window=20)):
+                self.regrasp = norm < self.OPEN_ENOUGH  # stuck short of open: grasp it again
+                self.goto("release")
+            d = self.door
+            lead = -self.LEAD if d.qmin < 0 else self.LEAD
+            q_t = float(np.clip(q + lead, d.qmin - 0.1, d.qmax + 0.1))
+            return self.move(self.handle_at(q_t), 1.0, self.door_dir(q), gain=1.0, max_speed=0.5)
+        if self.phase == "release":
+            if self._phase_steps >= 8:
+                self._lift_to = eef + np.array([0.0, 0.0, 0.08])
+                self.goto("lift")
+            return self.move(eef, -1.0, fdir, gain=0.5, max_speed=0.2)
+        if self.phase == "lift":
+            if np.linalg.norm(eef - self._lift_to) < 0.02 or self._phase_steps > 40:
+                if self.regrasp:
+                    self.goto("approach")
+                elif self.k + 1 < len(self.doors):
+                    self._waypoints = self.around_door(q)
+                    self.goto("around")
+                else:
+                    self.goto("done")
+            return self.move(self._lift_to, -1.0, fdir, gain=1.5)
+        if self.phase == "around":  # out of the open door's way, round its free edge
+            wp = self._waypoints[0]
+            if np.linalg.norm(eef - wp) < 0.03 or self._phase_steps > 80:
+                self._waypoints.pop(0)
+                self._phase_steps = 0
+                if not self._waypoints:
+                    self.k += 1
+                    self.goto("approach")
+            return self.move(wp, -1.0, fdir, gain=1.5)
+        return self.move(eef, -1.0, fdir)
+
+
+# ------------------------------------------------------------------ PickPlaceCounterToCabinet
+class PickPlaceCounterToCabinetExpert(_Expert):
+    """Approach above the object, descend, close, lift until the object clears the cabinet floor,
+    carry it straight into the cabinet (just inside the front, at the object's x where the
+    interior allows), lower it to the floor, open, back out of the cabinet and away."""
+
+    CLEAR = 0.05        # object bottom above the cabinet floor while carrying
+    torso = 0.25        # a raised shoulder reaches further forward at cabinet height
+    tilt = 0.45         # fingertips lead: the wrist stays out of the cabinet, under its top
+    HAND_HALF = 0.115   # the hand's half width along the finger axis (keeps it off the side walls)
+    PLACE_DEPTH = 0.09  # object centre behind the cabinet's front face
+
+    def __init__(self, env: KitchenEnv):
+        super().__init__(env)
+        self.spec = next(o for o in env.layout.objects if o.name == "obj")
+        self.hh = self.spec.half_height
+        self.radius = float(np.linalg.norm(self.spec.size[:2])) if self.spec.shape == "box" else float(self.spec.size[0])
+        self.place = None
+        self.offset = None
+
+    def finger_dir(self) -> np.ndarray:
+        if self.spec.shape != "box":
+            return np.array([1.0, 0.0])
+        x = self.env.obj_rot("obj")[:, 0]  # fingers across the box's x extent
+        return x[:2] / (np.linalg.norm(x[:2]) + 1e-9)
+
+    def place_target(self, obj: np.ndarray) -> np.ndarray:
+        c = self.env.cabinet
+        lo, hi = c.interior
+        margin = max(self.radius + 0.03, self.HAND_HALF)
+        x = float(np.clip(obj[0], c.x + lo[0] + margin, c.x + hi[0] - margin))
+        return np.array([x, c.y + self.PLACE_DEPTH, c.floor_z + self.hh + 0.008])
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        eef = env.eef_pos()
+        obj = env.obj_pos("obj")
+        c = env.cabinet
+        if self.phase in ("approach", "descend", "close"):
+            self._fdir = self.finger_dir()
+        fdir = self._fdir
+        grasp_z = max(obj[2] - 0.005, obj[2] - self.hh + 0.022)
+        if self.phase == "approach":
+            above = np.array([obj[0], obj[1], obj[2] + self.hh + 0.08])
+            if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
+                self.goto("descend")
+            return self.move(above, -1.0, fdir, gain=1.5)
+        if self.phase == "descend":
+            target = np.array([obj[0], obj[1], grasp_z])
+            if (np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef))
+                    or self._phase_steps > 60):
+                self.goto("close")
+            return self.move(target, -1.0, fdir, gain=1.2, max_speed=0.6)
+        if self.phase == "close":
+            if self._phase_steps >= 12:
+                self.goto("lift")
+            return self.move(np.array([obj[0], obj[1], grasp_z]), 1.0, fdir, gain=1.0, max_speed=0.3)
+        off = eef[2] - obj[2]  # grip offset of the held object
+        carry_z = c.floor_z + self.CLEAR + self.hh + off
+        if self.phase == "lift":
+            target = np.array([eef[0], eef[1], carry_z])
+            if eef[2] > carry_z - 0.01:
+                self.place = self.place_target(obj)
+                self.goto("carry")
+            return self.move(target, 1.0, fdir, gain=1.5, max_speed=0.8)
+        if self.phase == "carry":
+            target = np.array([self.place[0], self.place[1], carry_z])
+            if np.linalg.norm(eef - target) < 0.012 or (self._phase_steps > 40 and self.stalled(eef)):
+                self.goto("lower")
+            return self.move(target, 1.0, fdir, gain=1.5, max_speed=0.8)
+        if self.phase == "lower":
+            target = np.array([self.place[0], self.place[1], self.place[2] + off])
+            if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef)):
+                self.goto("release")
+            return self.move(target, 1.0, fdir, gain=1.2, max_speed=0.4)
+        if self.phase == "release":
+            if self._phase_steps >= 10:
+                self._out = np.array([eef[0], c.y - 0.20, eef[2]])
+                self.goto("retreat")
+            return self.move(eef, -1.0, fdir, gain=0.5, max_speed=0.2)
+        # retreat: straight back out of the cabinet, then down and away
+        return self.move(self._out, -1.0, fdir, gain=1.5)
+
+
+CABINET_EXPERTS = {
+    "CloseDrawer": CloseDrawerExpert,
+    "OpenCabinet": OpenCabinetExpert,
+    "PickPlaceCounterToCabinet": PickPlaceCounterToCabinetExpert,
+}

@@ -1,0 +1,321 @@
+"""Scripted experts for the stove and coffee-machine tasks. They read privileged simulator state
+(joint values, site, geom and body positions); policies never can.
+
+- TurnOnStove: the closed fingertips come down beside the target knob's lever fin and push it
+  sideways, which twists the knob about its axis; they keep pushing along the fin's arc until
+  the knob is well past 0.35 rad, then back off.
+- CoffeeSetupMug: a forward-tilted top grasp of the mug (fingers across the mug, the hand behind
+  and above it, so the hand stays in front of the dispenser head), drive the base when the mug
+  is out of reach, lift, carry, slide the mug in under the dispenser, lower, release, retreat.
+- StartCoffeeMachine: fingertips tilted forward, line up in front of the start button, push
+  until the latch flips, back off beyond 0.15 m.
+"""
+from __future__ import annotations
+
+import numpy as np
+from robosuite.utils import transform_utils as T
+
+from clo.demos.experts import move_action, world_to_base
+from clo.sim.kitchen_env import KitchenEnv, neutral_action
+
+ROT_SCALE = 0.5          # radians per unit of arm rotation action
+TORSO_SCALE = 0.05
+BASE_SPEED_GAIN = 3.0
+REACH = 0.70             # horizontal distance from the base origin the experts work at without driving
+
+
+# ------------------------------------------------------------------ helpers
+def target_rot(env: KitchenEnv, pitch: float, yaw: float = 0.0) -> np.ndarray:
+    """Grip-site rotation: fingers across the robot (base y), approach axis down, tilted forward
+    (towards base +x) by ``pitch``, then turned by ``yaw`` about world z."""
+    rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
+    fwd, lat, up = rb[:, 0], rb[:, 1], np.array([0.0, 0.0, 1.0])
+    z = np.sin(pitch) * fwd - np.cos(pitch) * up
+    x = lat
+    y = np.cross(z, x)
+    c, s = np.cos(yaw), np.sin(yaw)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ np.column_stack([x, y, z])
+
+
+def rot_error(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
+    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    return T.quat2axisangle(T.mat2quat(target @ cur.T))
+
+
+def orient(env: KitchenEnv, a: np.ndarray, target: np.ndarray, gain: float = 1.0, max_speed: float = 0.5):
+    err = world_to_base(env, rot_error(env, target))
+    a[3:6] = np.clip(gain * err / ROT_SCALE, -max_speed, max_speed)
+    return a
+
+
+def torso_action(env: KitchenEnv, height: float) -> float:
+    q = float(env.sim.data.get_joint_qpos("mobilebase0_joint_torso_height"))
+    return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
+
+
+def base_xy(env: KitchenEnv) -> np.ndarray:
+    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
+
+
+def drive_action(env: KitchenEnv, goal_xy, gripper: float) -> np.ndarray:
+    """Base mode, velocity towards a world xy goal. Commands below ~0.25 barely move the base
+    (wheel friction), so the command magnitude has a floor."""
+    a = neutral_action()
+    a[6] = gripper
+    a[11] = 1.0
+    err = world_to_base(env, np.r_[np.asarray(goal_xy, float) - base_xy(env), 0.0])[:2]
+    n = np.linalg.norm(err)
+    if n > 1e-6:
+        a[7:9] = err / n * float(np.clip(2 * BASE_SPEED_GAIN * n, 0.35, 1.0))
+    return a
+
+
+class _Expert:
+    pitch = 0.0
+    torso = 0.0
+
+    def __init__(self, env: KitchenEnv):
+        self.env = env
+        self.phase = "approach"
+        self.t = 0
+        self._phase_steps = 0
+        self._recent: list[np.ndarray] = []
+
+    def goto(self, phase: str) -> None:
+        self.phase = phase
+        self._phase_steps = 0
+        self._recent = []
+
+    def stalled(self, eef, window: int = 15, tol: float = 0.002) -> bool:
+        self._recent = (self._recent + [np.array(eef)])[-window:]
+        return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
+
+    def rot(self) -> np.ndarray:
+        return target_rot(self.env, self.pitch)
+
+    def move(self, target, gripper: float, gain: float = 1.5, max_speed: float = 1.0) -> np.ndarray:
+        a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)
+        a[10] = torso_action(self.env, self.torso)
+        return orient(self.env, a, self.rot())
+
+    def rot_err(self) -> float:
+        return float(np.linalg.norm(rot_error(self.env, self.rot())))
+
+    def act(self) -> np.ndarray:
+        self.t += 1
+        self._phase_steps += 1
+        return self._act()
+
+    def _act(self) -> np.ndarray:
+        raise NotImplementedError
+
+
+# ------------------------------------------------------------------ stove
+class TurnOnStoveExpert(_Expert):
+    """Push the target knob's lever fin sideways with the closed fingertips until the knob is on."""
+
+    pitch = 0.35      # fingertips ahead of the hand: the hand stays clear of the cooktop edge
+    side = 0.042      # fingertip centre beside the fin centre before the push
+    contact = 0.030   # fingertip height above the knob axis while pushing
+    goal_q = 0.65     # push until the knob has turned this far
+    MIN_REACH = 0.48  # closer than this (horizontally, base origin to fingertips) the elbow folds to its limit
+
+    def __init__(self, env: KitchenEnv):
+        super().__init__(env)
+        st = env.task_state()
+        knob = np.array(st["knob_pos"])
+        base_x = base_xy(env)[0]
+        # push towards the robot's centre line (the arm reaches across, not away)
+        self.dir = 1.0 if base_x >= knob[0] else -1.0
+
+    def base_goal_for(self, p: np.ndarray):
+        """Base position (world xy) at least MIN_REACH (horizontally) from p, backing straight off
+        along the robot's heading; None when the base is far enough already."""
+        b = base_xy(self.env)
+        fwd = np.array(self.env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:2, 0]
+        d = p[:2] - b
+        along = float(d @ fwd)
+        lat = float(np.linalg.norm(d - along * fwd))
+        need = np.sqrt(max(self.MIN_REACH ** 2 - lat ** 2, 0.0))
+        if along >= need - 0.005:
+            return None
+        return b - (need - along) * fwd
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        st = env.task_state()
+        knob = np.array(st["knob_pos"])
+        fin_y = np.array(st["fin_tip_pos"])[1]
+        q = abs(st["knob_q"])
+        eef = env.eef_pos()
+        start = np.array([knob[0] - self.dir * self.side, fin_y, knob[2] + self.contact])
+        if self.phase == "approach" and self.t == 1:
+            self.base_goal = self.base_goal_for(start)
+            if self.base_goal is not None:
+                self.goto("back_off")
+        if self.phase == "back_off":  # too close to fold the arm down to the knob: back the base off
+            if np.linalg.norm(self.base_goal - base_xy(env)) < 0.012 or self._phase_steps > 60:
+                self.goto("approach")
+            return drive_action(env, self.base_goal, 1.0)
+        if self.phase == "approach":
+            above = start + np.array([0.0, 0.0, 0.07])
+            if np.linalg.norm(eef - above) < 0.015 and self.rot_err() < 0.08:
+                self.goto("descend")
+            return self.move(above, 1.0, gain=1.5)
+        if self.phase == "descend":
+            if np.linalg.norm(eef - start) < 0.006 or (self._phase_steps > 20 and self.stalled(eef)):
+                self.goto("push")
+            return self.move(start, 1.0, gain=1.2, max_speed=0.5)
+        if self.phase == "push":
+            if q >= self.goal_q:
+                self.goto("retreat")
+            elif self._phase_steps > 25 and self.stalled(eef, 12, 0.001):
+                self.goto("approach")  # slipped over or got stuck: try again from above
+            target = np.array([knob[0] + self.dir * 0.03, fin_y, knob[2] + self.contact])
+            return self.move(target, 1.0, gain=1.0, max_speed=0.4)
+        target = np.array([eef[0] - self.dir * 0.0, knob[1] - 0.10, knob[2] + 0.15])
+        return self.move(target, 1.0, gain=1.5)
+
+
+# ------------------------------------------------------------------ coffee machine
+class CoffeeSetupMugExpert(_Expert):
+    """Tilted top grasp, (drive,) lift, carry to a point in front of the dispenser, slide in,
+    lower onto the drip tray, release, retreat backwards and up."""
+
+    pitch = 0.6
+    torso = 0.10
+    grip_below_top = 0.014   # grip site below the mug top rim (the tilted hand touches the rim deeper)
+    carry_clear = 0.04       # mug bottom above the worktop while carrying
+    stage_back = 0.13        # staging point in front of the receptacle site
+
+    def __init__(self, env: KitchenEnv):
+        super().__init__(env)
+        self.hh = env.layout.meta["mug_half_height"]
+        self.base_goal = None
+
+    def base_goal_for(self, p: np.ndarray):
+        """Base x to drive to so that world point p is within reach (None: no driving needed)."""
+        d = p[:2] - base_xy(self.env)
+        if np.hypot(*d) <= REACH:
+            return None
+        dx_max = np.sqrt(max(REACH ** 2 - d[1] ** 2, 0.05))
+        return float(p[0] - np.sign(d[0]) * (dx_max - 0.05))
+
+    def drive_action(self, goal_x: float, gripper: float) -> np.ndarray:
+        return drive_action(self.env, [goal_x, base_xy(self.env)[1]], gripper)
+
+    def _drive(self, gripper: float, then: str) -> np.ndarray:
+        if abs(base_xy(self.env)[0] - self.base_goal) < 0.012 or self._phase_steps > 80:
+            self.goto(then)
+        return self.drive_action(self.base_goal, gripper)
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        eef = env.eef_pos()
+        mug = env.mug_pos()
+        site = env.receptacle_pos()
+        top = env.layout.objects[0].pos[2] - self.hh  # worktop surface under the mug at step 0
+        grasp = np.array([mug[0], mug[1], mug[2] + self.hh - self.grip_below_top])
+        off = self.hh - self.grip_below_top             # planned grip site height above the mug centre
+        if self.phase not in ("approach", "drive_to_mug", "descend", "close"):
+            off = eef[2] - mug[2]                       # measured: where the held mug actually hangs
+        carry_z = top + self.carry_clear + self.hh + off
+        if self.phase == "approach":
+            if self.base_goal is None:
+                goal = self.base_goal_for(mug)
+                self.base_goal = goal if goal is not None else False
+                if goal is not None:
+                    self.goto("drive_to_mug")
+                    return self.drive_action(goal, -1.0)
+            above = grasp + np.array([0.0, 0.0, 0.09])
+            if np.linalg.norm(eef - above) < 0.012 and self.rot_err() < 0.06:
+                self.goto("descend")
+            return self.move(above, -1.0, gain=1.5)
+        if self.phase == "drive_to_mug":
+            return self._drive(-1.0, "approach")
+        if self.phase == "descend":
+            if np.linalg.norm(eef - grasp) < 0.006 or (self._phase_steps > 20 and self.stalled(eef)):
+                self.goto("close")
+            return self.move(grasp, -1.0, gain=1.2, max_speed=0.5)
+        if self.phase == "close":
+            if self._phase_steps >= 12:
+                self.goto("lift")
+            return self.move(grasp, 1.0, gain=1.0, max_speed=0.3)
+        grip_off = eef - mug  # the held mug's offset from the grip site
+        if self.phase == "lift":
+            target = np.array([eef[0], eef[1], carry_z])
+            if eef[2] > carry_z - 0.01:
+                goal = self.base_goal_for(site)
+                self.base_goal = goal if goal is not None else False
+                self.goto("drive_to_machine" if goal is not None else "out")
+            return self.move(target, 1.0, gain=1.5, max_speed=0.6)
+        if self.phase == "drive_to_machine":
+            return self._drive(1.0, "out")
+        stage_y = site[1] - self.stage_back
+        if self.phase == "out":   # come forward (towards the robot) clear of the machine
+            target = np.array([eef[0], min(eef[1], stage_y), carry_z])
+            if eef[1] < stage_y + 0.01:
+                self.goto("stage")
+            return self.move(target, 1.0, gain=1.5, max_speed=0.6)
+        if self.phase == "stage":
+            target = np.array([site[0] + grip_off[0], stage_y, carry_z])
+            if np.linalg.norm(eef - target) < 0.012:
+                self.goto("insert")
+            return self.move(target, 1.0, gain=1.5, max_speed=0.6)
+        if self.phase == "insert":
+            target = np.array([site[0] + grip_off[0], site[1] + grip_off[1], carry_z])
+            if np.linalg.norm((mug - site)[:2]) < 0.008 or (self._phase_steps > 30 and self.stalled(eef)):
+                self.goto("lower")
+            return self.move(target, 1.0, gain=1.2, max_speed=0.4)
+        if self.phase == "lower":
+            target = np.array([site[0] + grip_off[0], site[1] + grip_off[1], site[2] + self.hh + 0.004 + grip_off[2]])
+            if np.linalg.norm(eef - target) < 0.005 or (self._phase_steps > 10 and self.stalled(eef, 8, 0.002)):
+                self.goto("release")
+            return self.move(target, 1.0, gain=1.0, max_speed=0.3)
+        if self.phase == "release":
+            if self._phase_steps >= 10:
+                self.goto("retreat")
+            return self.move(eef, -1.0, gain=0.5)
+        target = np.array([eef[0], site[1] - 0.32, site[2] + 0.20])
+        return self.move(target, -1.0, gain=1.5, max_speed=0.6)
+
+
+class StartCoffeeMachineExpert(_Expert):
+    """Fingertips tilted forward, line up in front of the start button, push until the latch
+    flips, then back off beyond 0.15 m."""
+
+    pitch = 0.6
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        spec = env.coffee_machine
+        btn = env.geom_pos(spec.start_button)
+        front = btn - np.array([0.0, spec.button_half[1], 0.0])
+        eef = env.eef_pos()
+        if self.phase == "approach":
+            out = front + np.array([0.0, -0.16, 0.0])
+            if np.linalg.norm(eef - out) < 0.03:
+                self.goto("align")
+            return self.move(out, 1.0, gain=1.5)
+        if self.phase == "align":
+            pre = front + np.array([0.0, -0.06, 0.0])
+            if env.turned_on:
+                self.goto("retreat")
+            elif np.linalg.norm(eef - pre) < 0.012 and self.rot_err() < 0.08:
+                self.goto("press")
+            return self.move(pre, 1.0, gain=1.5)
+        if self.phase == "press":
+            if env.turned_on:
+                self.goto("retreat")
+            elif self._phase_steps > 10 and self.stalled(eef, 10, 0.001):
+                self.goto("align")
+            return self.move(front + np.array([0.0, 0.03, 0.0]), 1.0, gain=1.0, max_speed=0.3)
+        return self.move(front + np.array([0.0, -0.22, 0.06]), 1.0, gain=1.5)
+
+
+STOVE_COFFEE_EXPERTS = {
+    "TurnOnStove": TurnOnStoveExpert,
+    "CoffeeSetupMug": CoffeeSetupMugExpert,
+    "StartCoffeeMachine": StartCoffeeMachineExpert,
+}

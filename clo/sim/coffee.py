@@ -1,0 +1,124 @@
+"""A parametric countertop coffee machine (no joints) and a primitive mug, from MJCF primitives.
+
+Local frame as in :mod:`clo.sim.fixtures`: x runs along the counter, the front face lies at
+y = 0 and faces -y (towards the robot), z is up; ``(spec.x, spec.y, spec.z)`` places the
+front-centre-bottom of the machine in the world (put ``z`` at the worktop surface).
+
+The machine is a tower at the back (full height), a dispenser head at the top that overhangs
+the front, a nozzle under the head, and a low drip tray at the front. Names follow RoboCasa's
+coffee machine, prefixed with the instance name (every geom ``{name}_{part}``):
+
+- ``{name}_receptacle_place_site``: on the drip tray's top surface, right under the nozzle;
+- ``{name}_start_button``: a box geom on the head's front face, beside the nozzle (RoboCasa's
+  models carry one or more ``start_button`` geoms; the task's latch listens to all of them).
+
+The head's underside is high (``head_clearance`` above the tray) and the head covers only the
+back of the mug: a mug carried by a forward-tilted gripper (fingertips ahead of the hand) fits
+under it with the hand in front of the head. RoboCasa's machines are meshes of varied shapes.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+
+from clo.sim.fixtures import _fmt, box
+
+BODY_BLACK = "0.12 0.12 0.13 1"
+BODY_STEEL = "0.62 0.63 0.65 1"
+BODY_RED = "0.60 0.12 0.10 1"
+BODY_COLOURS = [BODY_BLACK, BODY_STEEL, BODY_RED]
+TRAY = "0.30 0.30 0.32 1"
+NOZZLE = "0.75 0.76 0.78 1"
+BUTTON = "0.15 0.65 0.25 1"
+MUG_DENSITY = 650.0
+MUG_HANDLE_ANGLE = -7 * np.pi / 8  # handle direction in the mug frame (about z, from +x)
+
+
+@dataclass(frozen=True)
+class CoffeeMachineSpec:
+    name: str = "coffee_machine"
+    x: float = 0.0
+    y: float = 0.12          # front face (local y = 0) in world y
+    z: float = 0.93          # bottom (worktop surface)
+    width: float = 0.22
+    depth: float = 0.32
+    height: float = 0.40
+    tower_depth: float = 0.12
+    tray_height: float = 0.010
+    mug_gap: float = 0.048   # receptacle site distance in front of the tower
+    head_cover: float = 0.015  # how far the head's front face is behind the receptacle site
+    head_clearance: float = 0.235  # head underside above the tray top
+    button_half: tuple = (0.022, 0.008, 0.014)
+    rgba: str = BODY_BLACK
+
+    @property
+    def tower_front(self) -> float:
+        return self.depth - self.tower_depth
+
+    @property
+    def receptacle_local(self) -> np.ndarray:
+        return np.array([0.0, self.tower_front - self.mug_gap, self.tray_height])
+
+    @property
+    def head_front(self) -> float:
+        return self.tower_front - self.mug_gap + self.head_cover
+
+    @property
+    def head_bottom(self) -> float:
+        return self.tray_height + self.head_clearance
+
+    @property
+    def receptacle_site(self) -> str:
+        return f"{self.name}_receptacle_place_site"
+
+    @property
+    def start_button(self) -> str:
+        return f"{self.name}_start_button"
+
+    def button_local(self) -> np.ndarray:
+        bx, by, bz = self.button_half
+        zc = self.head_bottom + 0.55 * (self.height - self.head_bottom)
+        xc = self.width / 2 - bx - 0.02
+        return np.array([xc, self.head_front - by, zc])
+
+    def world(self, local) -> np.ndarray:
+        return np.asarray(local, dtype=float) + np.array([self.x, self.y, self.z])
+
+
+def coffee_machine(spec: CoffeeMachineSpec) -> ET.Element:
+    s = spec
+    body = ET.Element("body", name=s.name, pos=_fmt([s.x, s.y, s.z]))
+    hw = s.width / 2
+    tf = s.tower_front
+    box(body, f"{s.name}_tower", [0, (tf + s.depth) / 2, s.height / 2], [hw, s.tower_depth / 2, s.height / 2], s.rgba)
+    hb = s.head_bottom
+    box(body, f"{s.name}_head", [0, (s.head_front + tf) / 2 + 0.0005, (hb + s.height) / 2],
+        [hw, (tf - s.head_front) / 2 + 0.0005, (s.height - hb) / 2], s.rgba)
+    box(body, f"{s.name}_drip_tray", [0, tf / 2, s.tray_height / 2], [hw - 0.005, tf / 2, s.tray_height / 2], TRAY)
+    r = s.receptacle_local
+    ET.SubElement(body, "geom", name=f"{s.name}_nozzle", type="cylinder", pos=_fmt([0, r[1], hb - 0.005]),
+                  size="0.012 0.005", rgba=NOZZLE, group="1")
+    box(body, s.start_button, s.button_local(), s.button_half, BUTTON)
+    ET.SubElement(body, "site", name=s.receptacle_site, pos=_fmt(r), size="0.01", rgba="0 1 0 0", group="5")
+    return body
+
+
+def mug_object(o):
+    """A robosuite object for a mug ObjectSpec (``size = [radius, half height]``): a cylinder body
+    with a box handle at :data:`MUG_HANDLE_ANGLE` in the mug frame, free joint at the body centre."""
+    from robosuite.models.objects import CompositeObject
+
+    r, hh = o.size
+    hl, ht, hz = 0.014, 0.006, 0.55 * hh   # handle half sizes: radial, thickness, height
+    c, s_ = np.cos(MUG_HANDLE_ANGLE), np.sin(MUG_HANDLE_ANGLE)
+    hc = (r + hl - 0.003)
+    quat = [np.cos(MUG_HANDLE_ANGLE / 2), 0.0, 0.0, np.sin(MUG_HANDLE_ANGLE / 2)]
+    return CompositeObject(
+        name=o.name, total_size=[r + 2 * hl, r + 2 * hl, hh],
+        geom_types=["cylinder", "box"], geom_sizes=[[r, hh], [hl, ht, hz]],
+        geom_locations=[[0, 0, 0], [hc * c, hc * s_, -0.15 * hh]], geom_quats=[[1, 0, 0, 0], quat],
+        geom_names=["body", "handle"], geom_rgbas=[o.rgba, o.rgba],
+        geom_frictions=[[1.0, 0.005, 0.0001]] * 2, density=o.density,
+        locations_relative_to_center=True)

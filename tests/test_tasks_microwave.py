@@ -1,0 +1,214 @@
+"""Microwave tasks: success predicates, the turned_on latch, experts, demos with latches, replay."""
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+import clo.demos.experts as experts
+from clo.demos.experts_microwave import MICROWAVE_EXPERTS
+from clo.demos.hdf5 import record_demos, replay_demo
+from clo.sim import microwave as mw
+from clo.sim.cases import make_case, make_cases
+from clo.sim.kitchen_env import neutral_action
+from clo.sim.tasks.microwave_tasks import (BUTTON_FAR_TH, OPEN_TH, OpenMicrowave, TurnOffMicrowave,
+                                           TurnOnMicrowave, door_open_fraction, is_open, next_latch,
+                                           open_success, turn_off_success, turn_on_success)
+
+TASKS = {"TurnOnMicrowave": TurnOnMicrowave, "TurnOffMicrowave": TurnOffMicrowave,
+         "OpenMicrowave": OpenMicrowave}
+
+
+@pytest.fixture(scope="module")
+def envs():
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = TASKS[name](make_case(name, "train", 0))
+        return cache[name]
+    return get
+
+
+@pytest.fixture
+def with_experts(monkeypatch):
+    monkeypatch.setattr(experts, "EXPERTS", {**experts.EXPERTS, **MICROWAVE_EXPERTS})
+
+
+# ---------------------------------------------------------------- pure predicates
+def test_door_fraction_uses_robocasa_normalisation():
+    assert door_open_fraction(0.0) == pytest.approx(0.0)
+    assert door_open_fraction(-np.pi / 2) == pytest.approx(1.0)
+    assert door_open_fraction(-np.pi / 4) == pytest.approx(0.5)
+    assert mw.door_fraction(0.25, 0.0, 1.0) == pytest.approx(0.25)  # qmin >= 0: no flip
+    assert not is_open(-0.89 * np.pi / 2) and is_open(-0.91 * np.pi / 2)
+    assert not open_success(0.89) and open_success(0.91) and OPEN_TH == 0.90
+
+
+def test_press_success_predicates_at_the_distance_threshold():
+    assert BUTTON_FAR_TH == 0.15
+    assert not turn_on_success(True, 0.14) and turn_on_success(True, 0.16)
+    assert not turn_on_success(False, 0.16)
+    assert not turn_off_success(False, 0.14) and turn_off_success(False, 0.16)
+    assert not turn_off_success(True, 0.16)
+
+
+def test_latch_rule_follows_robocasa():
+    # (turned_on, start, stop, door) -> next
+    assert next_latch(False, True, False, 0.0) is True
+    assert next_latch(True, False, True, 0.0) is False
+    assert next_latch(True, True, True, 0.0) is False     # on: stop wins
+    assert next_latch(False, True, True, 0.0) is True     # off: start wins
+    assert next_latch(True, False, False, 0.5) is True    # latched
+    assert next_latch(False, False, False, 0.5) is False
+    assert next_latch(True, False, False, 0.91) is False  # door open >= 90% turns it off
+    assert next_latch(False, True, False, 0.91) is False  # and it cannot be started open
+    assert next_latch(True, False, False, 0.89) is True
+
+
+def test_right_hinged_builder_swings_towards_the_robot():
+    for hinge in ("left", "right"):
+        spec = mw.MicrowaveSpec(hinge=hinge)
+        body = mw.microwave(spec)
+        joint = body.find(f".//joint[@name='{spec.joint_name}']")
+        assert joint.get("range") == "-1.5708 0"
+        names = {g.get("name") for g in body.iter("geom")}
+        assert {spec.start_button, spec.stop_button, spec.tray, f"{spec.name}_door_handle"} <= names
+        assert all(g.get("group") in ("1", "5") for g in body.iter("geom"))
+        # the handle site, rotated about the joint axis by q = -pi/2, ends up in front (y < 0)
+        site = np.array([float(v) for v in body.find(f".//site[@name='{spec.handle_site}']").get("pos").split()])
+        axis = np.array([float(v) for v in joint.get("axis").split()])
+        phi = axis[2] * -np.pi / 2
+        x, y = site[0], site[1]
+        y_open = np.sin(phi) * x + np.cos(phi) * y
+        assert y_open < -0.1, (hinge, y_open)
+
+
+# ---------------------------------------------------------------- env: success and latch
+def test_open_success_by_joint_value(envs):
+    env = envs("OpenMicrowave")
+    env.reset_to_case(make_case("OpenMicrowave", "val", 0))
+    assert env.door_fraction() == pytest.approx(0.0, abs=1e-3) and not env.check_success()
+    for frac, expected in ((0.89, False), (0.91, True), (1.0, True), (0.0, False)):
+        env.set_joint_qpos(env.microwave.joint_name, -frac * np.pi / 2)
+        assert env.door_fraction() == pytest.approx(frac)
+        assert env.check_success() is expected
+    assert env.horizon_steps == 600 and env.instruction() == "Open the microwave door."
+
+
+def test_initial_state_of_each_task(envs):
+    for name, latch, horizon, text in (
+            ("TurnOnMicrowave", False, 450, "Press the start button on the microwave."),
+            ("TurnOffMicrowave", True, 300, "Press the stop button on the microwave."),
+            ("OpenMicrowave", False, 600, "Open the microwave door.")):
+        env = envs(name)
+        env.reset_to_case(make_case(name, "val", 1))
+        assert env.latch_state() == {"turned_on": latch}
+        assert env.door_fraction() < 0.005 and not env.check_success()
+        assert env.horizon_steps == horizon and env.instruction() == text
+        meta = env.ep_meta
+        assert meta["fixture_refs"] == {"microwave": "microwave"} and meta["microwave_hinge"] == "left"
+        # object on its container, inside the microwave tray region (partial check: body centre)
+        centre, half = env.microwave.tray_box
+        centre = env.microwave.world(centre)
+        for obj in (meta["obj"], meta["container"]):
+            p = env.sim.data.get_body_xpos(f"{obj}_main")
+            assert np.all(np.abs(p - centre) <= half + 0.05), (obj, p, centre, half)
+        # robot 0.20 m out from the counter front (base footprint reaches 0.15 m ahead of its origin)
+        rx, ry = env.layout.robot_pos
+        assert -0.40 <= ry <= -0.30 and abs(rx - meta["microwave_x"]) <= 0.15
+
+
+def test_env_success_reads_latch_and_distance(envs):
+    env = envs("TurnOnMicrowave")
+    env.reset_to_case(make_case("TurnOnMicrowave", "val", 2))
+    assert env.eef_button_dist("start") > BUTTON_FAR_TH
+    env.set_latch_state({"turned_on": True})
+    assert env.check_success()
+    env.set_latch_state({"turned_on": False})
+    assert not env.check_success()
+    off = envs("TurnOffMicrowave")
+    off.reset_to_case(make_case("TurnOffMicrowave", "val", 2))
+    assert not off.check_success()
+    off.set_latch_state({"turned_on": False})
+    assert off.check_success()
+
+
+@pytest.mark.parametrize("name,button,after", [("TurnOnMicrowave", "start", True),
+                                                ("TurnOffMicrowave", "stop", False)])
+def test_latch_flips_when_the_gripper_touches_the_button(envs, name, button, after):
+    env = envs(name)
+    env.reset_to_case(make_case(name, "val", 3))
+    expert = MICROWAVE_EXPERTS[name](env)
+    flipped_at, touched = None, False
+    for step in range(env.horizon_steps):
+        env.step_action(expert.act())
+        start, stop = env.button_contacts()
+        touched |= (start if button == "start" else stop)
+        if env.turned_on == after:
+            flipped_at = step
+            break
+    assert flipped_at is not None and touched, "the latch never flipped"
+    assert env.eef_button_dist(button) < BUTTON_FAR_TH and not env.check_success()
+    for _ in range(60):  # retreat: the latch stays, success once the gripper is far
+        if env.step_action(expert.act()):
+            break
+    assert env.turned_on == after and env.check_success()
+
+
+def test_open_door_turns_the_microwave_off(envs):
+    env = envs("TurnOffMicrowave")
+    env.reset_to_case(make_case("TurnOffMicrowave", "val", 4))
+    assert env.turned_on
+    env.set_joint_qpos(env.microwave.joint_name, -0.89 * np.pi / 2)
+    env.step_action(neutral_action())
+    assert env.turned_on
+    env.set_joint_qpos(env.microwave.joint_name, -0.95 * np.pi / 2)
+    env.step_action(neutral_action())
+    assert not env.turned_on and env.door_fraction() >= 0.9
+
+
+def test_same_seed_same_initial_state_different_seeds_differ(envs):
+    env = envs("TurnOnMicrowave")
+    states, metas = [], []
+    for idx in (5, 5, 6):
+        env.reset_to_case(make_case("TurnOnMicrowave", "train", idx))
+        states.append(np.array(env.sim.get_state().flatten()))
+        metas.append(json.dumps(env.ep_meta, sort_keys=True, default=float))
+    assert np.allclose(states[0], states[1]) and metas[0] == metas[1]
+    assert metas[0] != metas[2]
+    assert states[0].shape != states[2].shape or not np.allclose(states[0], states[2])
+
+
+def test_demo_stores_the_latch_and_replays_to_success(envs, tmp_path, with_experts):
+    env = envs("TurnOffMicrowave")
+    path = tmp_path / "demos.hdf5"
+    cases = make_cases("TurnOffMicrowave", "train", 1)
+    record_demos(env, cases, path)
+    with h5py.File(path, "r") as f:
+        g = f["data/demo_0"]
+        latches = [json.loads(x) for x in g["latches"][()]]
+        assert len(latches) == len(g["actions"]) == len(g["states"])
+        assert latches[0] == {"turned_on": True}
+        assert any(not x["turned_on"] for x in latches)  # pressed before the retreat ended
+        meta = json.loads(g.attrs["ep_meta"])
+        assert meta["instruction"] == "Press the stop button on the microwave."
+        assert replay_demo(env, g)
+        assert env.latch_state() == {"turned_on": False}
+        # restore() puts the stored step-0 latch back, whatever the env held before
+        env.set_latch_state({"turned_on": False})
+        env.restore(g.attrs["model_file"], g["states"][0], make_cases("TurnOffMicrowave", "train", 1)[0],
+                    latches[0])
+        assert env.latch_state() == {"turned_on": True}
+
+
+# ---------------------------------------------------------------- slow: expert on fresh cases
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_expert_succeeds_on_fresh_cases(envs, name):
+    env, wins = envs(name), 0
+    for i in range(20):
+        env.reset_to_case(make_case(name, "test", 1000 + i))
+        expert = MICROWAVE_EXPERTS[name](env)
+        wins += any(env.step_action(expert.act()) for _ in range(env.horizon_steps))
+    assert wins >= 18, f"{name}: expert succeeded on {wins}/20"
