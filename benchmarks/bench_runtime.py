@@ -88,46 +88,50 @@ def in_process_policy():
 # (a) state-only steps/s
 
 
-def bare_steps(env, case, steps: int) -> float:
-    """The policy called in-process on the bare robosuite env (its own observation dict)."""
-    env.reset_to_case(case)
-    assert env._observables["robot0_eef_pos"].is_enabled()  # (a closed builder re-enables them)
+def state_only_steps(env_bare, env_sand, case, steps: int, pdir: Path, scratch: Path,
+                     option: str, cfg: SandboxConfig) -> dict:
+    """Per-step wall times of the same policy, bare vs sandboxed, stepped in lockstep on two
+    simulators of the same case (so that load changes hit both alike).
+
+    bare: the policy called in-process on the bare robosuite env (robosuite's own observation
+    dict, its observables on). sandboxed: the episode runner's loop, builder.eager() + sandboxed
+    act() + env step."""
+    env_bare.reset_to_case(case)
+    env_sand.reset_to_case(case)
+    assert env_bare._observables["robot0_eef_pos"].is_enabled()
     pol = in_process_policy()({})
-    obs = env._get_observations(force_update=True)
+    obs = env_bare._get_observations(force_update=True)
     pol.reset(obs)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        a = pol.act(obs)
-        obs, _, _, _ = env.step(np.clip(a, -1, 1))  # = KitchenEnv.step_action, keeping obs
-        env.update_latches()
-        env.step_count += 1
-        env.check_success()
-    return steps / (time.perf_counter() - t0)
-
-
-def sandbox_steps(env, case, steps: int, pdir: Path, scratch: Path, option: str,
-                  cfg: SandboxConfig) -> tuple[float, float]:
-    """The episode runner's loop: builder.eager() + sandboxed act() + env step."""
-    env.reset_to_case(case)
-    b = ObservationBuilder(env, option)
-    iface = interface_dict(option, TASK, env.instruction(), steps, 128, 128)
+    b = ObservationBuilder(env_sand, option)
+    iface = interface_dict(option, TASK, env_sand.instruction(), steps, 128, 128)
+    bare_t, sand_t = [], []
     t_start = time.perf_counter()
     with PolicyProcess(pdir, iface, scratch, cfg) as pp:
         startup = time.perf_counter() - t_start
         b.begin_step()
         eager = b.eager()
         pp.reset(eager, b.lazy, b.absent, b.fetch)
-        t0 = time.perf_counter()
         for _ in range(steps):
+            t = time.perf_counter()
+            a = pol.act(obs)
+            obs, _, _, _ = env_bare.step(np.clip(a, -1, 1))  # = KitchenEnv.step_action, + obs
+            env_bare.update_latches()
+            env_bare.step_count += 1
+            env_bare.check_success()
+            t1 = time.perf_counter()
             a = pp.act(eager, b.lazy, b.absent, b.fetch)
             b.record_action(a)
-            env.step_action(a)
+            env_sand.step_action(a)
             b.begin_step()
             eager = b.eager()
-        rate = steps / (time.perf_counter() - t0)
+            t2 = time.perf_counter()
+            bare_t.append(t1 - t)
+            sand_t.append(t2 - t1)
     b.close()
     assert sum(b.render_passes.values()) == 0
-    return rate, startup
+    return {"bare_med": median(bare_t), "sand_med": median(sand_t),
+            "bare_mean": statistics.mean(bare_t), "sand_mean": statistics.mean(sand_t),
+            "startup": startup}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -289,27 +293,24 @@ def main(argv=None):
         env = fresh_env(cases[0])
 
         # (a)
+        env2 = fresh_env(cases[0])
         print(f"(a) state-only policy, {args.steps} steps x {args.rounds} rounds, case "
-              f"{cases[0].case_id}")
-        bare, sand, sand_geom, starts = [], [], [], []
-        for i in range(args.rounds):
-            bare.append(bare_steps(env, cases[0], args.steps))
-            r, st = sandbox_steps(env, cases[0], args.steps, pdir, root / f"sa{i}", "no_geom", cfg)
-            sand.append(r)
-            starts.append(st)
-            sand_geom.append(sandbox_steps(env, cases[0], args.steps, pdir, root / f"sb{i}", "full",
-                                           cfg)[0])
-        ratio = median(sand) / median(bare)
-        ratio_full = median(sand_geom) / median(bare)
-        print(f"    in-process, bare robosuite env : {median(bare):7.1f} steps/s "
-              f"({1e3 / median(bare):.2f} ms/step)")
-        print(f"    sandboxed, obs=no_geom         : {median(sand):7.1f} steps/s "
-              f"({1e3 / median(sand):.2f} ms/step)  ratio {ratio:.3f}")
-        print(f"    sandboxed, obs=full            : {median(sand_geom):7.1f} steps/s "
-              f"({1e3 / median(sand_geom):.2f} ms/step)  ratio {ratio_full:.3f}")
-        print(f"    (policy process start-up {1e3 * median(starts):.0f} ms per episode, not in "
-              "the rates; the sandboxed loop also skips robosuite's unused observables)")
-        summary.append(("(a) sandbox / in-process steps/s (full)", f"{ratio_full:.3f}", ">= 0.9"))
+              f"{cases[0].case_id}, bare and sandboxed stepped in lockstep")
+        for option in ("full", "no_geom"):
+            rs = [state_only_steps(env2, env, cases[0], args.steps, pdir, root / f"sa{option}{i}",
+                                   option, cfg) for i in range(args.rounds)]
+            bm, sm = median([r["bare_med"] for r in rs]), median([r["sand_med"] for r in rs])
+            ba, sa = median([r["bare_mean"] for r in rs]), median([r["sand_mean"] for r in rs])
+            print(f"    obs={option:8s} in-process bare env {1 / bm:6.1f} steps/s ({1e3 * bm:.2f} "
+                  f"ms/step), sandboxed {1 / sm:6.1f} steps/s ({1e3 * sm:.2f} ms/step): ratio "
+                  f"{bm / sm:.3f} (medians; means give {ba / sa:.3f})")
+            if option == "full":
+                summary.append(("(a) sandbox / in-process steps/s (obs=full)", f"{bm / sm:.3f}",
+                                ">= 0.9"))
+        print(f"    (policy process start-up {1e3 * median([r['startup'] for r in rs]):.0f} ms per "
+              "episode, not in the rates; the sandboxed loop skips robosuite's observables, "
+              "which the bare env computes)")
+        del env2
 
         # (b)
         print(f"\n(b) one camera read (robot0_agentview_left_image), median of {args.reps}")

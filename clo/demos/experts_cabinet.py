@@ -71,6 +71,20 @@ def torso_action(env: KitchenEnv, height: float) -> float:
     return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
 
 
+def base_xy(env: KitchenEnv) -> np.ndarray:
+    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
+
+
+def drive_action(env: KitchenEnv, goal_xy, gripper: float, gain: float = 3.0, max_speed: float = 0.8) -> np.ndarray:
+    """Base mode: drive the mobile base towards a world xy goal (the arm rides along)."""
+    a = neutral_action()
+    a[6] = gripper
+    a[11] = 1.0
+    err = world_to_base(env, np.array([goal_xy[0], goal_xy[1], 0.0]) - np.r_[base_xy(env), 0.0])
+    a[7:9] = np.clip(gain * err[:2], -max_speed, max_speed)
+    return a
+
+
 def rot_z(v, angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     v = np.asarray(v, dtype=float)
@@ -141,7 +155,8 @@ class CloseDrawerExpert(_Expert):
 
 # ------------------------------------------------------------------ OpenCabinet
 class OpenCabinetExpert(_Expert):
-    """For each door in turn: straddle the top of the vertical handle bar with the open fingers
+    """For each door in turn: drive the base sideways until it is lined up with the middle of the
+    handle's arc (wide doors sweep the handle far sideways), straddle the top of the vertical handle bar with the open fingers
     (finger axis along the door), close, pull the grasp point along the door's arc about the
     hinge (the target leads the door by LEAD rad, the finger axis turns with the door), open the
     gripper, lift clear, and go on to the next door."""
@@ -189,6 +204,14 @@ class OpenCabinetExpert(_Expert):
         across = np.array([nxt[0], past[1], 0.0])
         return [np.array([out[0], out[1], z]), np.array([past[0], past[1], z]), np.array([across[0], across[1], z])]
 
+    def base_goal(self) -> np.ndarray:
+        """Base position lined up with the middle of the handle's arc (closed -> open)."""
+        env, d = self.env, self.door
+        hinge = env.site_pos(env.cabinet.hinge_site(self.doors[self.k]))
+        r = env.cabinet.handle_radius_from_hinge
+        x = hinge[0] + d.sign * (r - env.cabinet.handle_out) / 2
+        return np.array([x, base_xy(env)[1]])
+
     def _act(self) -> np.ndarray:
         env = self.env
         key = self.doors[self.k]
@@ -196,15 +219,23 @@ class OpenCabinetExpert(_Expert):
         eef = env.eef_pos()
         grasp = env.site_pos(env.cabinet.handle_site(key))
         fdir = self.door_dir(q)
+        if self.phase == "approach" and self.t == 1:
+            self.goto("drive")
+        if self.phase == "drive":
+            goal = self._goal if self._phase_steps > 1 else self.base_goal()
+            self._goal = goal
+            if abs(base_xy(env)[0] - goal[0]) < 0.01 or self._phase_steps > 120:
+                self.goto("approach")
+            return drive_action(env, goal, -1.0)
         if self.phase == "approach":
             above = grasp + np.array([0.0, 0.0, 0.09])
-            if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
+            if np.linalg.norm(eef - above) < 0.01 and orient_error(env, fdir, self.tilt) < 0.06:
                 self.goto("descend")
             return self.move(above, -1.0, fdir, gain=1.5)
         if self.phase == "descend":
             if np.linalg.norm(eef - grasp) < 0.006 or (self._phase_steps > 20 and self.stalled(eef)):
                 self.goto("close")
-            return self.move(grasp, -1.0, fdir, gain=1.2, max_speed=0.5)
+            return self.move(grasp, -1.0, fdir, gain=1.2, max_speed=0.35)
         if self.phase == "close":
             if self._phase_steps >= 10:
                 self.goto("pull")
@@ -240,7 +271,7 @@ class OpenCabinetExpert(_Expert):
                 self._phase_steps = 0
                 if not self._waypoints:
                     self.k += 1
-                    self.goto("approach")
+                    self.goto("drive")
             return self.move(wp, -1.0, fdir, gain=1.5)
         return self.move(eef, -1.0, fdir)
 

@@ -1,0 +1,5 @@
+# StartCoffeeMachine (excluded in the paper for an evaluation issue): "Press the button on the coffee
+# machine to serve coffee."; success: turned_on latch and gripper > 0.15 m from every start button.
+name: StartCoffeeMachine
+role: excluded
+horizon: 300

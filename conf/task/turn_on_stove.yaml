@@ -1,0 +1,5 @@
+# TurnOnStove (target): "Turn on the {front left,...} burner of the stove."; success: the target knob
+# satisfies 0.35 <= abs(q mod 2pi) <= 2pi - 0.35.
+name: TurnOnStove
+role: target
+horizon: 450
