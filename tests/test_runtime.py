@@ -372,6 +372,9 @@ def test_fetch_error_in_parent_propagates_and_process_survives(tmp_path):
         with pytest.raises(OSError, match="renderer exploded"):
             pp.act(STATE, ["img"], {}, bad_fetch)
         assert pp.act(STATE, ["img"], {}, lambda n: np.zeros(2)).shape == (12,)
+        end = time.monotonic() + 5.0  # the stderr drain thread may lag behind on a busy machine
+        while "renderer exploded" not in pp.stderr_tail and time.monotonic() < end:
+            time.sleep(0.01)
         assert "renderer exploded" in pp.stderr_tail
 
 

@@ -1,6 +1,8 @@
 """Scripted experts. They read privileged simulator state; policies never can."""
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
@@ -60,10 +62,24 @@ class OpenDrawerExpert:
 
 
 EXPERTS = {"OpenDrawer": OpenDrawerExpert}
+# Experts of the other fixture families, imported on first use (they build on move_action above).
+EXPERT_FAMILIES = [
+    "clo.demos.experts_microwave:MICROWAVE_EXPERTS",
+]
+
+
+def all_experts() -> dict:
+    experts = dict(EXPERTS)
+    for spec in EXPERT_FAMILIES:
+        module, name = spec.split(":")
+        for task, cls in getattr(importlib.import_module(module), name).items():
+            experts.setdefault(task, cls)
+    return experts
 
 
 def make_expert(env: KitchenEnv):
+    experts = all_experts()
     try:
-        return EXPERTS[env.task_name](env)
+        return experts[env.task_name](env)
     except KeyError:
-        raise KeyError(f"no scripted expert for task {env.task_name!r}; known: {sorted(EXPERTS)}") from None
+        raise KeyError(f"no scripted expert for task {env.task_name!r}; known: {sorted(experts)}") from None

@@ -31,14 +31,19 @@ def forward_dir(env: KitchenEnv) -> np.ndarray:
     return x / np.linalg.norm(x)
 
 
-def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> np.ndarray:
-    """Grip-site rotation: pointing down (tilted by ``tilt`` rad towards the robot's forward
-    direction), finger axis along +-finger_dir (the sign closer to the current axis)."""
+def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0, tilt_dir=None) -> np.ndarray:
+    """Grip-site rotation: pointing down, the fingertips tilted by ``tilt`` rad towards the
+    horizontal ``tilt_dir`` (default: the robot's forward direction), finger axis along
+    +-finger_dir (the sign closer to the current axis)."""
     f = np.array([finger_dir[0], finger_dir[1], 0.0], dtype=float)
     f /= np.linalg.norm(f)
     if f @ finger_axis(env) < 0:
         f = -f
-    z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * forward_dir(env)
+    if tilt_dir is None:
+        td = forward_dir(env)
+    else:
+        td = np.array([tilt_dir[0], tilt_dir[1], 0.0]) / np.linalg.norm(tilt_dir[:2])
+    z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * td
     x = -(f - (f @ z) * z)  # the grip site's x axis points opposite the finger axis
     x /= np.linalg.norm(x)
     return np.column_stack([x, np.cross(z, x), z])
@@ -55,15 +60,15 @@ def _rot_err(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
 
 
 def orient_action(env: KitchenEnv, a: np.ndarray, finger_dir, tilt: float = 0.0, gain: float = 1.0,
-                  max_speed: float = 0.6) -> np.ndarray:
+                  max_speed: float = 0.6, tilt_dir=None) -> np.ndarray:
     """Fill a[3:6] to turn the gripper towards :func:`desired_rotation`."""
-    rotvec = world_to_base(env, _rot_err(env, desired_rotation(env, finger_dir, tilt)))
+    rotvec = world_to_base(env, _rot_err(env, desired_rotation(env, finger_dir, tilt, tilt_dir)))
     a[3:6] = np.clip(gain * rotvec / ROT_SCALE, -max_speed, max_speed)
     return a
 
 
-def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> float:
-    return float(np.linalg.norm(_rot_err(env, desired_rotation(env, finger_dir, tilt))))
+def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0, tilt_dir=None) -> float:
+    return float(np.linalg.norm(_rot_err(env, desired_rotation(env, finger_dir, tilt, tilt_dir))))
 
 
 def torso_action(env: KitchenEnv, height: float) -> float:
@@ -94,6 +99,7 @@ def rot_z(v, angle: float) -> np.ndarray:
 class _Expert:
     torso = 0.0
     tilt = 0.0
+    tilt_dir = None  # horizontal direction the fingertips lean towards (None: robot forward)
 
     def __init__(self, env: KitchenEnv):
         self.env = env
@@ -116,7 +122,7 @@ class _Expert:
              rot_speed: float = 0.6):
         a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)
         a[10] = torso_action(self.env, self.torso)
-        return orient_action(self.env, a, finger_dir, self.tilt, max_speed=rot_speed)
+        return orient_action(self.env, a, finger_dir, self.tilt, max_speed=rot_speed, tilt_dir=self.tilt_dir)
 
     def act(self) -> np.ndarray:
         self.t += 1
@@ -162,6 +168,7 @@ class OpenCabinetExpert(_Expert):
     gripper, lift clear, and go on to the next door."""
 
     LEAD = 0.35
+    tilt = 0.35          # fingertips lean into the door, so the wrist stays clear of the door face
     DONE_NORM = 0.95     # pull until this open (success needs 0.90)
     OPEN_ENOUGH = 0.915  # when the pull stalls beyond this, the door counts as done
 
@@ -219,17 +226,18 @@ class OpenCabinetExpert(_Expert):
         eef = env.eef_pos()
         grasp = env.site_pos(env.cabinet.handle_site(key))
         fdir = self.door_dir(q)
+        self.tilt_dir = rot_z([0.0, 1.0, 0.0], q)[:2]  # into the door: minus its front normal
         if self.phase == "approach" and self.t == 1:
             self.goto("drive")
         if self.phase == "drive":
             goal = self._goal if self._phase_steps > 1 else self.base_goal()
             self._goal = goal
-            if abs(base_xy(env)[0] - goal[0]) < 0.01 or self._phase_steps > 120:
+            if abs(base_xy(env)[0] - goal[0]) < 0.015 or self._phase_steps > 120:
                 self.goto("approach")
-            return drive_action(env, goal, -1.0)
+            return drive_action(env, goal, -1.0, gain=8.0)
         if self.phase == "approach":
             above = grasp + np.array([0.0, 0.0, 0.09])
-            if np.linalg.norm(eef - above) < 0.01 and orient_error(env, fdir, self.tilt) < 0.06:
+            if np.linalg.norm(eef - above) < 0.01 and orient_error(env, fdir, self.tilt, self.tilt_dir) < 0.06:
                 self.goto("descend")
             return self.move(above, -1.0, fdir, gain=1.5)
         if self.phase == "descend":
@@ -292,7 +300,8 @@ class PickPlaceCounterToCabinetExpert(_Expert):
         super().__init__(env)
         self.spec = next(o for o in env.layout.objects if o.name == "obj")
         self.hh = self.spec.half_height
-        self.radius = float(np.linalg.norm(self.spec.size[:2])) if self.spec.shape == "box" else float(self.spec.size[0])
+        size = self.spec.size
+        self.radius = float(np.linalg.norm(size[:2]) if self.spec.shape == "box" else size[0])
         self.place = None
         self.offset = None
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from robosuite.utils import transform_utils as T
 
+from clo.demos.experts import move_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv
 
 ROT_SCALE = 0.5    # radians per unit of arm rotation action
@@ -200,7 +201,3 @@ MICROWAVE_EXPERTS = {
     "TurnOffMicrowave": TurnOffMicrowaveExpert,
     "OpenMicrowave": OpenMicrowaveExpert,
 }
-
-# Imported last on purpose: clo.demos.experts may import this module at its end to register
-# MICROWAVE_EXPERTS, and this order works whichever of the two modules is imported first.
-from clo.demos.experts import move_action, world_to_base  # noqa: E402

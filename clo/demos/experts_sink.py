@@ -236,7 +236,7 @@ class _PickPlaceExpert(_SinkExpert):
         obj = env.obj_pos("obj")
         top = env.sink.top_z
         # the palm sits ~0.035 m above the grip site: grip tall objects near their top
-        grasp_z = max(min(obj[2] - 0.005, obj[2] + self.hh - 0.032), obj[2] - self.hh + 0.022)
+        grasp_z = max(obj[2] - 0.005, obj[2] + self.hh - 0.038)
         carry_z = top + self.hh + self.carry_clear  # object centre height while carrying
         if self.phase == "approach":
             if self.base_goal is None:

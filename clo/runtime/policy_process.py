@@ -646,7 +646,11 @@ class PolicyProcess:
         for k in list(json_part):
             v = json_part[k]
             prev = sent.get(k, _MISSING)
-            if prev is not _MISSING and type(prev) is type(v) and prev == v:
+            try:
+                same = prev is not _MISSING and type(prev) is type(v) and bool(prev == v)
+            except Exception:  # e.g. arrays inside a list: not JSON anyway, send() says so
+                same = False
+            if same:
                 keep.append(k)
                 del json_part[k]
         try:

@@ -20,8 +20,9 @@ door body) and ``{name}_{door}_hinge_site`` (on the hinge axis, in the shell), `
 ``door`` (single) or ``leftdoor`` / ``rightdoor``.
 
 The interior (no intermediate shelf board) is recorded as an axis-aligned, world-frame region box
-(:meth:`WallCabinetSpec.shelf_region`) for ``obj_inside_of``; an invisible box site ``{name}_shelf_region`` (group 5) marks it in the
-model. Every geom is named ``{name}_{part}``.
+(:meth:`WallCabinetSpec.shelf_region`, its height clipped to z 1.0-1.5 m) for ``obj_inside_of``;
+an invisible box site ``{name}_shelf_region`` (group 5) marks it in the model. Every geom is
+named ``{name}_{part}``.
 """
 from __future__ import annotations
 

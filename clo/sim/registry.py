@@ -19,6 +19,9 @@ class TaskInfo:
 
 TASKS = {t.name: t for t in [
     TaskInfo("OpenDrawer", "clo.sim.tasks.open_drawer:OpenDrawer", 750, "source"),
+    TaskInfo("TurnOnMicrowave", "clo.sim.tasks.microwave_tasks:TurnOnMicrowave", 450, "source"),
+    TaskInfo("TurnOffMicrowave", "clo.sim.tasks.microwave_tasks:TurnOffMicrowave", 300, "target"),
+    TaskInfo("OpenMicrowave", "clo.sim.tasks.microwave_tasks:OpenMicrowave", 600, "target"),
 ]}
 
 

@@ -230,7 +230,8 @@ class CabinetTask(KitchenEnv):
 
     def is_open(self, th: float = OPEN_TH) -> bool:
         s = self.cabinet
-        return doors_open([self.joint_qpos(d.joint) for d in s.door_infos], [(d.qmin, d.qmax) for d in s.door_infos], th)
+        qs = [self.joint_qpos(d.joint) for d in s.door_infos]
+        return doors_open(qs, [(d.qmin, d.qmax) for d in s.door_infos], th)
 
     def set_door_norm(self, key: str, norm: float) -> None:
         """Set a door to a normalised opening (0 closed, 1 open 90 degrees)."""
@@ -343,7 +344,6 @@ class PickPlaceCounterToCabinet(CabinetTask):
         objects.append(back)
         objects += self._counter_distractors(rng, placed, n_range=(1, 3))
         norms = {d.key: float(rng.uniform(0.90, 1.00)) for d in spec.door_infos}
-        lo_r, hi_r = spec.shelf_region()
         meta = {**self._cabinet_meta(), "obj": obj.name, "obj_category": cat, "door_init_norms": norms,
                 "obj_region": {"x0": region[0], "x1": region[1], "y0": region[2], "y1": region[3]}}
         return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot_pos,

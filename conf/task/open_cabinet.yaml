@@ -1,0 +1,5 @@
+# OpenCabinet (target): "Open the cabinet door." / "Open the cabinet doors." (single or double door);
+# success: is_open(0.90) for every door joint.
+name: OpenCabinet
+role: target
+horizon: 1050
