@@ -103,7 +103,7 @@ def test_stove_success_and_flame_follow_the_target_knob(envs):
         env.set_joint_qpos(joint, q)
         env.update_latches()
         assert env.check_success() is expected, q
-        assert (env.sim.model.site_rgba[sid][3] > 0) is expected
+        assert bool(env.sim.model.site_rgba[sid][3] > 0) is expected
 
 
 def test_knob_stays_where_it_is_turned(envs):

@@ -162,10 +162,13 @@ class CloseDrawerExpert(_Expert):
 # ------------------------------------------------------------------ OpenCabinet
 class OpenCabinetExpert(_Expert):
     """For each door in turn: drive the base sideways until it is lined up with the middle of the
-    handle's arc (wide doors sweep the handle far sideways), straddle the top of the vertical handle bar with the open fingers
-    (finger axis along the door), close, pull the grasp point along the door's arc about the
-    hinge (the target leads the door by LEAD rad, the finger axis turns with the door), open the
-    gripper, lift clear, and go on to the next door."""
+    handle's arc (wide doors sweep the handle far sideways); straddle the top of the vertical
+    handle bar with the open fingers (finger axis along the door, fingertips leaning into it so
+    the wrist stays off the door face), close, pull the grasp point along the door's arc about
+    the hinge (the target leads the door by LEAD rad; the finger axis turns with the door), open
+    the gripper and lift clear. Between the doors of a double-door cabinet the hand goes round
+    the open door's free edge (waypoints) before the base drives on to the next door. A pull
+    that stalls short of open is released and the handle grasped again."""
 
     LEAD = 0.35
     tilt = 0.35          # fingertips lean into the door, so the wrist stays clear of the door face

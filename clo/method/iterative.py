@@ -75,7 +75,7 @@ def write_transcript(path: Path, turn: AgentTurn) -> None:
 def run_iterative(ctx: RunContext) -> dict:
     cfg, run_dir, rec = ctx.cfg, ctx.run_dir, ctx.recorder
     ws: Workspace = ctx.workspace
-    agent = make_agent(cfg.model, cfg.seed, budget=cfg.budget, sandbox=cfg.runtime.sandbox)
+    agent = make_agent(cfg.model, cfg.seed + cfg.replicate, budget=cfg.budget, sandbox=cfg.runtime.sandbox)
     K = cfg.budget.generations
     candidates = completed_generations(run_dir, K) if cfg.resume else []
     rec.keep_generations({c.generation for c in candidates})

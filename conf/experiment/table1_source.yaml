@@ -1,0 +1,18 @@
+# @package _global_
+# Table I and Fig. 3: the four source tasks, 10 demos/Train, 10 Validation, 30 Test, 5 generations,
+# Full observations, no reference. Its runs export initial4/ and best4/ for Table III.
+#   clo -m experiment=table1_source        (rerun the same command to resume)
+defaults:
+  - override /split: source
+  - override /budget: source
+  - override /obs: full
+  - override /ref: none
+
+experiment: table1_source
+
+hydra:
+  sweep:
+    dir: outputs/multirun/table1_source
+  sweeper:
+    params:
+      task: turn_off_sink_faucet,open_drawer,pick_place_counter_to_sink,turn_on_microwave
