@@ -297,6 +297,7 @@ class PickPlaceCounterToCabinetExpert(_Expert):
     torso = 0.25        # a raised shoulder reaches further forward at cabinet height
     tilt = 0.45         # fingertips lead: the wrist stays out of the cabinet, under its top
     HAND_HALF = 0.115   # the hand's half width along the finger axis (keeps it off the side walls)
+    GRASP_BELOW_TOP = 0.032
     PLACE_DEPTH = 0.09  # object centre behind the cabinet's front face
 
     def __init__(self, env: KitchenEnv):
@@ -329,7 +330,8 @@ class PickPlaceCounterToCabinetExpert(_Expert):
         if self.phase in ("approach", "descend", "close"):
             self._fdir = self.finger_dir()
         fdir = self._fdir
-        grasp_z = max(obj[2] - 0.005, obj[2] - self.hh + 0.022)
+        # pads about 3 cm below the object's top: the leaning palm stays clear of its top face
+        grasp_z = obj[2] + self.hh - self.GRASP_BELOW_TOP
         if self.phase == "approach":
             above = np.array([obj[0], obj[1], obj[2] + self.hh + 0.08])
             if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
@@ -365,11 +367,11 @@ class PickPlaceCounterToCabinetExpert(_Expert):
             return self.move(target, 1.0, fdir, gain=1.2, max_speed=0.4)
         if self.phase == "release":
             if self._phase_steps >= 10:
-                self._out = np.array([eef[0], c.y - 0.20, eef[2]])
                 self.goto("retreat")
             return self.move(eef, -1.0, fdir, gain=0.5, max_speed=0.2)
-        # retreat: straight back out of the cabinet, then down and away
-        return self.move(self._out, -1.0, fdir, gain=1.5)
+        # retreat: straight back out of the cabinet until well clear of the object
+        out = np.array([eef[0], min(c.y - 0.20, obj[1] - 0.32), eef[2]])
+        return self.move(out, -1.0, fdir, gain=1.5)
 
 
 CABINET_EXPERTS = {

@@ -218,14 +218,17 @@ class _PickPlaceExpert(_SinkExpert):
     def place_height(self) -> float:
         raise NotImplementedError
 
-    def base_goal_for(self, p: np.ndarray) -> float | None:
-        """Base x to drive to so that world point p is within reach (None: no driving needed)."""
+    def base_goal_for(self, p: np.ndarray) -> np.ndarray | None:
+        """Base xy to drive to so that world point p is within reach (None: no driving needed).
+        The base moves forward (never closer than MAX_BASE_Y) and sideways towards p."""
         b = base_xy(self.env)
         d = p[:2] - b
         if np.hypot(*d) <= REACH:
             return None
-        dx_max = np.sqrt(max(REACH ** 2 - d[1] ** 2, 0.05))
-        return float(p[0] - np.sign(d[0]) * (dx_max - 0.05))
+        gy = float(np.clip(p[1] - 0.60, b[1], MAX_BASE_Y))
+        room = np.sqrt(max((REACH - 0.04) ** 2 - (p[1] - gy) ** 2, 0.0))
+        gx = float(p[0] - np.sign(d[0]) * min(abs(d[0]), room))
+        return np.array([gx, gy])
 
     def finger_gap(self) -> float:
         return float(self.env.sim.data.get_joint_qpos("gripper0_right_finger_joint1"))
@@ -244,16 +247,16 @@ class _PickPlaceExpert(_SinkExpert):
                 self.base_goal = False if goal is None else goal
                 if goal is not None:
                     self.goto("drive_to_obj")
-                    return self.drive_action((goal, base_xy(env)[1]), -1.0)
+                    return self.drive_action(goal, -1.0)
             above = np.array([obj[0], obj[1], max(obj[2] + self.hh + 0.05, grasp_z + 0.06)])
             xy_err = np.linalg.norm((eef - above)[:2])
             if xy_err < 0.005 and abs(eef[2] - above[2]) < 0.02 and orient_error(env, (1, 0), self.tilt) < 0.06:
                 self.goto("descend")
             return self.move(above, -1.0, gain=1.5)
         if self.phase == "drive_to_obj":
-            if abs(base_xy(env)[0] - self.base_goal) < 0.01 or self._phase_steps > 120:
+            if np.linalg.norm(base_xy(env) - self.base_goal) < 0.01 or self._phase_steps > 120:
                 self.goto("approach")
-            return self.drive_action((self.base_goal, base_xy(env)[1]), -1.0)
+            return self.drive_action(self.base_goal, -1.0)
         if self.phase == "descend":
             target = np.array([obj[0], obj[1], grasp_z])
             if np.linalg.norm(eef - target) < 0.008:
@@ -288,9 +291,9 @@ class _PickPlaceExpert(_SinkExpert):
                 self.goto("drive_to_goal" if goal is not None else "carry")
             return self.move(target, 1.0, gain=1.5, max_speed=0.8)
         if self.phase == "drive_to_goal":
-            if abs(base_xy(env)[0] - self.base_goal) < 0.01 or self._phase_steps > 120:
+            if np.linalg.norm(base_xy(env) - self.base_goal) < 0.01 or self._phase_steps > 120:
                 self.goto("carry")
-            return self.drive_action((self.base_goal, base_xy(env)[1]), 1.0)
+            return self.drive_action(self.base_goal, 1.0)
         if self.phase == "carry":
             target = np.array([self.place[0], self.place[1], carry_z + self.grip_off])
             if np.linalg.norm((eef - target)[:2]) < 0.012 and abs(eef[2] - target[2]) < 0.03:

@@ -188,7 +188,8 @@ def sink(spec: SinkSpec) -> ET.Element:
     # about its own long axis (so pushing the knob up or down does not turn it).
     pv = s.pivot_local - np.array([fx, fyc, zt])
     ET.SubElement(faucet, "geom", name=f"{s.name}_handle_hub", type="cylinder", pos=_fmt(pv + [0.016, 0, 0]),
-                  size="0.016 0.013", euler="0 1.5708 0", rgba=s.faucet_rgba, group="1")
+                  size="0.016 0.013", euler="0 1.5708 0", rgba=s.faucet_rgba, group="1",
+                  contype="0", conaffinity="0")  # decorative: it overlaps the spout column
     handle = ET.SubElement(faucet, "body", name=f"{s.name}_handle", pos=_fmt(pv))
     ET.SubElement(handle, "inertial", pos="0 0 0", mass="0.02", diaginertia="1e-5 1e-5 1e-5")
     ET.SubElement(handle, "joint", name=s.handle_joint, type="hinge", axis="0 1 0", range=_fmt(HANDLE_RANGE),

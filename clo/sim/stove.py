@@ -103,7 +103,7 @@ class StoveSpec:
         return f"{self.name}_burner_{loc}_place_site"
 
     def knob_site(self, loc: str) -> str:
-        """A site on the knob axis at the middle of the knob cylinder (moves with nothing)."""
+        """A fixed site (on the stove body) at the knob's centre, on its axis."""
         return f"{self.name}_knob_{loc}_site"
 
     def knob_local(self, loc: str) -> np.ndarray:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import pprint
 import shutil
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import numpy as np
 from clo.agents.base import AgentTurn
 from clo.agents.synth import analysis
 from clo.agents.synth.demos import load_demos
+from clo.agents.synth.revise import revise
 from clo.method.workspace import Workspace
 
 TEMPLATES = Path(__file__).parent / "templates"
@@ -81,6 +81,9 @@ class SynthAgent:
             offsets.update({j: mean[k] for k, j in enumerate(idx)})
         phases = []
         has_events = any(a.event for a in anchors[0])
+        # Control orientation only when the demos turn the gripper (> 0.1 rad from its start).
+        turns = max(np.degrees(2 * np.arccos(np.clip(np.abs(d.eef_quat @ d.eef_quat[0]), 0, 1))).max()
+                    for d in demos) > np.degrees(0.1)
         role_names = {"pre": "approach", "at": "reach", "via": "carry", "final": "retreat" if has_events else "move"}
         for j, a in enumerate(anchors[0]):
             prev = [anchors[i][j - 1].t if j else 0 for i in range(len(demos))]
@@ -94,6 +97,8 @@ class SynthAgent:
                 "gain": 1.5 if a.role in ("pre", "via") else 1.0,
                 "max_speed": round(float(np.clip(speed * 1.3, 0.3, 1.0)), 3),
                 "max_steps": int(2 * dur + 40), "extend": 0.0, "hold": False,
+                "quat": [round(float(x), 4) for x in analysis.mean_quat(
+                    [d.eef_quat[anchors[i][j].t] for i, d in enumerate(demos)])] if turns else None,
             })
             if a.event:
                 phases.append({
@@ -101,10 +106,10 @@ class SynthAgent:
                     "offset": phases[-1]["offset"], "gripper": 1.0 if a.event == "close" else -1.0,
                     "tol": 0.0, "gain": 1.0, "max_speed": 0.3,
                     "max_steps": int(max(8, np.median([anchors[i][j].dwell for i in range(len(demos))]))),
-                    "extend": 0.0, "hold": True,
+                    "extend": 0.0, "hold": True, "quat": phases[-1]["quat"],
                 })
         return {"task": iface["task"], "targets": targets, "stall_window": 15, "stall_tol": 0.002,
-                "phases": phases}
+                "rot_gain": 1.0, "phases": phases}
 
     # ------------------------------------------------------------ later generations
     def improve(self, ws: Workspace) -> AgentTurn:
@@ -118,8 +123,15 @@ class SynthAgent:
         turn.transcript.append({"step": "diagnose", "revise_from": task["revise_from"],
                                 "episodes": [{"case_id": e["case_id"], "success": e["success"], "diagnosis": d}
                                              for e, d in zip(episodes, diagnoses)]})
-        changes = self.revise(params, [d for d in diagnoses if d != "success"])
-        turn.transcript.append({"step": "revise", "changes": changes})
+        notes = ws.root / "notes" / "synth_attempts.json"
+        attempts = json.loads(notes.read_text()) if notes.exists() else []
+        tried = {a["fix"] for a in attempts if a["parent"] == task["revise_from"]}
+        changes, fixes = revise(params, diagnoses, tried)
+        attempts += [{"parent": task["revise_from"], "generation": task["generation"], "fix": f} for f in fixes]
+        notes.parent.mkdir(exist_ok=True)
+        notes.write_text(json.dumps(attempts, indent=1))
+        turn.transcript.append({"step": "revise", "tried_before_from_parent": sorted(tried), "fixes": fixes,
+                                "changes": changes})
         changelog.append(f"generation {task['generation']} (from {task['revise_from']}): "
                          + ("; ".join(changes) if changes else "no failure to address; unchanged"))
         self.write(ws, params, changelog)
@@ -156,50 +168,6 @@ class SynthAgent:
             return f"stuck:{last}"
         moving = np.linalg.norm(eef[-1] - eef[-min(20, len(eef))]) > 0.01
         return "final_still_moving" if moving else "final_reached_not_done"
-
-    @staticmethod
-    def revise(params: dict, diagnoses: list[str]) -> list[str]:
-        changes = []
-        phases = params["phases"]
-        by_name = {p["name"]: p for p in phases}
-        final = phases[-1]
-        releases = [p for p in phases if p["hold"] and p["gripper"] < 0]
-        grasp_reach = [phases[i - 1] for i, p in enumerate(phases) if p["hold"] and p["gripper"] > 0]
-        counts = Counter(diagnoses)
-        for diag, n in counts.most_common():
-            if diag == "final_reached_not_done" and releases:
-                place = phases[phases.index(releases[-1]) - 1]
-                for p in (place, releases[-1]):
-                    p["offset"][2] = round(p["offset"][2] - 0.02, 4)
-                changes.append(f"{n} episode(s) released without success: release 2 cm lower")
-            elif diag == "final_reached_not_done":
-                final["extend"] = round(final["extend"] + 0.04, 4)
-                changes.append(f"{n} episode(s) finished the last phase without success: move "
-                               f"{final['extend']:.2f} m further along it")
-            elif diag == "final_still_moving":
-                final["max_speed"] = round(min(1.0, final["max_speed"] * 1.3), 3)
-                final["gain"] = round(final["gain"] * 1.2, 3)
-                changes.append(f"{n} episode(s) ran out of time in the last phase: faster ({final['max_speed']})")
-            elif diag == "missed_grasp" and grasp_reach:
-                p = grasp_reach[0]
-                p["offset"][2] = round(p["offset"][2] - 0.01, 4)
-                p["tol"] = round(p["tol"] * 0.7, 4)
-                changes.append(f"{n} episode(s) closed the gripper on nothing: grasp 1 cm lower, tolerance {p['tol']} m")
-            elif diag.startswith("stuck:") and diag[6:] in by_name:
-                p = by_name[diag[6:]]
-                p["tol"] = round(p["tol"] * 1.5, 4)
-                p["max_steps"] = int(p["max_steps"] * 0.7) + 5
-                changes.append(f"{n} episode(s) stuck in {p['name']}: looser tolerance {p['tol']} m, "
-                               f"advance after {p['max_steps']} steps")
-            elif diag == "target_not_seen":
-                for t in params["targets"]:
-                    t["search_radius"] = round(min(0.5, t["search_radius"] * 1.3), 3)
-                    if t["spec"].get("mode") == "colour":
-                        t["spec"]["tol"] = round(t["spec"]["tol"] * 1.3, 2)
-                changes.append(f"{n} episode(s) did not see a target: wider search")
-            elif diag == "error":
-                changes.append(f"{n} episode(s) raised; code re-rendered from the parameter block")
-        return changes
 
     # ------------------------------------------------------------ output
     @staticmethod

@@ -167,3 +167,11 @@ def segment_speed(demo: Demo, t0: int, t1: int) -> float:
         return 0.0
     v = np.linalg.norm(np.diff(demo.eef[t0:t1 + 1], axis=0), axis=1)
     return float(np.quantile(v, 0.9)) if len(v) else 0.0
+
+
+def mean_quat(quats: list[np.ndarray]) -> np.ndarray:
+    """Average of nearby unit quaternions (signs aligned to the first)."""
+    q = np.array(quats, dtype=float)
+    q[(q @ q[0]) < 0] *= -1
+    m = q.mean(axis=0)
+    return m / np.linalg.norm(m)

@@ -4,8 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import json
+
+import h5py
 import numpy as np
 
 CAMERA_SUFFIXES = ("_image", "_depth", "_points", "_segmentation")
@@ -15,6 +16,7 @@ CAMERA_SUFFIXES = ("_image", "_depth", "_points", "_segmentation")
 class Demo:
     name: str
     eef: np.ndarray            # (T, 3) world-frame end-effector positions
+    eef_quat: np.ndarray       # (T, 4) world-frame end-effector orientation (x, y, z, w)
     gripper_cmd: np.ndarray    # (T,) gripper action
     contact: np.ndarray | None # (T,) gripper contact, when the obs option has contact
     base_pos: np.ndarray       # (3,) arm base at step 0
@@ -34,7 +36,7 @@ def load_demos(path: Path, camera_names: list[str]) -> list[Demo]:
             if "geom_table" in g.attrs:
                 obs0["geom_table"] = json.loads(g.attrs["geom_table"])
             demos.append(Demo(
-                name=name, eef=obs["robot0_eef_pos"][()], gripper_cmd=g["actions"][:, 6],
+                name=name, eef=obs["robot0_eef_pos"][()], eef_quat=obs["robot0_eef_quat"][()], gripper_cmd=g["actions"][:, 6],
                 contact=obs["contact_gripper"][()].astype(bool) if "contact_gripper" in obs else None,
                 base_pos=obs["robot0_base_pos"][0], base_quat=obs["robot0_base_quat"][0], obs0=obs0))
     return demos

@@ -286,9 +286,12 @@ class CoffeeSetupMug(_CoffeeTask):
     the mug body and ``coffee_machine_receptacle_place_site`` < 0.04, abs(z difference) < 0.10 and
     gripper_obj_far(mug, 0.25).
 
-    Deviations: the mug is a solid cylinder with a box handle (RoboCasa samples mug meshes); the
-    procedural machine's dispenser head leaves the space above the back half of the mug free
-    only at the top (see :mod:`clo.sim.coffee`).
+    Deviations: the mug is a solid cylinder with a box handle (RoboCasa samples mug meshes); its
+    handle is modelled so that the sampled yaw turns it towards the robot (within +-22.5 deg),
+    away from the fingers of a top grasp and from the machine's tower; the procedural machine
+    (:mod:`clo.sim.coffee`) has a high dispenser head that covers only the back of the mug, so a
+    forward-tilted top grasp can set the mug under it. The 0.30 x 0.40 box starts 0.05 m beside
+    the machine (``mug_side``); RoboCasa's mug region is anchored on the machine the same way.
     """
 
     task_name = "CoffeeSetupMug"

@@ -24,6 +24,16 @@ def quat_to_mat(q):
     ])
 
 
+def rotation_to(obs, goal_quat):
+    """Axis-angle (controller frame) that turns the end effector to ``goal_quat`` (x, y, z, w)."""
+    R = quat_to_mat(goal_quat) @ quat_to_mat(obs["robot0_eef_quat"]).T
+    angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
+    if angle < 1e-6:
+        return np.zeros(3)
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (2 * np.sin(angle))
+    return world_to_base(obs, axis * angle)
+
+
 def world_to_base(obs, vec):
     """A world-frame vector expressed in the controller (arm base) frame."""
     return quat_to_mat(obs["robot0_base_quat"]).T @ np.asarray(vec, dtype=float)

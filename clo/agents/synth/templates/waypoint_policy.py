@@ -1,12 +1,13 @@
 """__DOCSTRING__"""
 import numpy as np
 
-from perception import locate, world_to_base
+from perception import locate, rotation_to, world_to_base
 
 # ---------------------------------------------------------------- parameters (revised by the agent)
 PARAMS = __PARAMS__
 
 POS_SCALE = 0.05  # metres per unit of position action (interface: +-1 -> +-0.05 m)
+ROT_SCALE = 0.5   # radians per unit of rotation action
 
 
 class Policy:
@@ -81,6 +82,8 @@ class Policy:
         delta = world_to_base(obs, goal - eef)
         action = np.zeros(12)
         action[0:3] = np.clip(phase["gain"] * delta / POS_SCALE, -phase["max_speed"], phase["max_speed"])
+        if phase.get("quat") is not None:  # hold the demonstrated gripper orientation
+            action[3:6] = np.clip(PARAMS["rot_gain"] * rotation_to(obs, phase["quat"]) / ROT_SCALE, -0.5, 0.5)
         action[6] = phase["gripper"]
         action[11] = -1.0  # arm mode; the base stays put
         return action

@@ -1,0 +1,138 @@
+"""Revisions of a synthesized policy's parameter block from diagnosed Train failures.
+
+Each diagnosis has an ordered list of fixes. A fix already tried from the same parent candidate
+(and so not selected as an improvement) is skipped in favour of the next one, so successive
+generations explore different repairs instead of repeating one that did not help.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+
+def _phase_index(params: dict, pred) -> list[int]:
+    return [i for i, p in enumerate(params["phases"]) if pred(p)]
+
+
+def _approach_direction(params: dict, i: int) -> np.ndarray:
+    phases = params["phases"]
+    if i == 0:
+        return np.array([0.0, 0.0, -1.0])
+    d = np.asarray(phases[i]["offset"]) - np.asarray(phases[i - 1]["offset"])
+    n = np.linalg.norm(d)
+    return d / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])
+
+
+def interaction_index(params: dict) -> int:
+    """The phase where the robot acts on the target (the last reach before the final phase)."""
+    reaches = _phase_index(params, lambda p: p["name"].startswith("reach_"))
+    return reaches[-1] if reaches else max(0, len(params["phases"]) - 2)
+
+
+def fix_extend_final(params: dict, n: int) -> str:
+    final = params["phases"][-1]
+    final["extend"] = round(final["extend"] + 0.04, 4)
+    return f"{n} episode(s) finished the last phase without success: move {final['extend']:.2f} m further along it"
+
+
+def fix_deeper_interaction(params: dict, n: int) -> str:
+    i = interaction_index(params)
+    p = params["phases"][i]
+    p["offset"] = [round(float(x), 4) for x in np.asarray(p["offset"]) + 0.02 * _approach_direction(params, i)]
+    return f"{n} episode(s) finished without success: {p['name']} goes 2 cm deeper along its approach"
+
+
+def fix_lower_release(params: dict, n: int) -> str:
+    rel = _phase_index(params, lambda p: p["hold"] and p["gripper"] < 0)
+    if not rel:
+        return ""
+    for i in (rel[-1] - 1, rel[-1]):
+        params["phases"][i]["offset"][2] = round(params["phases"][i]["offset"][2] - 0.02, 4)
+    return f"{n} episode(s) released without success: release 2 cm lower"
+
+
+def fix_faster_final(params: dict, n: int) -> str:
+    final = params["phases"][-1]
+    final["max_speed"] = round(min(1.0, final["max_speed"] * 1.3), 3)
+    final["gain"] = round(final["gain"] * 1.2, 3)
+    return f"{n} episode(s) ran out of time in the last phase: faster ({final['max_speed']})"
+
+
+def fix_lower_grasp(params: dict, n: int) -> str:
+    grasps = _phase_index(params, lambda p: p["hold"] and p["gripper"] > 0)
+    if not grasps:
+        return ""
+    for i in (grasps[0] - 1, grasps[0]):
+        params["phases"][i]["offset"][2] = round(params["phases"][i]["offset"][2] - 0.01, 4)
+    params["phases"][grasps[0] - 1]["tol"] = round(params["phases"][grasps[0] - 1]["tol"] * 0.7, 4)
+    return f"{n} episode(s) closed the gripper on nothing: grasp 1 cm lower, tighter approach"
+
+
+def fix_longer_grasp(params: dict, n: int) -> str:
+    grasps = _phase_index(params, lambda p: p["hold"] and p["gripper"] > 0)
+    if not grasps:
+        return ""
+    params["phases"][grasps[0]]["max_steps"] += 10
+    return f"{n} episode(s) closed the gripper on nothing: wait 10 more steps for the grasp"
+
+
+def fix_widen_search(params: dict, n: int) -> str:
+    for t in params["targets"]:
+        t["search_radius"] = round(min(0.8, t["search_radius"] * 1.3), 3)
+        if t["spec"].get("mode") == "colour":
+            t["spec"]["tol"] = round(t["spec"]["tol"] * 1.3, 2)
+    return f"{n} episode(s) did not see a target: wider search"
+
+
+def fix_loosen(params: dict, n: int, name: str) -> str:
+    p = next((p for p in params["phases"] if p["name"] == name), None)
+    if p is None:
+        return ""
+    p["tol"] = round(p["tol"] * 1.5, 4)
+    p["max_steps"] = int(p["max_steps"] * 0.7) + 5
+    return f"{n} episode(s) stuck in {name}: looser tolerance {p['tol']} m, advance after {p['max_steps']} steps"
+
+
+FIXES = {
+    "extend_final": fix_extend_final, "deeper_interaction": fix_deeper_interaction,
+    "lower_release": fix_lower_release, "faster_final": fix_faster_final, "lower_grasp": fix_lower_grasp,
+    "longer_grasp": fix_longer_grasp, "widen_search": fix_widen_search,
+}
+
+
+def candidate_fixes(params: dict, diagnosis: str) -> list[str]:
+    if diagnosis == "final_reached_not_done":
+        if _phase_index(params, lambda p: p["hold"] and p["gripper"] < 0):
+            return ["lower_release", "extend_final"]
+        final = params["phases"][-1]
+        i = interaction_index(params)
+        stroke = np.linalg.norm(np.asarray(final["offset"]) - np.asarray(params["phases"][i]["offset"]))
+        # a long last stroke moves something (pull, push): go further; a short one is a retreat
+        return ["extend_final", "deeper_interaction"] if stroke > 0.1 else ["deeper_interaction", "extend_final"]
+    if diagnosis == "final_still_moving":
+        return ["faster_final"]
+    if diagnosis == "missed_grasp":
+        return ["lower_grasp", "longer_grasp"]
+    if diagnosis == "target_not_seen":
+        return ["widen_search"]
+    if diagnosis.startswith("stuck:"):
+        return [f"loosen:{diagnosis[6:]}"]
+    return []
+
+
+def revise(params: dict, diagnoses: list[str], tried: set[str]) -> tuple[list[str], list[str]]:
+    """Apply one fix per diagnosis (most frequent first); returns (descriptions, fix ids)."""
+    changes, applied = [], []
+    for diag, n in Counter(d for d in diagnoses if d not in ("success", "error")).most_common():
+        options = candidate_fixes(params, diag)
+        fresh = [f for f in options if f not in tried and f not in applied]
+        for fix in fresh or options[-1:]:
+            text = fix_loosen(params, n, fix.split(":", 1)[1]) if fix.startswith("loosen:") else FIXES[fix](params, n)
+            if text:
+                changes.append(text)
+                applied.append(fix)
+                break
+    if "error" in diagnoses:
+        changes.append(f"{diagnoses.count('error')} episode(s) raised; code re-rendered from the parameter block")
+    return changes, applied
