@@ -55,6 +55,8 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
     except BaseException as exc:
         ctx.recorder.finish("failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
         raise
+    finally:
+        ctx.evaluator.close()
     ctx.recorder.finish("done", **summary)
     log.info("run directory: %s", run_dir)
     log.info("summary: %s", summary)
@@ -66,7 +68,21 @@ def run(cfg) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
     hc = HydraConfig.get()
+    cap_workers(cfg, int(hc.launcher.get("n_jobs", 1) or 1))
     return run_job(cfg, Path(hc.runtime.output_dir), Path(hc.runtime.cwd))
+
+
+def cap_workers(cfg, parallel_jobs: int) -> None:
+    """Evaluation workers x jobs running side by side on this machine never exceed its cores."""
+    from omegaconf import open_dict
+
+    cores = os.cpu_count() or 1
+    allowed = max(1, cores // max(1, parallel_jobs))
+    if cfg.runtime.workers > allowed:
+        log.info("runtime.workers=%d with %d parallel job(s) on %d cores: using %d", cfg.runtime.workers,
+                 parallel_jobs, cores, allowed)
+        with open_dict(cfg):
+            cfg.runtime.workers = allowed
 
 
 def main() -> None:

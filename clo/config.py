@@ -81,6 +81,7 @@ class RuntimeConfig:
     init_timeout_s: float = 20.0
     episode_timeout_s: float = 300.0
     progress: bool = True
+    video: bool = False          # MP4 of the left camera per episode, beside the episode records
 
 
 @dataclass

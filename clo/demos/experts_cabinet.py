@@ -107,6 +107,7 @@ class _Expert:
         self.t = 0
         self._recent: list[np.ndarray] = []
         self._phase_steps = 0
+        self._goal = None  # base goal of the current drive phase
 
     def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
         """True when the end effector has moved less than tol over the last window steps."""
@@ -117,6 +118,7 @@ class _Expert:
         self.phase = phase
         self._recent = []
         self._phase_steps = 0
+        self._goal = None
 
     def move(self, target, gripper: float, finger_dir=(1.0, 0.0), gain: float = 1.5, max_speed: float = 1.0,
              rot_speed: float = 0.6):
@@ -233,8 +235,9 @@ class OpenCabinetExpert(_Expert):
         if self.phase == "approach" and self.t == 1:
             self.goto("drive")
         if self.phase == "drive":
-            goal = self._goal if self._phase_steps > 1 else self.base_goal()
-            self._goal = goal
+            if self._goal is None:
+                self._goal = self.base_goal()
+            goal = self._goal
             if abs(base_xy(env)[0] - goal[0]) < 0.015 or self._phase_steps > 120:
                 self.goto("approach")
             return drive_action(env, goal, -1.0, gain=8.0)
@@ -289,15 +292,17 @@ class OpenCabinetExpert(_Expert):
 
 # ------------------------------------------------------------------ PickPlaceCounterToCabinet
 class PickPlaceCounterToCabinetExpert(_Expert):
-    """Approach above the object, descend, close, lift until the object clears the cabinet floor,
-    carry it straight into the cabinet (just inside the front, at the object's x where the
-    interior allows), lower it to the floor, open, back out of the cabinet and away."""
+    """Drive the base sideways until it is lined up with where the object will go (the object's x,
+    clipped to the interior), so that every reach is straight ahead and the elbow stays clear of
+    the open doors; approach above the object, descend, close, lift until the object clears the
+    cabinet floor, carry it straight into the cabinet (just inside the front), lower it to the
+    floor, open, back out of the cabinet until well clear of the object."""
 
     CLEAR = 0.05        # object bottom above the cabinet floor while carrying
     torso = 0.25        # a raised shoulder reaches further forward at cabinet height
     tilt = 0.45         # fingertips lead: the wrist stays out of the cabinet, under its top
     HAND_HALF = 0.115   # the hand's half width along the finger axis (keeps it off the side walls)
-    GRASP_BELOW_TOP = 0.032
+    GRASP_BELOW_TOP = 0.028
     PLACE_DEPTH = 0.09  # object centre behind the cabinet's front face
 
     def __init__(self, env: KitchenEnv):
@@ -332,6 +337,15 @@ class PickPlaceCounterToCabinetExpert(_Expert):
         fdir = self._fdir
         # pads about 3 cm below the object's top: the leaning palm stays clear of its top face
         grasp_z = obj[2] + self.hh - self.GRASP_BELOW_TOP
+        if self.phase == "approach" and self.t == 1:
+            self.goto("drive")
+        if self.phase == "drive":  # line the base up with the object: straight reaches, elbow centred
+            if self._goal is None:
+                self._goal = np.array([self.place_target(obj)[0], base_xy(env)[1]])
+            goal = self._goal
+            if abs(base_xy(env)[0] - goal[0]) < 0.015 or self._phase_steps > 120:
+                self.goto("approach")
+            return drive_action(env, goal, -1.0, gain=8.0)
         if self.phase == "approach":
             above = np.array([obj[0], obj[1], obj[2] + self.hh + 0.08])
             if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
@@ -339,8 +353,8 @@ class PickPlaceCounterToCabinetExpert(_Expert):
             return self.move(above, -1.0, fdir, gain=1.5)
         if self.phase == "descend":
             target = np.array([obj[0], obj[1], grasp_z])
-            if (np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef))
-                    or self._phase_steps > 60):
+            if (np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef, window=10))
+                    or self._phase_steps > 45):
                 self.goto("close")
             return self.move(target, -1.0, fdir, gain=1.2, max_speed=0.6)
         if self.phase == "close":

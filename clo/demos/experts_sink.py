@@ -210,8 +210,13 @@ class _PickPlaceExpert(_SinkExpert):
         self.hh = self.spec.half_height
         self.place = None
         self.base_goal = None
+        self.fdir = None
 
     # subclasses provide these
+    def slide_target(self, obj: np.ndarray) -> np.ndarray | None:
+        """Where to move the grasped object (centre) before lifting it; None: lift straight up."""
+        return None
+
     def place_target(self) -> np.ndarray:
         raise NotImplementedError
 
@@ -229,6 +234,26 @@ class _PickPlaceExpert(_SinkExpert):
         room = np.sqrt(max((REACH - 0.04) ** 2 - (p[1] - gy) ** 2, 0.0))
         gx = float(p[0] - np.sign(d[0]) * min(abs(d[0]), room))
         return np.array([gx, gy])
+
+    def grasp_axis(self) -> tuple[float, float]:
+        """Finger axis for the grasp: world x for round objects; for a box, the box axis (x or y)
+        closest to world x whose half-size fits between the fingers."""
+        if self.spec.shape != "box":
+            return (1.0, 0.0)
+        w, x, y, z = self.env.sim.data.get_body_xquat(self.env.objects[self.env._obj_index("obj")].root_body)
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        axes = [(np.array([np.cos(yaw), np.sin(yaw)]), self.spec.size[0]),
+                (np.array([-np.sin(yaw), np.cos(yaw)]), self.spec.size[1])]
+        axes = [a for a in axes if a[1] <= 0.032] or axes
+        best = max(axes, key=lambda a: abs(a[0][0]))[0]
+        return (float(best[0]), float(best[1]))
+
+    def move(self, target, gripper: float, finger_dir=None, gain: float = 1.5, max_speed: float = 1.0):
+        if finger_dir is None:
+            if self.fdir is None or self.phase in ("approach", "descend"):
+                self.fdir = self.grasp_axis()
+            finger_dir = self.fdir
+        return super().move(target, gripper, finger_dir, gain, max_speed)
 
     def finger_gap(self) -> float:
         return float(self.env.sim.data.get_joint_qpos("gripper0_right_finger_joint1"))
@@ -250,7 +275,7 @@ class _PickPlaceExpert(_SinkExpert):
                     return self.drive_action(goal, -1.0)
             above = np.array([obj[0], obj[1], max(obj[2] + self.hh + 0.05, grasp_z + 0.06)])
             xy_err = np.linalg.norm((eef - above)[:2])
-            if xy_err < 0.005 and abs(eef[2] - above[2]) < 0.02 and orient_error(env, (1, 0), self.tilt) < 0.06:
+            if xy_err < 0.005 and abs(eef[2] - above[2]) < 0.02 and orient_error(env, self.grasp_axis(), self.tilt) < 0.06:
                 self.goto("descend")
             return self.move(above, -1.0, gain=1.5)
         if self.phase == "drive_to_obj":
@@ -272,16 +297,27 @@ class _PickPlaceExpert(_SinkExpert):
                 else:
                     self.grip_off = eef[2] - obj[2]
                     self.lift_xy = eef[:2].copy()
-                    self.goto("lift")
+                    slide = self.slide_target(obj)
+                    if slide is not None:
+                        self.lift_xy = slide[:2]
+                        self.slide_goal = slide + np.array([0.0, 0.0, self.grip_off])
+                        self.goto("slide")
+                    else:
+                        self.goto("lift")
             return self.move(np.array([obj[0], obj[1], grasp_z]), 1.0, gain=1.0, max_speed=0.3)
         if self.phase == "reopen":
             if self._phase_steps >= 8:
                 self.goto("approach")
             return self.move(eef + np.array([0.0, 0.0, 0.03]), -1.0, gain=1.0, max_speed=0.3)
-        held = self.phase in ("lift", "drive_to_goal", "carry", "lower")
+        held = self.phase in ("slide", "lift", "drive_to_goal", "carry", "lower")
         if held and self.phase != "lower" and (eef[2] - obj[2]) > self.grip_off + 0.05:
             self.goto("reopen")  # dropped it on the way: pick it up again
             return self.move(eef, -1.0)
+        if self.phase == "slide":
+            # low over the basin floor, away from under the spout, before lifting out
+            if np.linalg.norm(eef - self.slide_goal) < 0.015 or (self._phase_steps > 20 and self.stalled(eef)):
+                self.goto("lift")
+            return self.move(self.slide_goal, 1.0, gain=1.5, max_speed=0.6)
         if self.phase == "lift":
             target = np.array([self.lift_xy[0], self.lift_xy[1], carry_z + self.grip_off])
             if eef[2] > target[2] - 0.02:
@@ -330,13 +366,21 @@ class PickPlaceCounterToSinkExpert(_PickPlaceExpert):
 
 
 class PickPlaceSinkToCounterExpert(_PickPlaceExpert):
+    def slide_target(self, obj: np.ndarray) -> np.ndarray:
+        """The object's x, near the basin's front wall, just above the floor: the wrist then clears
+        the spout outlet, which hangs over the back of the basin, when lifting out."""
+        lo, hi = self.env.sink.basin_region()
+        r = np.hypot(*self.spec.size[:2]) if self.spec.shape == "box" else self.spec.size[0]
+        return np.array([obj[0], max(lo[1] + r + 0.03, min(obj[1], lo[1] + 0.10)),
+                         self.env.sink.floor_z + self.hh + 0.03])
+
     def place_target(self) -> np.ndarray:
         c = self.env.obj_pos("container")
         return np.array([c[0], c[1], 0.0])
 
     def place_height(self) -> float:
         c = next(o for o in self.env.layout.objects if o.name == "container")
-        return self.env.obj_pos("container")[2] + c.half_height + self.hh + 0.015
+        return self.env.obj_pos("container")[2] + c.half_height + self.hh + 0.005
 
 
 SINK_EXPERTS = {

@@ -2,11 +2,13 @@
 (joint values, site, geom and body positions); policies never can.
 
 - TurnOnStove: the closed fingertips come down beside the target knob's lever fin and push it
-  sideways, which twists the knob about its axis; they keep pushing along the fin's arc until
-  the knob is well past 0.35 rad, then back off.
+  sideways, which twists the knob about its axis, until the knob is past 0.35 rad. When the knob
+  is too close to the base for the arm to fold down to it (Panda elbow limit), the base first
+  backs off.
 - CoffeeSetupMug: a forward-tilted top grasp of the mug (fingers across the mug, the hand behind
   and above it, so the hand stays in front of the dispenser head), drive the base when the mug
-  is out of reach, lift, carry, slide the mug in under the dispenser, lower, release, retreat.
+  is out of reach (base velocity in arm mode, see :func:`drive_action`), lift, carry, slide the
+  mug in under the dispenser, lower, release, retreat.
 - StartCoffeeMachine: fingertips tilted forward, line up in front of the start button, push
   until the latch flips, back off beyond 0.15 m.
 """
@@ -59,11 +61,15 @@ def base_xy(env: KitchenEnv) -> np.ndarray:
 
 
 def drive_action(env: KitchenEnv, goal_xy, gripper: float) -> np.ndarray:
-    """Base mode, velocity towards a world xy goal. Commands below ~0.25 barely move the base
-    (wheel friction), so the command magnitude has a floor."""
+    """Base velocity towards a world xy goal, zero arm deltas. Commands below ~0.25 barely move
+    the base (wheel friction), so the command magnitude has a floor.
+
+    The base moves in arm mode too (a[11] = -1), with the arm carried along. Base mode (a[11] > 0)
+    is avoided on purpose: in it robosuite's OSC updates its goal from its previous *desired*
+    goal, controller memory outside the MuJoCo state, so a state-by-state replay (which resets
+    the controller goal to the achieved pose) diverges at the first base-mode step."""
     a = neutral_action()
     a[6] = gripper
-    a[11] = 1.0
     err = world_to_base(env, np.r_[np.asarray(goal_xy, float) - base_xy(env), 0.0])[:2]
     n = np.linalg.norm(err)
     if n > 1e-6:

@@ -11,7 +11,7 @@ def run_evaluate(ctx: RunContext) -> dict:
     cfg = ctx.cfg
     split = cfg.split_name
     policy = Path(cfg.policy).resolve()
-    results = ctx.evaluate(policy, split, f"evaluate {split}")
+    results = ctx.evaluate(policy, split, f"evaluate {split}", ctx.run_dir / split / "videos")
     feedback.write_episodes(ctx.run_dir / split / "episodes.json", results)
     ctx.recorder.add(1, split, results, None, attempt=1, executable=any(r.executed for r in results))
     ctx.recorder.flush(selected=1, first_executable=1)

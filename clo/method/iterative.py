@@ -102,7 +102,7 @@ def run_iterative(ctx: RunContext) -> dict:
             snapshot = gen_dir / "policy"
             shutil.rmtree(snapshot, ignore_errors=True)
             shutil.copytree(ws.policy_dir, snapshot, ignore=shutil.ignore_patterns("__pycache__"))
-            train = ctx.evaluate(snapshot, "train", f"g{g} train")
+            train = ctx.evaluate(snapshot, "train", f"g{g} train", gen_dir / "videos")
             executable = any(r.executed for r in train)
             raised = any(r.error_kind == "exception" for r in train)
             feedback.write_train(ws, g, train)
@@ -122,7 +122,7 @@ def run_iterative(ctx: RunContext) -> dict:
             usage.completion_tokens += turn.completion_tokens
             usage.cost_usd += turn.cost_usd
 
-        val = ctx.evaluate(snapshot, "val", f"g{g} val") if executable else []
+        val = ctx.evaluate(snapshot, "val", f"g{g} val", gen_dir / "videos") if executable else []
         feedback.write_episodes(gen_dir / "train_episodes.json", train)
         feedback.write_episodes(gen_dir / "val_episodes.json", val)
         val_summary = feedback.write_val(ws, g, val)
@@ -159,7 +159,7 @@ def run_iterative(ctx: RunContext) -> dict:
         if rec.has(c.generation, "test"):  # already evaluated before an interruption
             continue
         policy = run_dir / "generations" / f"g{c.generation:02d}" / "policy"
-        test = ctx.evaluate(policy, "test", f"g{c.generation} test")
+        test = ctx.evaluate(policy, "test", f"g{c.generation} test", run_dir / "test" / "videos")
         feedback.write_episodes(run_dir / "test" / f"g{c.generation:02d}_episodes.json", test)
         rec.add(c.generation, "test", test, None, attempt=c.attempts, executable=True)
     rec.flush(selected=selected.generation, first_executable=first.generation)

@@ -32,8 +32,9 @@ class RunContext:
     interface: dict
     cases: dict[str, list[Case]] = field(default_factory=dict)
 
-    def evaluate(self, policy_dir: Path, split: str, label: str):
-        return self.evaluator.run(policy_dir, self.interface, self.cases[split], label)
+    def evaluate(self, policy_dir: Path, split: str, label: str, video_dir: Path | None = None):
+        video = video_dir if self.cfg.runtime.video else None
+        return self.evaluator.run(policy_dir, self.interface, self.cases[split], label, video_dir=video)
 
 
 def identity(cfg, run_id: str) -> dict:

@@ -310,7 +310,7 @@ class PickPlaceCounterToCabinet(CabinetTask):
     1-2 distractors on the counter beside it and one at the back of the cabinet.
 
     Deviation: RoboCasa samples the object in a 0.60 x 0.30 box at the front of the counter in front
-    of the cabinet; ours is 0.60 wide at most (narrower where the cabinet is: it stays 0.08 m inside
+    of the cabinet; ours is 0.60 wide at most (narrower where the cabinet is: it stays 0.10 m inside
     the cabinet's sides, clear of the open doors) and its centre lies 0.06-0.20 m behind the counter
     front, since our lower wall cabinet overhangs the back of the counter.
     Success: obj_inside_of(obj, shelf region, full: all 8 bounding-box corners inside the region
@@ -326,7 +326,7 @@ class PickPlaceCounterToCabinet(CabinetTask):
         obj = ObjectSpec(name="obj", category=cat, shape=shape, size=list(size),
                          rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
                          yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=density)
-        half_x = min(0.30, spec.width / 2 - 0.08)
+        half_x = min(0.30, spec.width / 2 - 0.10)
         region = [spec.x - half_x, spec.x + half_x, 0.06, 0.20]
         obj.pos = [float(rng.uniform(region[0], region[1])), float(rng.uniform(region[2], region[3])),
                    COUNTER_TOP + obj.half_height + 0.003]

@@ -35,10 +35,13 @@ WASHABLE = [("cup", "cylinder", [0.030, 0.045], 250.0), ("mug", "cylinder", [0.0
             ("can", "cylinder", [0.029, 0.058], 400.0), ("apple", "ball", [0.033], 600.0),
             ("orange", "ball", [0.034], 600.0), ("lemon", "ball", [0.028], 600.0),
             ("peach", "ball", [0.032], 600.0), ("bottle", "cylinder", [0.027, 0.075], 300.0)]
-FOOD = [("apple", "ball", [0.033], 600.0), ("orange", "ball", [0.034], 600.0),
-        ("lemon", "ball", [0.028], 600.0), ("peach", "ball", [0.032], 600.0),
-        ("tomato", "ball", [0.031], 600.0), ("onion", "ball", [0.032], 600.0),
-        ("potato", "cylinder", [0.029, 0.040], 700.0), ("yogurt", "cylinder", [0.028, 0.040], 500.0)]
+# Food for the sink-to-counter task: upright cylinders and boxes (a primitive sphere would roll off
+# a flat plate after release; RoboCasa's fruit meshes do not roll like that). Footprint half-sizes
+# stay <= 0.03 m so the gripper closes across them; half-heights >= 0.025 m keep the fingertips
+# above the basin floor.
+FOOD = [("yogurt", "cylinder", [0.028, 0.035], 500.0), ("canned_food", "cylinder", [0.029, 0.045], 600.0),
+        ("cupcake", "cylinder", [0.029, 0.028], 400.0), ("cheese", "box", [0.030, 0.024, 0.025], 600.0),
+        ("butter", "box", [0.028, 0.022, 0.025], 600.0), ("tofu", "box", [0.030, 0.028, 0.026], 500.0)]
 # Wide, flat receptacles: (category, radius range, half-height).
 CONTAINERS = [("plate", (0.095, 0.115), 0.010), ("bowl", (0.080, 0.095), 0.022)]
 DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
@@ -109,7 +112,7 @@ class SinkTask(KitchenEnv):
             "sink", sx, width=width, depth=COUNTER_DEPTH, basin_width=basin_w, basin_depth=basin_d,
             basin_height=float(rng.uniform(0.15, 0.19)), basin_front=basin_front,
             faucet_x=float(rng.uniform(-0.03, 0.03)), faucet_gap=faucet_gap,
-            column_height=float(rng.uniform(0.32, 0.38)), spout_reach=spout_reach,
+            column_height=float(rng.uniform(0.42, 0.48)), spout_reach=spout_reach,
             handle_z=float(rng.uniform(0.10, 0.13)), lever_length=float(rng.uniform(0.09, 0.11)),
             rgba=_rgba(rng))
 
@@ -350,7 +353,8 @@ class PickPlaceSinkToCounter(SinkTask):
     sink, in the 0.30 x 0.40 box at the front next to the sink; 1-3 counter distractors.
     Success = check_obj_in_receptacle(obj, container) (touching, xy distance < 0.7 x container
     radius), the container touches the counter, and gripper_obj_far(obj, 0.25). Deviations:
-    primitive food (balls, short cylinders) and containers (flat cylinders).
+    primitive food (upright cylinders and boxes: a primitive sphere rolls off a flat plate) and
+    containers (flat cylinders without a rim).
     """
 
     task_name = "PickPlaceSinkToCounter"
@@ -362,11 +366,11 @@ class PickPlaceSinkToCounter(SinkTask):
         cat, shape, size, dens = FOOD[rng.integers(len(FOOD))]
         size = [float(v * rng.uniform(0.95, 1.0)) for v in size]
         lo, hi = spec.basin_region()
-        r = size[0]
+        r = float(np.hypot(size[0], size[1])) if shape == "box" else size[0]  # footprint radius
         cx = (lo[0] + hi[0]) / 2
         rx0, rx1 = max(lo[0] + r + 0.01, cx - 0.125 + r), min(hi[0] - r - 0.01, cx + 0.125 - r)
         ry0, ry1 = max(lo[1] + r + 0.01, hi[1] - 0.25 + r), hi[1] - r - 0.01
-        hh = size[1] if shape == "cylinder" else r
+        hh = {"cylinder": size[1], "box": size[2] if len(size) > 2 else r}.get(shape, r)
         obj = ObjectSpec(name="obj", category=cat, shape=shape, size=size,
                          rgba=COLOURS[rng.integers(len(COLOURS))],
                          pos=[float(rng.uniform(rx0, rx1)), float(rng.uniform(ry0, ry1)), spec.floor_z + hh + 0.002],
