@@ -3,7 +3,8 @@
 Same style as :class:`clo.demos.experts.OpenDrawerExpert`: a phase machine over ``move_action``
 with stall detection. Besides the arm position deltas the experts use the rotation deltas
 ([3:6], to keep the gripper vertical and turn the finger axis) and, when the object or the
-container stands out of the arm's reach, the mobile base (side velocity [8] in base mode [11]).
+container stands out of the arm's reach, the mobile base (forward/side velocity [7:9], kept in
+arm mode) and the torso ([10]).
 """
 from __future__ import annotations
 
@@ -96,10 +97,11 @@ class _SinkExpert:
         return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
 
     def drive_action(self, goal_xy, gripper: float) -> np.ndarray:
-        """Base mode: drive the mobile base towards a world xy goal (the arm holds its pose)."""
+        """Drive the mobile base towards a world xy goal. The base velocity acts in arm mode too;
+        arm mode ([11] = -1) is kept so that the arm's goal is re-anchored at its achieved pose every
+        step (in base mode the OSC keeps a remembered goal, which a state replay cannot restore)."""
         a = neutral_action()
         a[6] = gripper
-        a[11] = 1.0
         b = base_xy(self.env)
         err = world_to_base(self.env, np.array([goal_xy[0] - b[0], goal_xy[1] - b[1], 0.0]))
         # the base barely moves for commands below ~0.3 (joint friction): use a floor on the speed

@@ -22,6 +22,9 @@ TASKS = {t.name: t for t in [
     TaskInfo("TurnOnMicrowave", "clo.sim.tasks.microwave_tasks:TurnOnMicrowave", 450, "source"),
     TaskInfo("TurnOffMicrowave", "clo.sim.tasks.microwave_tasks:TurnOffMicrowave", 300, "target"),
     TaskInfo("OpenMicrowave", "clo.sim.tasks.microwave_tasks:OpenMicrowave", 600, "target"),
+    TaskInfo("TurnOnStove", "clo.sim.tasks.stove_coffee_tasks:TurnOnStove", 450, "target"),
+    TaskInfo("CoffeeSetupMug", "clo.sim.tasks.stove_coffee_tasks:CoffeeSetupMug", 600, "target"),
+    TaskInfo("StartCoffeeMachine", "clo.sim.tasks.stove_coffee_tasks:StartCoffeeMachine", 300, "excluded"),
 ]}
 
 

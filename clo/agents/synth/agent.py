@@ -51,6 +51,7 @@ class SynthAgent:
         log({"step": "anchors", "demos_used": len(demos), "how": reasons,
              "anchors": [f"{a.role}:{a.slot}" + (f":{a.event}" if a.event else "") for a in anchors[0]]})
         groups = set(iface["groups"])
+        instructions = " ".join(d.instruction for d in demos)
         n_slots = max(a.slot for a in anchors[0]) + 1
         targets, offsets = [], {}
         for slot in range(n_slots):
@@ -61,8 +62,8 @@ class SynthAgent:
                 candidates = analysis.label_candidates(demos)
             else:
                 candidates = analysis.colour_candidates(demos, [p[ref] for p in pos], k=4, seed=self.seed + slot)
-            scored = sorted(((*analysis.score_target(c, demos, pos, ref), c) for c in candidates),
-                            key=lambda x: x[0])
+            scored = analysis.rank_targets([(*analysis.score_target(c, demos, pos, ref), c) for c in candidates],
+                                           instructions)
             log({"step": "choose_target", "slot": slot, "candidates": len(candidates),
                  "best": [{"spec": c, "spread_m": round(v, 4)} for v, _, c in scored[:5]]})
             if scored and np.isfinite(scored[0][0]):
@@ -81,6 +82,7 @@ class SynthAgent:
             offsets.update({j: mean[k] for k, j in enumerate(idx)})
         phases = []
         has_events = any(a.event for a in anchors[0])
+        by_contact = "contact" in groups and all("contact" in r for r in reasons)
         # Control orientation only when the demos turn the gripper (> 0.1 rad from its start).
         turns = max(np.degrees(2 * np.arccos(np.clip(np.abs(d.eef_quat @ d.eef_quat[0]), 0, 1))).max()
                     for d in demos) > np.degrees(0.1)
@@ -93,10 +95,15 @@ class SynthAgent:
             phases.append({
                 "name": f"{role_names[a.role]}_{tname}", "target": a.slot,
                 "offset": [round(float(x), 4) for x in offsets[j]], "gripper": a.gripper,
-                "tol": {"pre": 0.02, "at": 0.01 if a.event else 0.012, "via": 0.03, "final": 0.02 if has_events else 0.01}[a.role],
+                "tol": {"pre": 0.02, "at": 0.01 if a.event else (0.004 if by_contact else 0.012), "via": 0.03,
+                        "final": 0.02 if has_events else 0.01}[a.role],
+                "until_contact": bool(a.role == "at" and not a.event and by_contact),
                 "gain": 1.5 if a.role in ("pre", "via") else 1.0,
                 "max_speed": round(float(np.clip(speed * 1.3, 0.3, 1.0)), 3),
-                "max_steps": int(2 * dur + 40), "extend": 0.0, "hold": False,
+                "max_steps": int(2 * dur + 40), "hold": False,
+                # push on through a touch-triggered interaction; and demos stop at the first step of
+                # success, so their last waypoint sits on the threshold: go a little beyond it
+                "extend": 0.03 if (a.role == "at" and not a.event and by_contact) else 0.02 if a.role == "final" else 0.0,
                 "quat": [round(float(x), 4) for x in analysis.mean_quat(
                     [d.eef_quat[anchors[i][j].t] for i, d in enumerate(demos)])] if turns else None,
             })

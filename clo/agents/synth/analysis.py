@@ -53,16 +53,22 @@ def gripper_events(cmd: np.ndarray) -> list[tuple[int, str]]:
 
 
 def interaction_index(demo: Demo, keyframes: list[int]) -> tuple[int, str]:
-    """Without gripper events: the keyframe where the robot starts acting on something."""
+    """Without gripper events: the keyframe where the robot starts acting on something.
+
+    A long final straight motion (a pull or push, > 10 cm) starts at the interaction; else, with
+    contact sensing, the first keyframe at (or just before) the first gripper contact; else the
+    start of a shorter final straight motion, else the lowest keyframe.
+    """
     final_len = np.linalg.norm(demo.eef[keyframes[-1]] - demo.eef[keyframes[-2]])
-    if len(keyframes) >= 3 and final_len > 0.05:
+    if len(keyframes) >= 3 and final_len > 0.10:
         return len(keyframes) - 2, f"start of the final straight motion ({final_len:.2f} m)"
     if demo.contact is not None and demo.contact.any():
-        c = demo.contact
-        t = (len(c) - int(np.argmax(~c[::-1])) if (~c).any() else 0) if c[-1] else int(np.argmax(c))
-        why = "onset of the last gripper contact"
-    else:
-        t, why = int(keyframes[int(np.argmin(demo.eef[keyframes, 2]))]), "lowest keyframe"
+        t = int(np.argmax(demo.contact))
+        k = next((i for i in range(1, len(keyframes)) if keyframes[i] >= t - 2), len(keyframes) - 1)
+        return (min(k, len(keyframes) - 2) if len(keyframes) > 2 else k), "first gripper contact"
+    if len(keyframes) >= 3 and final_len > 0.05:
+        return len(keyframes) - 2, f"start of the final straight motion ({final_len:.2f} m)"
+    t, why = int(keyframes[int(np.argmin(demo.eef[keyframes, 2]))]), "lowest keyframe"
     return min(range(1, len(keyframes)), key=lambda i: abs(keyframes[i] - t)), why
 
 
@@ -175,3 +181,22 @@ def mean_quat(quats: list[np.ndarray]) -> np.ndarray:
     q[(q @ q[0]) < 0] *= -1
     m = q.mean(axis=0)
     return m / np.linalg.norm(m)
+
+
+def instruction_overlap(spec: dict, instruction: str) -> int:
+    """How many words of a label (class and part) the instruction uses ("start button")."""
+    words = {w.strip(".,").lower() for w in instruction.split()}
+    names = set(f"{spec.get('class', '')}_{spec.get('part', '')}".lower().split("_")) - {""}
+    return len(names & words)
+
+
+def rank_targets(scored: list[tuple], instruction: str, slack: float = 0.01) -> list[tuple]:
+    """Sort (spread, located, spec) by spread; among near-ties (within ``slack`` m of the best),
+    prefer the target the instruction names."""
+    scored = sorted(scored, key=lambda x: x[0])
+    if not scored or not np.isfinite(scored[0][0]):
+        return scored
+    best = scored[0][0]
+    ties = [s for s in scored if s[0] <= best + slack]
+    rest = [s for s in scored if s[0] > best + slack]
+    return sorted(ties, key=lambda s: (-instruction_overlap(s[2], instruction), s[0])) + rest

@@ -22,6 +22,7 @@ class Demo:
     base_pos: np.ndarray       # (3,) arm base at step 0
     base_quat: np.ndarray      # (4,)
     obs0: dict                 # the step-0 observation as a policy would see it (camera fields included)
+    instruction: str = ""
 
 
 def load_demos(path: Path, camera_names: list[str]) -> list[Demo]:
@@ -38,5 +39,6 @@ def load_demos(path: Path, camera_names: list[str]) -> list[Demo]:
             demos.append(Demo(
                 name=name, eef=obs["robot0_eef_pos"][()], eef_quat=obs["robot0_eef_quat"][()], gripper_cmd=g["actions"][:, 6],
                 contact=obs["contact_gripper"][()].astype(bool) if "contact_gripper" in obs else None,
-                base_pos=obs["robot0_base_pos"][0], base_quat=obs["robot0_base_quat"][0], obs0=obs0))
+                base_pos=obs["robot0_base_pos"][0], base_quat=obs["robot0_base_quat"][0], obs0=obs0,
+                instruction=json.loads(g.attrs["ep_meta"]).get("instruction", "")))
     return demos

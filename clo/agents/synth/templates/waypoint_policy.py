@@ -60,9 +60,11 @@ class Policy:
                 goal = goal + direction / norm * phase["extend"]
         return goal
 
-    def done_with(self, phase, eef, goal):
+    def done_with(self, phase, eef, goal, obs):
         if phase["hold"]:  # wait for the gripper to close or open
             return self.steps_in_phase >= phase["max_steps"]
+        if phase.get("until_contact"):  # the demos acted on first touch: push on until contact
+            return obs["contact_gripper"] or self.stalled(eef) or self.steps_in_phase > phase["max_steps"]
         reached = np.linalg.norm(goal - eef) < phase["tol"]
         return reached or self.stalled(eef) or self.steps_in_phase > phase["max_steps"]
 
@@ -73,7 +75,7 @@ class Policy:
         phase = self.phases[self.index]
         goal = self.goal(self.index)
         self.steps_in_phase += 1
-        if self.index < len(self.phases) - 1 and self.done_with(phase, eef, goal):
+        if self.index < len(self.phases) - 1 and self.done_with(phase, eef, goal, obs):
             self.index += 1
             self.recent, self.steps_in_phase = [], 0
             phase = self.phases[self.index]

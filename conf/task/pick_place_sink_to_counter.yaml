@@ -1,0 +1,5 @@
+# PickPlaceSinkToCounter (target): "Pick the {obj} from the sink and place it on the {container} located on the counter.";
+# success: check_obj_in_receptacle(obj, container), container touches the counter, gripper_obj_far(obj, 0.25).
+name: PickPlaceSinkToCounter
+role: target
+horizon: 900

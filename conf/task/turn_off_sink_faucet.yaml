@@ -1,0 +1,4 @@
+# TurnOffSinkFaucet (source): "Turn off the sink faucet."; success: not water_on, water_on = 0.40 < (handle q mod 2pi) < pi.
+name: TurnOffSinkFaucet
+role: source
+horizon: 300
