@@ -57,7 +57,7 @@ def test_wrong_type_names_the_key(compose):
 def test_validate_rejects_unknown_task(compose):
     from clo.validate import ConfigError, validate
     cfg = compose(["task.name=OpenTheFridge"])
-    with pytest.raises(ConfigError, match="known: OpenDrawer"):
+    with pytest.raises(ConfigError, match=r"known: .*OpenDrawer \(task=open_drawer\)"):
         validate(cfg)
 
 
@@ -87,3 +87,12 @@ def test_sweep_callback_reads_swept_refs():
                                       "sweeper": {"params": {"ref": "choice(none,best4)"}}}})
     assert swept_values(cfg, "ref") == {"none", "initial4", "best4"}
     assert swept_values(cfg, "obs") == {"rgb_only", "full"}
+
+
+def test_task_options_match_the_registry(conf_dir, compose):
+    from clo.sim.registry import TASKS, config_name
+    options = {p.stem for p in (conf_dir / "task").glob("*.yaml")}
+    assert options == {config_name(n) for n in TASKS}, "every registered task needs conf/task/<name>.yaml"
+    for name, info in TASKS.items():
+        cfg = compose([f"task={config_name(name)}"])
+        assert (cfg.task.name, cfg.task.role, cfg.task.horizon) == (info.name, info.role, info.horizon)

@@ -64,6 +64,7 @@ class OpenDrawerExpert:
 EXPERTS = {"OpenDrawer": OpenDrawerExpert}
 # Experts of the other fixture families, imported on first use (they build on move_action above).
 EXPERT_FAMILIES = [
+    "clo.demos.experts_sink:SINK_EXPERTS",
     "clo.demos.experts_microwave:MICROWAVE_EXPERTS",
     "clo.demos.experts_stove_coffee:STOVE_COFFEE_EXPERTS",
 ]

@@ -81,10 +81,13 @@ def base_xy(env: KitchenEnv) -> np.ndarray:
 
 
 def drive_action(env: KitchenEnv, goal_xy, gripper: float, gain: float = 3.0, max_speed: float = 0.8) -> np.ndarray:
-    """Base mode: drive the mobile base towards a world xy goal (the arm rides along)."""
+    """Drive the mobile base towards a world xy goal; the arm holds its pose relative to the base.
+
+    This stays in arm mode (a[11] = -1): the base follows a[7:10] in either mode, and a base-mode
+    action right after ``KitchenEnv.restore`` (whose controller reset leaves robosuite's OSC goal in
+    world coordinates, read as base-frame ones in base mode) would throw the arm off in replays."""
     a = neutral_action()
     a[6] = gripper
-    a[11] = 1.0
     err = world_to_base(env, np.array([goal_xy[0], goal_xy[1], 0.0]) - np.r_[base_xy(env), 0.0])
     a[7:9] = np.clip(gain * err[:2], -max_speed, max_speed)
     return a

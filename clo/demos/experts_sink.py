@@ -19,7 +19,7 @@ BASE_SPEED_GAIN = 2.0    # extra base velocity action per metre of position erro
 TORSO_SCALE = 0.05       # torso metres per unit of action (approximately)
 FAUCET_REACH = 0.72      # the faucet experts drive forward until the knob is this far ahead (y)
 MAX_BASE_Y = -0.27       # ... but keep the base front >= 0.10 m from the counter (base at y <= -0.27)
-REACH = 0.72             # horizontal distance from the base origin the experts grasp from without driving
+REACH = 0.72             # horizontal distance from the base origin the pick-place experts reach without driving
 
 
 def _finger_axis(env: KitchenEnv) -> np.ndarray:
@@ -84,6 +84,12 @@ def torso_action(env: KitchenEnv, height: float) -> float:
 
 
 class _SinkExpert:
+    """Shared machinery: phase bookkeeping, stall detection, arm moves with orientation and torso
+    control, and base driving."""
+
+    tilt = 0.0    # gripper tilt towards the robot's forward direction (rad)
+    torso = 0.0   # torso height the expert holds (raising the shoulder extends the reach at counter height)
+
     def __init__(self, env: KitchenEnv):
         self.env = env
         self.phase = "approach"
@@ -114,9 +120,6 @@ class _SinkExpert:
         self.phase = phase
         self._recent = []
         self._phase_steps = 0
-
-    tilt = 0.0
-    torso = 0.0   # torso height the expert holds (raising the shoulder extends the reach at counter height)
 
     def move(self, target, gripper: float, finger_dir=(1.0, 0.0), gain: float = 1.5, max_speed: float = 1.0):
         a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)

@@ -18,8 +18,12 @@ class TaskInfo:
 
 
 TASKS = {t.name: t for t in [
+    TaskInfo("TurnOffSinkFaucet", "clo.sim.tasks.sink_tasks:TurnOffSinkFaucet", 300, "source"),
     TaskInfo("OpenDrawer", "clo.sim.tasks.open_drawer:OpenDrawer", 750, "source"),
+    TaskInfo("PickPlaceCounterToSink", "clo.sim.tasks.sink_tasks:PickPlaceCounterToSink", 600, "source"),
     TaskInfo("TurnOnMicrowave", "clo.sim.tasks.microwave_tasks:TurnOnMicrowave", 450, "source"),
+    TaskInfo("TurnOnSinkFaucet", "clo.sim.tasks.sink_tasks:TurnOnSinkFaucet", 600, "target"),
+    TaskInfo("PickPlaceSinkToCounter", "clo.sim.tasks.sink_tasks:PickPlaceSinkToCounter", 900, "target"),
     TaskInfo("TurnOffMicrowave", "clo.sim.tasks.microwave_tasks:TurnOffMicrowave", 300, "target"),
     TaskInfo("OpenMicrowave", "clo.sim.tasks.microwave_tasks:OpenMicrowave", 600, "target"),
     TaskInfo("TurnOnStove", "clo.sim.tasks.stove_coffee_tasks:TurnOnStove", 450, "target"),

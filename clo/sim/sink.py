@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clo.sim.fixtures import PANEL, STEEL, STONE, _fmt, box
+from clo.sim.fixtures import PANEL, STONE, _fmt, box
 
 BASIN_STEEL = "0.70 0.72 0.74 1"
 CHROME = "0.80 0.81 0.83 1"
