@@ -72,9 +72,9 @@ class SynthAgent:
                 spread, located, spec = float("nan"), [d.base_pos for d in demos], {"mode": "none"}
             from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
             err = max(np.linalg.norm(p - d.base_pos - from_base) for p, d in zip(located, demos))
-            part = spec.get("part", spec.get("class", "target" if spec["mode"] == "none" else "colour"))
-            targets.append({"name": f"{spec.get('class', 'target')}_{part}".replace("target_", "")
-                            if spec["mode"] == "label" else part,
+            part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else "colour")
+            label_name = f"named{spec['named']}" if "named" in spec else f"{spec.get('class')}_{part}"
+            targets.append({"name": label_name if spec["mode"] == "label" else part,
                             "spec": spec, "from_base": [round(float(x), 4) for x in from_base],
                             "search_radius": round(float(np.clip(err + 0.12, 0.15, 0.8)), 3),
                             "demo_spread_m": None if not np.isfinite(spread) else round(spread, 4)})
@@ -184,6 +184,9 @@ class SynthAgent:
         out.mkdir(parents=True)
         def describe(t: dict) -> str:
             spec = t["spec"]
+            if spec["mode"] == "label" and "named" in spec:
+                return (f"{t['name']}: GT-Geom label of the object class the instruction names "
+                        f"{'first' if spec['named'] == 0 else 'second'} (fixtures excluded)")
             if spec["mode"] == "label":
                 return f"{t['name']}: GT-Geom label class={spec['class']!r} part~{spec['part']!r}"
             if spec["mode"] == "colour":

@@ -125,7 +125,11 @@ def label_candidates(demos: list[Demo]) -> list[dict]:
                 row = table.get(int(gid))
                 if row and row["class"] not in EXCLUDED_CLASSES:
                     seen.add((row["class"], row["part"]))
-    return [{"mode": "label", "class": c, "part": p} for (c, p) in sorted(seen)]
+    candidates = [{"mode": "label", "class": c, "part": p} for (c, p) in sorted(seen)]
+    # Objects that change from case to case are found by the name the instruction gives them.
+    always = set.intersection(*[{r["class"] for r in d.obs0["geom_table"]} for d in demos])
+    candidates += [{"mode": "label", "named": k, "exclude": sorted(always), "part": ""} for k in (0, 1)]
+    return candidates
 
 
 def colour_candidates(demos: list[Demo], points: list[np.ndarray], k: int, seed: int, window: int = 5) -> list[dict]:
@@ -160,12 +164,14 @@ def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], re
     located = []
     for d, pos in zip(demos, anchor_pos):
         near = None if spec["mode"] == "label" else pos[ref]
-        p = perception.locate(d.obs0, spec, prior=near, radius=radius, z_prior=pos[ref][2])
+        obs = dict(d.obs0, instruction=d.instruction)
+        p = perception.locate(obs, spec, prior=near, radius=radius, z_prior=pos[ref][2], choose_near=pos[ref])
         if p is None or np.linalg.norm(p - pos[ref]) > radius:
             return float("inf"), []
         located.append(p)
     offsets = np.array([pos - p for pos, p in zip(anchor_pos, located)])
-    return float(offsets.std(axis=0).sum(axis=-1).mean()), located
+    spread = offsets.std(axis=0).sum(axis=-1)  # per anchor
+    return float(spread[ref] + 0.25 * spread.mean()), located
 
 
 def segment_speed(demo: Demo, t0: int, t1: int) -> float:
@@ -186,6 +192,8 @@ def mean_quat(quats: list[np.ndarray]) -> np.ndarray:
 def instruction_overlap(spec: dict, instruction: str) -> int:
     """How many words of a label (class and part) the instruction uses ("start button")."""
     words = {w.strip(".,").lower() for w in instruction.split()}
+    if "named" in spec:  # the instruction's own words: always grounded
+        return 2
     names = set(f"{spec.get('class', '')}_{spec.get('part', '')}".lower().split("_")) - {""}
     return len(names & words)
 

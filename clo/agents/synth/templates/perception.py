@@ -74,13 +74,32 @@ def triangulate(rays):
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
-def target_mask(obs, cam, spec):
+def named_class(obs, spec):
+    """The ``spec["named"]``-th object class the instruction names ("Pick the cup ..." -> cup),
+    among classes of the scene other than ``spec["exclude"]`` (fixtures present in every case)."""
+    words = [w.strip(".,").lower() for w in str(obs["instruction"]).split()]
+    classes = {row["class"] for row in obs["geom_table"]} - set(spec.get("exclude", ()))
+    named = sorted((words.index(c), c) for c in classes if c in words)
+    return named[spec["named"]][1] if len(named) > spec["named"] else None
+
+
+def label_instances(obs, spec):
+    """Geom ids of each scene instance that matches a label spec: {instance: [ids]}."""
+    cls = named_class(obs, spec) if "named" in spec else spec["class"]
+    out = {}
+    for row in obs["geom_table"]:
+        if row["class"] == cls and spec["part"] in row["part"]:
+            out.setdefault(row["instance"], []).append(row["id"])
+    return out
+
+
+def target_masks(obs, spec, cameras):
+    """Candidate pixel masks per camera: one set per matching instance (labels) or one (colour)."""
     if spec["mode"] == "label":
-        ids = [row["id"] for row in obs["geom_table"]
-               if row["class"] == spec["class"] and spec["part"] in row["part"]]
-        return np.isin(obs[cam + "_segmentation"], ids)
-    img = obs[cam + "_image"].astype(float)
-    return np.linalg.norm(img - np.asarray(spec["rgb"], dtype=float), axis=-1) < spec["tol"]
+        return [{cam: np.isin(obs[cam + "_segmentation"], ids) for cam in cameras}
+                for ids in label_instances(obs, spec).values()]
+    ref = np.asarray(spec["rgb"], dtype=float)
+    return [{cam: np.linalg.norm(obs[cam + "_image"].astype(float) - ref, axis=-1) < spec["tol"] for cam in cameras}]
 
 
 def near_prior(obs, cam, mask, prior, radius):
@@ -97,13 +116,11 @@ def near_prior(obs, cam, mask, prior, radius):
     return mask & ((us - u) ** 2 + (vs - v) ** 2 <= r_px ** 2)
 
 
-def locate(obs, spec, prior=None, radius=0.25, z_prior=None, cameras=AGENT_CAMERAS):
-    """World-frame position of the target, or None when no camera sees it near the prior."""
-    if spec.get("mode") not in ("label", "colour"):
-        return None
+def lift(obs, masks, prior, radius, z_prior):
+    """3D position of the pixels in ``masks`` (per camera), or None."""
     points, rays = [], []
-    for cam in cameras:
-        mask = near_prior(obs, cam, target_mask(obs, cam, spec), prior, radius)
+    for cam, mask in masks.items():
+        mask = near_prior(obs, cam, mask, prior, radius)
         if mask.sum() < MIN_PIXELS:
             continue
         if has(obs, cam + "_points"):
@@ -117,11 +134,26 @@ def locate(obs, spec, prior=None, radius=0.25, z_prior=None, cameras=AGENT_CAMER
             rays.append(pixel_ray(obs, cam, us.mean(), vs.mean()))
     if points:
         w = np.array([n for _, n in points], dtype=float)
-        return np.sum([p * n for p, n in points], axis=0) / w.sum()
+        return np.sum([p * n for p, n in points], axis=0) / w.sum(), int(w.sum())
     if len(rays) >= 2:
-        return triangulate(rays)
+        return triangulate(rays), 2
     if len(rays) == 1 and z_prior is not None:
         o, d = rays[0]
         if abs(d[2]) > 1e-6:
-            return o + d * (z_prior - o[2]) / d[2]
+            return o + d * (z_prior - o[2]) / d[2], 1
     return None
+
+
+def locate(obs, spec, prior=None, radius=0.25, z_prior=None, cameras=AGENT_CAMERAS, choose_near=None):
+    """World-frame position of the target, or None when no camera sees it (near the prior).
+
+    Several matching instances (two cups): the one nearest ``choose_near``, else the biggest.
+    """
+    if spec.get("mode") not in ("label", "colour"):
+        return None
+    found = [f for f in (lift(obs, m, prior, radius, z_prior) for m in target_masks(obs, spec, cameras)) if f]
+    if not found:
+        return None
+    if choose_near is not None:
+        return min(found, key=lambda f: np.linalg.norm(f[0] - choose_near))[0]
+    return max(found, key=lambda f: f[1])[0]

@@ -34,9 +34,9 @@ class Policy:
             prior = base + np.asarray(t["from_base"])
             # Labels name the target exactly; colours are searched near the prior first.
             near = None if t["spec"]["mode"] == "label" else prior
-            pos = locate(obs, t["spec"], prior=near, radius=t["search_radius"], z_prior=prior[2])
+            pos = locate(obs, t["spec"], prior=near, radius=t["search_radius"], z_prior=prior[2], choose_near=prior)
             if pos is None and near is not None:
-                pos = locate(obs, t["spec"], z_prior=prior[2])
+                pos = locate(obs, t["spec"], z_prior=prior[2], choose_near=prior)
             if pos is None:  # not visible: fall back to where the demos had it relative to the base
                 pos = prior
                 if t["spec"]["mode"] != "none":
