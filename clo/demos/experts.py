@@ -66,6 +66,7 @@ EXPERTS = {"OpenDrawer": OpenDrawerExpert}
 EXPERT_FAMILIES = [
     "clo.demos.experts_sink:SINK_EXPERTS",
     "clo.demos.experts_microwave:MICROWAVE_EXPERTS",
+    "clo.demos.experts_cabinet:CABINET_EXPERTS",
     "clo.demos.experts_stove_coffee:STOVE_COFFEE_EXPERTS",
 ]
 

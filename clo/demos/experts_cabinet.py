@@ -362,13 +362,15 @@ class PickPlaceCounterToCabinetExpert(_Expert):
             return self.move(target, -1.0, fdir, gain=1.2, max_speed=0.6)
         if self.phase == "close":
             if self._phase_steps >= 12:
+                self._grasp_xy = eef[:2].copy()
                 self.goto("lift")
             return self.move(np.array([obj[0], obj[1], grasp_z]), 1.0, fdir, gain=1.0, max_speed=0.3)
         off = eef[2] - obj[2]  # grip offset of the held object
         carry_z = c.floor_z + self.CLEAR + self.hh + off
-        if self.phase == "lift":
-            target = np.array([eef[0], eef[1], carry_z])
-            if eef[2] > carry_z - 0.01:
+        if self.phase == "lift":  # straight up from the grasp (objects near the robot may stop short)
+            target = np.array([self._grasp_xy[0], self._grasp_xy[1], carry_z])
+            if (eef[2] > carry_z - 0.01 or (self._phase_steps > 30 and self.stalled(eef, tol=0.003))
+                    or self._phase_steps > 60):
                 self.place = self.place_target(obj)
                 self.goto("carry")
             return self.move(target, 1.0, fdir, gain=1.5, max_speed=0.8)
