@@ -212,3 +212,28 @@ def test_expert_succeeds_on_fresh_cases(envs, name):
         expert = MICROWAVE_EXPERTS[name](env)
         wins += any(env.step_action(expert.act()) for _ in range(env.horizon_steps))
     assert wins >= 18, f"{name}: expert succeeded on {wins}/20"
+
+
+def test_episode_record_keeps_the_latch(tmp_path):
+    """The latch is not MuJoCo state: an episode's record stores it at the start and the end."""
+    import json
+    from types import SimpleNamespace
+
+    from clo.method.feedback import write_episodes
+    from clo.obs.schema import interface_dict
+    from clo.runtime.episode import run_episode
+    from clo.runtime.sandbox import SandboxConfig
+
+    policy = tmp_path / "policy"
+    policy.mkdir()
+    (policy / "policy.py").write_text(
+        "import numpy as np\nclass Policy:\n    def __init__(self, i): pass\n    def reset(self, obs): pass\n"
+        "    def act(self, obs):\n        a = np.zeros(12); a[11] = -1; return a\n")
+    case = make_case("TurnOffMicrowave", "val", 0)
+    env = TASKS["TurnOffMicrowave"](case)
+    obs = SimpleNamespace(option="full", height=64, width=64, shadows=False, reflections=False)
+    r = run_episode(env, case, policy, interface_dict("full", "TurnOffMicrowave", "", 5, 64, 64), obs,
+                    SandboxConfig(), tmp_path / "scratch", 5)
+    assert r.latches == {"start": {"turned_on": True}, "end": {"turned_on": True}}
+    write_episodes(tmp_path / "episodes.json", [r])
+    assert json.loads((tmp_path / "episodes.json").read_text())[0]["latches"]["start"] == {"turned_on": True}

@@ -43,4 +43,5 @@ def write_episodes(path: Path, results: list[EpisodeResult]) -> None:
     """Full per-episode records for the run directory (outside the workspace)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps([dict(r.summary(), traceback=r.traceback, render_passes=dict(r.render_passes),
-                                     video=str(r.video) if r.video else None) for r in results], indent=1))
+                                     video=str(r.video) if r.video else None, latches=r.latches)
+                                for r in results], indent=1))

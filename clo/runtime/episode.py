@@ -38,6 +38,9 @@ class EpisodeResult:
     render_passes: dict = field(default_factory=dict)
     fetch_counts: dict = field(default_factory=dict)
     video: str = ""              # path of the MP4 of the left camera ("" if none was asked for)
+    #: latched task state (microwave/coffee machine on) at the start and the end of the episode;
+    #: it is not part of the MuJoCo state, so the episode record keeps it
+    latches: dict = field(default_factory=dict)
 
     @property
     def executed(self) -> bool:
@@ -123,6 +126,7 @@ def run_episode(env, case: Case, policy_dir: Path, interface: dict, obs_cfg, san
     frame per observation, so a policy's own read of that image is not rendered twice)."""
     t0 = time.perf_counter()
     env.reset_to_case(case)
+    start_latches = env.latch_state()
     builder = ObservationBuilder(env, obs_cfg.option, height=obs_cfg.height, width=obs_cfg.width,
                                  shadows=obs_cfg.shadows, reflections=obs_cfg.reflections)
     interface = dict(interface, instruction=env.instruction())
@@ -166,6 +170,7 @@ def run_episode(env, case: Case, policy_dir: Path, interface: dict, obs_cfg, san
     result.sim_s = sim_s
     result.policy_s = proc.total_policy_s
     result.trace = trace.to_dict()
+    result.latches = {"start": start_latches, "end": env.latch_state()}
     result.render_passes = dict(builder.render_passes)
     result.fetch_counts = dict(proc.fetch_counts)
     return result
