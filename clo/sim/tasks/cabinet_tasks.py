@@ -19,6 +19,7 @@ import numpy as np
 from clo.sim import cabinet as cb
 from clo.sim import fixtures as fx
 from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+from clo.sim.scene import COUNTER_DEPTH, COUNTER_RUN, robot_facing
 from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
 
 CLOSE_SUCCESS = 0.05        # CloseDrawer: open fraction <= 0.05
@@ -26,12 +27,6 @@ OPEN_TH = 0.90              # is_open threshold (every door joint)
 GRIPPER_FAR = 0.25          # gripper_obj_far threshold (m)
 INSIDE_FULL_TH = 0.05       # obj_inside_of full check: region grown by 0.05
 COUNTER_TOP = 0.93          # worktop surface (counter_top at z 0.90 + 0.03)
-COUNTER_DEPTH = 0.60
-COUNTER_RUN = 1.6           # counter length on each side of the fixture centre
-BASE_CLEARANCE = 0.20       # base front 0.20 m out from the counter front face
-BASE_FRONT_EXTENT = 0.15    # the Omron footprint reaches 0.15 m in front of its origin
-ROBOT_LATERAL_JITTER = 0.15
-ROBOT_DEPTH_JITTER = 0.05
 # RoboCasa's CloseDrawer range q ~ U(-0.30, -0.27) m is given for its drawers; 0.30 m is the full
 # open travel (0.55 * depth) of a drawer this deep, so we scale by our depth / this reference.
 ROBOCASA_DRAWER_DEPTH = 0.30 / 0.55
@@ -177,9 +172,7 @@ class CabinetTask(KitchenEnv):
         ]
         classes = {"cabinet": "cabinet", "counter": "counter", "countertop": "counter", "wall": "wall"}
         # Robot: 0.20 m out from the counter front, lined up sideways with the cabinet, facing it.
-        lateral = sx + float(rng.uniform(-ROBOT_LATERAL_JITTER, ROBOT_LATERAL_JITTER))
-        y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT) + float(rng.uniform(-ROBOT_DEPTH_JITTER, ROBOT_DEPTH_JITTER))
-        return spec, fixtures, classes, [lateral, y]
+        return spec, fixtures, classes, robot_facing(rng, sx)
 
     def _cabinet_meta(self) -> dict:
         s = self.cabinet

@@ -14,16 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from clo.sim import fixtures as fx
 from clo.sim import sink as sk
 from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+from clo.sim.scene import COUNTER_DEPTH, COUNTER_RUN, counter_run_around, robot_facing
 
-BASE_CLEARANCE = 0.20       # base front 0.20 m out from the fixture front face
-BASE_FRONT_EXTENT = 0.15    # the Omron footprint reaches 0.15 m in front of its origin
-ROBOT_LATERAL_JITTER = 0.15
-ROBOT_DEPTH_JITTER = 0.05
-COUNTER_RUN = 1.6           # counter length on each side of the sink centre
-COUNTER_DEPTH = 0.60
 WATER_ON_MIN = 0.40
 GRIPPER_FAR = 0.25
 RECEPTACLE_FRAC = 0.7
@@ -120,20 +114,11 @@ class SinkTask(KitchenEnv):
         spec = self._sample_sink(rng)
         self.sink = spec
         sx, hw, d = spec.x, spec.width / 2, spec.depth
-        run = COUNTER_RUN
-        fixtures = [
-            sk.sink(spec),
-            fx.counter_block("counter_left", sx - run, sx - hw, depth=d),
-            fx.counter_block("counter_right", sx + hw, sx + run, depth=d),
-            fx.counter_top("countertop_left", sx - run, sx - hw, depth=d + 0.02),
-            fx.counter_top("countertop_right", sx + hw, sx + run, depth=d + 0.02),
-        ]
-        classes = {"sink": "sink", "counter_left": "counter", "counter_right": "counter",
-                   "countertop_left": "counter", "countertop_right": "counter"}
+        counters, classes = counter_run_around(sx, hw, depth=d)
+        fixtures = [sk.sink(spec), *counters]
+        classes = {"sink": "sink", **classes}
         # The robot faces the sink, lined up sideways with it (RoboCasa: init_robot_base_pos = sink).
-        lateral = sx + float(rng.uniform(-ROBOT_LATERAL_JITTER, ROBOT_LATERAL_JITTER))
-        y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT) + float(rng.uniform(-ROBOT_DEPTH_JITTER, ROBOT_DEPTH_JITTER))
-        return spec, fixtures, classes, [lateral, y]
+        return spec, fixtures, classes, robot_facing(rng, sx)
 
     def _sink_meta(self) -> dict:
         s = self.sink

@@ -17,13 +17,8 @@ from clo.sim import coffee as cf
 from clo.sim import fixtures as fx
 from clo.sim import stove as st
 from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+from clo.sim.scene import COUNTER_DEPTH, COUNTER_RUN, counter_run_around, robot_facing
 
-BASE_CLEARANCE = 0.20       # base front 0.20 m out from the fixture front face
-BASE_FRONT_EXTENT = 0.15    # the Omron footprint reaches 0.15 m in front of its origin
-ROBOT_LATERAL_JITTER = 0.15
-ROBOT_DEPTH_JITTER = 0.05
-COUNTER_RUN = 1.6           # counter length on each side of the reference fixture's centre
-COUNTER_DEPTH = 0.60
 COUNTER_TOP = 0.93          # worktop surface (counter_top at z 0.90 + 0.03)
 KNOB_ON_MIN = st.ON_MIN     # 0.35 rad
 MUG_XY_TH = 0.04
@@ -87,11 +82,6 @@ def _rgba(rng, lo=0.55, hi=0.95) -> str:
 # ------------------------------------------------------------------ shared scene helpers
 class _CounterScene(KitchenEnv):
     """A straight counter run around a reference fixture; the robot faces the fixture."""
-
-    def _robot_pose(self, rng, ref_x: float) -> list[float]:
-        lateral = ref_x + float(rng.uniform(-ROBOT_LATERAL_JITTER, ROBOT_LATERAL_JITTER))
-        y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT) + float(rng.uniform(-ROBOT_DEPTH_JITTER, ROBOT_DEPTH_JITTER))
-        return [lateral, y]
 
     @staticmethod
     def _free(pos, placed, min_dist) -> bool:
@@ -157,16 +147,10 @@ class TurnOnStove(_CounterScene):
                             burner_radius=float(rng.uniform(0.075, 0.09)), rgba=_rgba(rng))
         self.stove = spec
         hw, run = width / 2, COUNTER_RUN
-        fixtures = [
-            st.stove(spec),
-            fx.counter_block("counter_left", sx - run, sx - hw, depth=COUNTER_DEPTH),
-            fx.counter_block("counter_right", sx + hw, sx + run, depth=COUNTER_DEPTH),
-            fx.counter_top("countertop_left", sx - run, sx - hw, depth=COUNTER_DEPTH + 0.02),
-            fx.counter_top("countertop_right", sx + hw, sx + run, depth=COUNTER_DEPTH + 0.02),
-        ]
-        classes = {"stove": "stove", "counter_left": "counter", "counter_right": "counter",
-                   "countertop_left": "counter", "countertop_right": "counter"}
-        robot = self._robot_pose(rng, sx)
+        counters, classes = counter_run_around(sx, hw)
+        fixtures = [st.stove(spec), *counters]
+        classes = {"stove": "stove", **classes}
+        robot = robot_facing(rng, sx)
         knob = str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
         on_target = bool(rng.random() < 0.5)
         pan_loc = knob if on_target else str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
@@ -299,7 +283,7 @@ class CoffeeSetupMug(_CoffeeTask):
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         spec, fixtures, classes = self._machine(rng)
-        robot = self._robot_pose(rng, spec.x)
+        robot = robot_facing(rng, spec.x)
         side = float(rng.choice([-1.0, 1.0]))
         edge = spec.x + side * spec.width / 2
         r = 0.04
@@ -352,7 +336,7 @@ class StartCoffeeMachine(_CoffeeTask):
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         spec, fixtures, classes = self._machine(rng)
-        robot = self._robot_pose(rng, spec.x)
+        robot = robot_facing(rng, spec.x)
         site = spec.world(spec.receptacle_local)
         mug = self._mug_spec(rng, [site[0], site[1]], rng.uniform(np.pi / 4, np.pi / 2))
         mug.pos[2] = site[2] + mug.size[1] + 0.002
