@@ -7,7 +7,9 @@ import numpy as np
 
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
-POS_SCALE = 0.05  # metres per unit of arm position action
+POS_SCALE = 0.05    # metres per unit of arm position action
+ROT_SCALE = 0.5     # radians per unit of arm rotation action
+TORSO_SCALE = 0.05  # torso metres per unit of action (approximately)
 
 
 def world_to_base(env: KitchenEnv, vec: np.ndarray) -> np.ndarray:
@@ -23,6 +25,45 @@ def move_action(env: KitchenEnv, target: np.ndarray, gripper: float, gain: float
     a[0:3] = np.clip(gain * delta / POS_SCALE, -max_speed, max_speed)
     a[6] = gripper
     return a
+
+
+def target_rot(env: KitchenEnv, pitch: float, yaw: float = 0.0) -> np.ndarray:
+    """World rotation of the grip site: fingers across the robot (base y), approach axis pointing
+    down and tilted forward (towards base +x) by ``pitch``; then turned by ``yaw`` about world z."""
+    rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
+    fwd, lat, up = rb[:, 0], rb[:, 1], np.array([0.0, 0.0, 1.0])
+    z = np.sin(pitch) * fwd - np.cos(pitch) * up
+    x = lat
+    y = np.cross(z, x)
+    c, s = np.cos(yaw), np.sin(yaw)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ np.column_stack([x, y, z])
+
+
+def rot_error(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
+    """Axis-angle (world frame) taking the current grip-site orientation to ``target``."""
+    from robosuite.utils import transform_utils as T
+
+    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    return T.quat2axisangle(T.mat2quat(target @ cur.T))
+
+
+def orient(env: KitchenEnv, a: np.ndarray, target: np.ndarray, gain: float = 1.0,
+           max_speed: float = 0.5) -> np.ndarray:
+    """Fill a[3:6] with a proportional rotation towards ``target`` (arm-base frame deltas)."""
+    err = world_to_base(env, rot_error(env, target))
+    a[3:6] = np.clip(gain * err / ROT_SCALE, -max_speed, max_speed)
+    return a
+
+
+def torso_action(env: KitchenEnv, height: float) -> float:
+    """Torso delta action towards a torso joint height (0 .. 0.34 m)."""
+    q = float(env.sim.data.get_joint_qpos("mobilebase0_joint_torso_height"))
+    return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
+
+
+def base_xy(env: KitchenEnv) -> np.ndarray:
+    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
 
 
 class OpenDrawerExpert:

@@ -10,11 +10,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from clo.demos.experts import move_action, world_to_base
+from clo.demos.experts import base_xy, move_action, torso_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
 ROT_SCALE = 0.5  # radians per unit of rotation action
-TORSO_SCALE = 0.05
 
 
 # ------------------------------------------------------------------ helpers
@@ -69,15 +68,6 @@ def orient_action(env: KitchenEnv, a: np.ndarray, finger_dir, tilt: float = 0.0,
 
 def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0, tilt_dir=None) -> float:
     return float(np.linalg.norm(_rot_err(env, desired_rotation(env, finger_dir, tilt, tilt_dir))))
-
-
-def torso_action(env: KitchenEnv, height: float) -> float:
-    q = float(env.sim.data.get_joint_qpos("mobilebase0_joint_torso_height"))
-    return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
-
-
-def base_xy(env: KitchenEnv) -> np.ndarray:
-    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
 
 
 def drive_action(env: KitchenEnv, goal_xy, gripper: float, gain: float = 3.0, max_speed: float = 0.8) -> np.ndarray:

@@ -11,42 +11,13 @@ hook, because the hook comes towards the robot and sideways as the door swings o
 from __future__ import annotations
 
 import numpy as np
-from robosuite.utils import transform_utils as T
 
-from clo.demos.experts import move_action, world_to_base
+from clo.demos.experts import move_action, orient, rot_error, target_rot
 from clo.sim.kitchen_env import KitchenEnv
 
-ROT_SCALE = 0.5    # radians per unit of arm rotation action
 BASE_SPEED = 0.037       # metres per control step of forward base motion per unit of base action
 BASE_SIDE_SPEED = 0.025  # the same for sideways base motion
 PRESS_PITCH = 0.6  # rad: fingertips tilted forward so they, not the hand, touch the button
-
-
-def gripper_target_rot(env: KitchenEnv, pitch: float, yaw: float = 0.0) -> np.ndarray:
-    """World rotation of the grip site: fingers across the robot (base y), approach axis pointing
-    down and tilted forward (towards base +x) by ``pitch``; then turned by ``yaw`` about world z."""
-    rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
-    fwd, lat, up = rb[:, 0], rb[:, 1], np.array([0.0, 0.0, 1.0])
-    z = np.sin(pitch) * fwd - np.cos(pitch) * up
-    x = lat
-    y = np.cross(z, x)
-    c, s = np.cos(yaw), np.sin(yaw)
-    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return rz @ np.column_stack([x, y, z])
-
-
-def rot_error(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
-    """Axis-angle (world frame) taking the current grip-site orientation to ``target``."""
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
-    return T.quat2axisangle(T.mat2quat(target @ cur.T))
-
-
-def orient(env: KitchenEnv, a: np.ndarray, target: np.ndarray, gain: float = 1.0,
-           max_speed: float = 0.5) -> np.ndarray:
-    """Fill a[3:6] with a proportional rotation towards ``target`` (arm-base frame deltas)."""
-    err = world_to_base(env, rot_error(env, target))
-    a[3:6] = np.clip(gain * err / ROT_SCALE, -max_speed, max_speed)
-    return a
 
 
 class _Stall:
@@ -74,7 +45,7 @@ class PressButtonExpert:
         self.phase = "align"
         self.stalled = _Stall()
         self.tries = 0
-        self._rot = gripper_target_rot(env, PRESS_PITCH)
+        self._rot = target_rot(env, PRESS_PITCH)
 
     def _done(self) -> bool:
         return self.env.turned_on == self.want_on
@@ -134,7 +105,7 @@ class OpenMicrowaveExpert:
 
     def rot(self, angle: float) -> np.ndarray:
         """Hook orientation in the door's frame: turn with the door about the hinge."""
-        return gripper_target_rot(self.env, self.PITCH, yaw=self.env.microwave.sign * angle)
+        return target_rot(self.env, self.PITCH, yaw=self.env.microwave.sign * angle)
 
     def door_point(self, angle: float, radius: float, out: float, z: float) -> np.ndarray:
         """World point at ``radius`` along the door and ``out`` in front of its hinge plane, with the

@@ -11,12 +11,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from clo.demos.experts import move_action, world_to_base
+from clo.demos.experts import base_xy, move_action, torso_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
 ROT_SCALE = 0.5          # radians per unit of rotation action
 BASE_SPEED_GAIN = 2.0    # extra base velocity action per metre of position error
-TORSO_SCALE = 0.05       # torso metres per unit of action (approximately)
 FAUCET_REACH = 0.72      # the faucet experts drive forward until the knob is this far ahead (y)
 MAX_BASE_Y = -0.27       # ... but keep the base front >= 0.10 m from the counter (base at y <= -0.27)
 REACH = 0.72             # horizontal distance from the base origin the pick-place experts reach without driving
@@ -27,10 +26,6 @@ def _finger_axis(env: KitchenEnv) -> np.ndarray:
     v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
     v[2] = 0.0
     return v / (np.linalg.norm(v) + 1e-9)
-
-
-def base_xy(env: KitchenEnv) -> np.ndarray:
-    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
 
 
 def _forward(env: KitchenEnv) -> np.ndarray:
@@ -75,12 +70,6 @@ def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> float:
     cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
     err = desired_rotation(env, finger_dir, tilt) @ cur.T
     return float(np.arccos(np.clip((np.trace(err) - 1) / 2, -1.0, 1.0)))
-
-
-def torso_action(env: KitchenEnv, height: float) -> float:
-    """Torso delta action towards a torso joint height (0 .. 0.34 m)."""
-    q = float(env.sim.data.get_joint_qpos("mobilebase0_joint_torso_height"))
-    return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
 
 
 class _SinkExpert:

@@ -15,51 +15,15 @@
 from __future__ import annotations
 
 import numpy as np
-from robosuite.utils import transform_utils as T
 
-from clo.demos.experts import move_action, world_to_base
+from clo.demos.experts import base_xy, move_action, orient, rot_error, target_rot, torso_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
-ROT_SCALE = 0.5          # radians per unit of arm rotation action
-TORSO_SCALE = 0.05
 BASE_SPEED_GAIN = 3.0
 REACH = 0.70             # horizontal distance from the base origin the experts work at without driving
 
 
 # ------------------------------------------------------------------ helpers
-def target_rot(env: KitchenEnv, pitch: float, yaw: float = 0.0) -> np.ndarray:
-    """Grip-site rotation: fingers across the robot (base y), approach axis down, tilted forward
-    (towards base +x) by ``pitch``, then turned by ``yaw`` about world z."""
-    rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
-    fwd, lat, up = rb[:, 0], rb[:, 1], np.array([0.0, 0.0, 1.0])
-    z = np.sin(pitch) * fwd - np.cos(pitch) * up
-    x = lat
-    y = np.cross(z, x)
-    c, s = np.cos(yaw), np.sin(yaw)
-    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return rz @ np.column_stack([x, y, z])
-
-
-def rot_error(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
-    return T.quat2axisangle(T.mat2quat(target @ cur.T))
-
-
-def orient(env: KitchenEnv, a: np.ndarray, target: np.ndarray, gain: float = 1.0, max_speed: float = 0.5):
-    err = world_to_base(env, rot_error(env, target))
-    a[3:6] = np.clip(gain * err / ROT_SCALE, -max_speed, max_speed)
-    return a
-
-
-def torso_action(env: KitchenEnv, height: float) -> float:
-    q = float(env.sim.data.get_joint_qpos("mobilebase0_joint_torso_height"))
-    return float(np.clip((height - q) / TORSO_SCALE, -1.0, 1.0))
-
-
-def base_xy(env: KitchenEnv) -> np.ndarray:
-    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
-
-
 def drive_action(env: KitchenEnv, goal_xy, gripper: float) -> np.ndarray:
     """Base velocity towards a world xy goal, zero arm deltas. Commands below ~0.25 barely move
     the base (wheel friction), so the command magnitude has a floor.
