@@ -24,7 +24,7 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
     from clo.validate import validate
 
     validate(cfg)
-    if cfg.method.name == "iterative":
+    if cfg.method.name in ("iterative", "online"):
         from clo.llm import check_credentials  # fails before any simulation; never imports litellm
         check_credentials(cfg.model)
     digest = config_digest(cfg)
@@ -49,6 +49,9 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
         if cfg.method.name == "iterative":
             from clo.method.iterative import run_iterative
             summary = run_iterative(ctx)
+        elif cfg.method.name == "online":
+            from clo.method.online import run_online
+            summary = run_online(ctx)
         else:
             from clo.method.evaluate import run_evaluate
             summary = run_evaluate(ctx)

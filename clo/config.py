@@ -68,8 +68,15 @@ class ModelConfig:
 
 @dataclass
 class MethodConfig:
-    name: str = "iterative"      # iterative | evaluate
+    name: str = "iterative"      # iterative | online | evaluate
     evaluate_all_generations_on_test: bool = True  # gives Table I's "first executable" row
+    # method=online only (clo/method/online.py): the model acts during each Test episode
+    max_actions_per_call: int = 20   # longest action sequence one answer may hold
+    calls_per_episode: int = 200     # API-call limit of one episode's session
+    history_turns: int = 2           # earlier observation/answer pairs kept in each request
+    max_bad_answers: int = 3         # unparsable answers in a row that end the episode
+    max_parts: int = 30              # labelled parts listed per observation (largest first)
+    images: bool = False             # also send the three RGB camera images (vision models)
 
 
 @dataclass

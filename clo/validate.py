@@ -23,8 +23,19 @@ def validate(cfg) -> None:
         raise ConfigError(f"ref={cfg.ref.name} needs ref.archive (a directory)")
     if cfg.model.backend not in ("synth", "litellm"):
         raise ConfigError(f"model.backend={cfg.model.backend!r} is unknown; use synth or litellm")
-    if cfg.method.name not in ("iterative", "evaluate"):
-        raise ConfigError(f"method={cfg.method.name!r} is not available; choose method=iterative|evaluate")
+    if cfg.method.name not in ("iterative", "online", "evaluate"):
+        raise ConfigError(f"method={cfg.method.name!r} is not available; choose method=iterative|online|evaluate")
+    if cfg.method.name == "online":
+        if cfg.model.backend != "litellm":
+            raise ConfigError("method=online needs a language model that acts during the episode; choose an LLM "
+                              "with model=openai|anthropic|gemini|ollama|openai_compatible (model=synth writes "
+                              "policy code and cannot act online)")
+        if cfg.ref.name != "none":
+            raise ConfigError("method=online acts without references; use ref=none (archives are for method=iterative)")
+        if cfg.split.test < 1:
+            raise ConfigError("method=online runs the Test cases: split.test must be >= 1")
+        if cfg.method.max_actions_per_call < 1 or cfg.method.calls_per_episode < 1:
+            raise ConfigError("method.max_actions_per_call and method.calls_per_episode must be >= 1")
     if cfg.method.name == "evaluate":
         if not cfg.policy:
             raise ConfigError("method=evaluate needs policy=DIR, a folder with policy.py defining class Policy")
@@ -32,7 +43,7 @@ def validate(cfg) -> None:
             raise ConfigError(f"policy={cfg.policy}: no policy.py in that folder")
         if cfg.split_name not in ("train", "val", "test"):
             raise ConfigError(f"split_name={cfg.split_name!r}; choose train, val or test")
-    if cfg.split.train < 1 and cfg.method.name == "iterative":
+    if cfg.split.train < 1 and cfg.method.name in ("iterative", "online"):
         raise ConfigError("split.train must be >= 1: the Train cases are also the demonstrations")
     for name in ("train", "val", "test"):
         if getattr(cfg.split, name) < 0:

@@ -56,7 +56,7 @@ def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_c
     interface = interface_dict(*iface_args)
     evaluator = Evaluator(task.name, cfg.task.horizon, cfg.obs, cfg.runtime, run_dir / "scratch")
     ctx = RunContext(cfg, run_dir, run_id, archive_root, recorder, ws, evaluator, interface, cases)
-    if cfg.method.name == "iterative":
+    if cfg.method.name in ("iterative", "online"):  # both get the demonstrations
         demos_full = run_dir / "demos" / "demos_full.hdf5"
         with Progress(disable=not cfg.runtime.progress) as bar:
             tid = bar.add_task("demos (scripted expert)", total=len(cases["train"]))

@@ -33,7 +33,8 @@ def _switches(g: np.ndarray) -> list[tuple[int, str]]:
     return [(int(i), "close" if s[i] > 0 else "open") for i in range(1, len(s)) if s[i] != s[i - 1] and s[i] != 0]
 
 
-def demo_summary(ws: Workspace, samples: int = 8, max_demos: int = 10) -> str:
+def demo_summary(ws: Workspace, samples: int = 8, max_demos: int = 10, tools: bool = True) -> str:
+    """``tools=False``: for a reader without ``run_python`` (the online baseline)."""
     import h5py
 
     path = ws.demos
@@ -57,7 +58,7 @@ def demo_summary(ws: Workspace, samples: int = 8, max_demos: int = 10) -> str:
         attrs = [k for k in d0.attrs.keys()]
         if attrs:
             lines.append("Attributes per demo: " + ", ".join(f"`{k}`" for k in attrs)
-                         + " (`ep_meta` and `geom_table` are JSON; read them with run_python).")
+                         + (" (`ep_meta` and `geom_table` are JSON; read them with run_python)." if tools else "."))
         if "geom_table" in d0.attrs:
             try:
                 table = json.loads(d0.attrs["geom_table"])
