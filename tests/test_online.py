@@ -162,3 +162,24 @@ def test_online_needs_an_llm_and_no_references(compose, tmp_path):
         run_job(compose(["method=online"]), tmp_path / "a", tmp_path)
     with pytest.raises(ConfigError, match="ref=none"):
         run_job(compose(["method=online", "model=openai_compatible", "ref=best4"]), tmp_path / "b", tmp_path)
+
+
+def test_a_failed_run_resumes_without_redoing_finished_episodes(compose, tmp_path, server, key):
+    from llm_server import error
+    from clo.llm.client import SessionStopped
+
+    good = reply('{"actions": ' + json.dumps([[0] * 11 + [-1]] * 5) + "}")
+    server.add(good, good, error(401, "Incorrect API key provided"))
+    cfg = compose(overrides(server, tmp_path, "task.horizon=10"))
+    with pytest.raises(SessionStopped, match="authentication"):
+        run_job(cfg, tmp_path / "run", tmp_path)          # the 2nd episode's key is refused
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["status"] == "failed"
+    assert len(pd.read_parquet(tmp_path / "run" / "results.parquet")) == 1
+
+    server.add(good, good)
+    n = len(server.chat_requests)
+    run_job(cfg, tmp_path / "run", tmp_path)                 # the same command again
+    df = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    assert len(server.chat_requests) == n + 2                # only the unfinished episode ran
+    assert sorted(df["case_id"]) == sorted(set(df["case_id"])) and len(df) == 2
+    assert df["llm_calls"].tolist() == [2, 2]
