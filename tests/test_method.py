@@ -1,6 +1,6 @@
 """The method end to end on a tiny real run, failure containment, and what the agent may read."""
 import json
-from pathlib import Path
+import shutil
 
 import h5py
 import numpy as np
@@ -131,3 +131,20 @@ def test_failing_policy_fails_episodes_and_the_run_goes_on(compose, tmp_path, co
     if kind == "exception":
         assert all("ValueError" in e["traceback"] and "policy.py" in e["traceback"] for e in episodes)
     assert json.loads((tmp_path / "run" / "run.json").read_text())["status"] == "done"
+
+
+def test_same_seed_gives_byte_identical_code(tiny_run, tmp_path):
+    from clo.agents.synth.agent import SynthAgent
+    from clo.method.workspace import Workspace
+
+    run, _, _ = tiny_run
+    outputs = []
+    for i in range(2):
+        ws = Workspace(tmp_path / f"ws{i}")
+        shutil.copytree(run / "workspace", ws.root)
+        shutil.rmtree(ws.policy_dir)
+        SynthAgent(seed=0).initial(ws)
+        outputs.append({p.name: p.read_bytes() for p in sorted(ws.policy_dir.iterdir()) if p.is_file()})
+    assert outputs[0] == outputs[1]
+    g1 = run / "generations" / "g01" / "policy"
+    assert outputs[0]["policy.py"] == (g1 / "policy.py").read_bytes()            # what the run wrote

@@ -95,6 +95,9 @@ def run_iterative(ctx: RunContext) -> dict:
                 ws.set_current(generation=g, revise_from=parent.generation)
                 turn = agent.improve(ws)
         write_transcript(gen_dir / "transcript.jsonl", turn)
+        if turn.references_used:  # which archived implementations this generation drew on
+            refs = {**(rec.info.get("references_used") or {}), str(g): list(turn.references_used)}
+            rec.write_run_json(references_used=refs)
         usage = AgentTurn(turn.llm_calls, turn.prompt_tokens, turn.completion_tokens, turn.cost_usd)
 
         attempts, repairs = 1, 0

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from clo.agents.base import AgentTurn
-from clo.agents.synth import analysis
+from clo.agents.synth import analysis, transfer
 from clo.agents.synth.demos import load_demos
 from clo.agents.synth.revise import revise
 from clo.method.workspace import Workspace
@@ -39,11 +39,13 @@ class SynthAgent:
         demos = load_demos(ws.demos, iface["cameras"])
         log({"step": "read_demos", "demos": len(demos), "steps": [len(d.eef) for d in demos]})
         params = self.synthesize(demos, iface, log)
+        changelog = [f"generation 1: synthesized from {len(demos)} demonstrations"]
         if ws.archive.exists():
-            refs = sorted(p.name for p in ws.archive.iterdir() if p.is_dir())
-            log({"step": "inspect_archive", "implementations": refs,
-                 "decision": "not reused: the waypoint synthesizer derives this task's phases from its demos"})
-        self.write(ws, params, changelog=[f"generation 1: synthesized from {len(demos)} demonstrations"])
+            turn.references_used = transfer.reuse(params, ws.archive, log)
+            if turn.references_used:
+                changelog.append("reused revisions of archived " + ", ".join(turn.references_used) + ": "
+                                 + ", ".join(params["fixes"]))
+        self.write(ws, params, changelog)
         return turn
 
     def synthesize(self, demos, iface: dict, log) -> dict:
@@ -134,6 +136,7 @@ class SynthAgent:
         attempts = json.loads(notes.read_text()) if notes.exists() else []
         tried = {a["fix"] for a in attempts if a["parent"] == task["revise_from"]}
         changes, fixes = revise(params, diagnoses, tried)
+        params.setdefault("fixes", []).extend(fixes)  # what an archived copy lends to other tasks
         attempts += [{"parent": task["revise_from"], "generation": task["generation"], "fix": f} for f in fixes]
         notes.parent.mkdir(exist_ok=True)
         notes.write_text(json.dumps(attempts, indent=1))
