@@ -54,3 +54,34 @@ def test_an_archive_without_revisions_changes_nothing(tmp_path):
     new = params_of(*PULL)
     before = copy.deepcopy(new)
     assert transfer.reuse(new, arch, lambda _: None) == [] and new == before
+
+
+def test_generated_policy_succeeds_where_no_demo_had_the_drawer(compose, tmp_path):
+    """Synthesize from 3 demos, then test on the 2 of 12 Test cases whose handle offset from the
+    gripper is farthest from every demo's (chosen by distance alone, before any episode runs)."""
+    import numpy as np
+
+    from clo.cli import run_job
+    from clo.obs.schema import interface_dict
+    from clo.runtime.evaluator import Evaluator
+    from clo.sim.cases import make_cases
+
+    cfg = compose(["task=open_drawer", "split.train=3", "split.val=0", "split.test=0", "budget.generations=1",
+                   "runtime.progress=false", "export_archive=false"])
+    run_job(cfg, tmp_path / "run", tmp_path)
+    ev = Evaluator(cfg.task.name, cfg.task.horizon, cfg.obs, cfg.runtime, tmp_path / "scratch")
+    env = ev.env(make_cases("OpenDrawer", "train", 1)[0])
+
+    def handle_offset(case):
+        env.reset_to_case(case)
+        return np.asarray(env.task_state()["handle_pos"]) - env.sim.data.get_site_xpos("gripper0_right_grip_site")
+
+    demos = [handle_offset(c) for c in make_cases("OpenDrawer", "train", 3)]
+    novelty = sorted(((min(np.linalg.norm(handle_offset(c) - d) for d in demos), i, c)
+                      for i, c in enumerate(make_cases("OpenDrawer", "test", 12))), key=lambda x: -x[0])
+    far = [c for _, _, c in novelty[:2]]
+    assert novelty[1][0] > 0.3                       # 30+ cm from any demonstrated handle position
+    iface = interface_dict("full", "OpenDrawer", "", cfg.task.horizon, cfg.obs.height, cfg.obs.width)
+    results = ev.run(tmp_path / "run" / "generations" / "g01" / "policy", iface, far, "moved")
+    ev.close()
+    assert [r.success for r in results] == [True, True], [(r.case.case_id, r.steps, r.error) for r in results]
