@@ -29,6 +29,7 @@ ROBOT_CAMERAS = {
     "robot0_agentview_right": dict(pos=[-0.5, -0.35, 1.05], quat=[0.678, 0.377, -0.299, -0.556], fovy=60),
 }
 POLICY_CAMERAS = ("robot0_agentview_left", "robot0_agentview_right", "robot0_eye_in_hand")
+DEFAULT_FRICTION = (1.0, 0.005, 0.0001)   # sliding, torsional, rolling (MuJoCo's defaults)
 
 
 def neutral_action() -> np.ndarray:
@@ -41,7 +42,11 @@ def neutral_action() -> np.ndarray:
 
 @dataclass
 class ObjectSpec:
-    """A free graspable object built from one primitive."""
+    """A free object built from one primitive (a mug: a cylinder plus a box handle).
+
+    Specs come from :func:`clo.sim.objects.sample_object`; :func:`clo.sim.objects.build_object`
+    turns one into a robosuite object.
+    """
 
     name: str
     category: str
@@ -51,6 +56,8 @@ class ObjectSpec:
     pos: list[float]
     yaw: float = 0.0
     density: float = 500.0
+    friction: list[float] = field(default_factory=lambda: list(DEFAULT_FRICTION))
+    handle: float | None = None   # a mug's box handle: its angle in the object frame (rad)
 
     @property
     def half_height(self) -> float:
@@ -77,10 +84,7 @@ import clo.sim.quiet_robosuite  # noqa: E402,F401  (before any robosuite import)
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import EmptyArena  # noqa: E402
-from robosuite.models.objects import BallObject, BoxObject, CylinderObject  # noqa: E402
 from robosuite.models.tasks import ManipulationTask  # noqa: E402
-
-SHAPES = {"box": BoxObject, "cylinder": CylinderObject, "ball": BallObject}
 
 
 class KitchenEnv(ManipulationEnv):
@@ -199,11 +203,8 @@ class KitchenEnv(ManipulationEnv):
         arena = EmptyArena()
         for fixture in lay.fixtures:
             arena.worldbody.append(copy.deepcopy(fixture))
-        self.objects = [
-            SHAPES[o.shape](name=o.name, size=o.size, rgba=o.rgba, density=o.density,
-                            friction=[1.0, 0.005, 0.0001], duplicate_collision_geoms=True)
-            for o in lay.objects
-        ]
+        from clo.sim.objects import build_object
+        self.objects = [build_object(o) for o in lay.objects]
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot],
                                       mujoco_objects=self.objects or None)
 
