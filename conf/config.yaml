@@ -9,6 +9,7 @@ defaults:
   - model: synth
   - method: iterative
   - _self_
+  - experiment: null   # a preset: clo -m experiment=NAME (conf/experiment/)
 
 experiment: default
 replicate: 0

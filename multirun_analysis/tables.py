@@ -28,10 +28,18 @@ def prefer_experiment(df: pd.DataFrame, experiment: str) -> pd.DataFrame:
     return df[mask] if mask.any() else df
 
 
+def prefer_source(df: pd.DataFrame) -> pd.DataFrame:
+    """Only the source tasks' rows when there are any (a sweep that also ran target tasks without
+    references keeps those out of Tables I and II), else all rows."""
+    mask = df["task_role"] == "source"
+    return df[mask] if mask.any() else df
+
+
 def source_candidates(df: pd.DataFrame, method: str = "iterative") -> pd.DataFrame:
-    """Rows behind Table I and Fig. 3: ``method``, obs full, ref none (table1_source preferred)."""
+    """Rows behind Table I and Fig. 3: ``method``, obs full, ref none, source tasks where present
+    (table1_source preferred)."""
     base = df[(df["method"] == method) & (df["obs"] == "full") & (df["ref"] == "none")]
-    return prefer_experiment(base, TABLE_EXPERIMENTS["table1"])
+    return prefer_source(prefer_experiment(base, TABLE_EXPERIMENTS["table1"]))
 
 
 def per_run_counts(df: pd.DataFrame, flag: str | None,
@@ -162,7 +170,7 @@ def table2(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
     Returns None unless at least two obs options are present among iterative ref-none runs.
     """
     cand = df[(df["method"] == "iterative") & (df["ref"] == "none")]
-    cand = prefer_experiment(cand, TABLE_EXPERIMENTS["table2"])
+    cand = prefer_source(prefer_experiment(cand, TABLE_EXPERIMENTS["table2"]))
     obs_opts = ordered(set(cand["obs"]), OBS_ORDER)
     if len(obs_opts) < 2:
         return None
@@ -170,14 +178,21 @@ def table2(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
     tasks = source_first(set(cand["task"]))
     per_obs: dict[str, Counts] = {o: pooled(runs[runs["obs"] == o]) for o in obs_opts}
     means = {o: macro(per_obs[o]) for o in obs_opts}
-    full_mean = means.get("full", math.nan)
+    full = per_obs.get("full", {})
+
+    def delta_to_full(counts: Counts) -> float:
+        """Mean over the tasks both this condition and Full ran of (condition - Full), in points."""
+        common = [t for t in counts if t in full and counts[t][1] and full[t][1]]
+        if not common:
+            return math.nan
+        return sum(pct(*counts[t]) - pct(*full[t]) for t in common) / len(common)
 
     rows, records = [], []
     keys = ("rgb", "3d", "gt_geom", "contact")
     for o in obs_opts:
         checks = OBS_CHECKS.get(o)
         counts = per_obs[o]
-        delta = means[o] - full_mean
+        delta = delta_to_full(counts)
         rows.append([
             OBS_LABELS.get(o, o),
             *[(CHECK if c else "") for c in (checks or ("",) * 4)],
@@ -196,7 +211,8 @@ def table2(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
 
     out_notes = ["Task cells: successes/Test cases of the selected generation, pooled over runs; "
                  "Mean: macro-average success rate over tasks; "
-                 "\u0394 Full: condition mean minus Full mean (percentage points)."]
+                 "\u0394 Full: mean over the tasks both conditions ran of condition minus Full "
+                 "(percentage points; the difference of the means when both ran every task)."]
     if "full" not in obs_opts:
         out_notes.append("No Full runs: \u0394 Full is blank.")
     return Table(

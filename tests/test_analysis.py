@@ -292,6 +292,24 @@ def test_table2_ablation(ablation_sweep: Path, source_sweep: Path, tmp_path: Pat
     assert r"$\checkmark$" in (out / "table2_ablation.tex").read_text()
 
 
+def test_target_runs_without_refs_stay_out_of_tables_1_and_2_and_delta_uses_common_tasks(
+        ablation_sweep: Path, tmp_path: Path) -> None:
+    make_run(ablation_sweep / "90", task="CloseDrawer", role="target", experiment="table2_ablation",
+             selected=1, n=ABLATION_N, successes=source_gens([1], [1], [7]))
+    # a condition that ran one task only: its delta compares that task alone
+    make_run(ablation_sweep / "91", task="OpenDrawer", obs="no_3d", experiment="table2_ablation",
+             selected=1, n=ABLATION_N, successes=source_gens([1], [1], [5]))
+    out = tmp_path / "o"
+    analyze([ablation_sweep], out, warn=None)
+    t2 = pd.read_csv(out / "table2_ablation.csv").set_index("obs")
+    assert "CloseDrawer_successes" not in t2.columns
+    assert t2.loc["no_3d", "mean_pct"] == pytest.approx(50.0)
+    assert t2.loc["no_3d", "delta_full_pp"] == pytest.approx(-40.0)      # 5/10 vs Full's 9/10
+    assert t2.loc["rgb_only", "delta_full_pp"] == pytest.approx(-25.0)   # both tasks: difference of means
+    t1 = pd.read_csv(out / "table1_source.csv").set_index("method")
+    assert "CloseDrawer_successes" not in t1.columns
+
+
 # ------------------------------------------------------------------ Table III
 def test_table3_transfer(transfer_sweep: Path, tmp_path: Path) -> None:
     out = tmp_path / "o"

@@ -18,7 +18,7 @@ def test_every_group_has_options(conf_dir):
 @pytest.mark.parametrize("group", GROUPS)
 def test_every_option_composes(compose, conf_dir, group):
     for option in options(conf_dir, group):
-        cfg = compose([f"{group}={option}"] if group != "experiment" else [f"+experiment={option}"])
+        cfg = compose([f"{group}={option}"])
         if group == "obs":
             assert cfg.obs.option == option
         if group == "ref":

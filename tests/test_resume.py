@@ -7,6 +7,7 @@ import sys
 import time
 
 import pandas as pd
+import pytest
 
 ARGS = ["split.train=1", "split.val=1", "split.test=1", "budget.generations=3", "runtime.progress=false"]
 
@@ -50,3 +51,59 @@ def test_sigkill_then_resume(tmp_path):
     other = subprocess.run(clo(run, f"archive_root={tmp_path / 'arch'}", "split.seed_base=7"), cwd=tmp_path,
                            env=env, capture_output=True, text=True, timeout=300)
     assert other.returncode != 0 and "different config" in other.stdout + other.stderr
+
+
+SWEEP = ["-m", "task=open_drawer", "obs=full,rgb_only", "split.train=1", "split.val=1", "split.test=2",
+         "budget.generations=2", "export_archive=false", "runtime.progress=false"]
+TABLE_FILES = ("table1_source.csv", "table2_ablation.csv", "table1_source.md", "table2_ablation.md")
+ROW_KEY = ["generation", "split", "case_id"]
+OUTCOME = ROW_KEY + ["success", "steps", "error", "selected", "first_executable"]
+
+
+def sweep(sweep_dir, cwd, **kw):
+    cmd = [sys.executable, "-m", "clo", *SWEEP, f"hydra.sweep.dir={sweep_dir}", f"archive_root={cwd / 'arch'}"]
+    return subprocess.Popen(cmd, cwd=cwd, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
+
+
+def job_dirs(sweep_dir):
+    return sorted(p for p in sweep_dir.iterdir() if (p / "run.json").exists())
+
+
+@pytest.mark.slow
+def test_sigkill_in_the_middle_of_a_sweep_then_rerun_gives_the_same_tables(tmp_path):
+    from multirun_analysis import analyze
+
+    whole = sweep(tmp_path / "whole", tmp_path)
+    assert whole.wait(timeout=900) == 0, whole.stderr.read()[-3000:]
+
+    cut = tmp_path / "cut"
+    proc = sweep(cut, tmp_path)
+    deadline = time.time() + 900
+    # kill while the second job is inside its second generation (its first one is complete)
+    while time.time() < deadline and proc.poll() is None:
+        if list(cut.glob("1_*/generations/g01/candidate.json")):
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the sweep ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    first, second = job_dirs(cut)
+    assert json.loads((first / "run.json").read_text())["status"] == "done"
+    assert json.loads((second / "run.json").read_text())["status"] == "running"
+    first_started = json.loads((first / "run.json").read_text())["started_at"]
+
+    again = sweep(cut, tmp_path)                     # the same command again
+    assert again.wait(timeout=900) == 0, again.stderr.read()[-3000:]
+    assert json.loads((first / "run.json").read_text())["started_at"] == first_started  # not redone
+    assert json.loads((second / "run.json").read_text())["resumed_from"]["status"] == "running"
+
+    for a, b in zip(job_dirs(tmp_path / "whole"), job_dirs(cut), strict=True):
+        assert a.name == b.name
+        ra, rb = (pd.read_parquet(d / "results.parquet") for d in (a, b))
+        assert not rb.duplicated(ROW_KEY).any() and len(rb) == len(ra)          # none duplicated or lost
+        sort = lambda df: df[OUTCOME].sort_values(ROW_KEY).reset_index(drop=True)  # noqa: E731
+        pd.testing.assert_frame_equal(sort(ra), sort(rb))
+    out_a, out_b = analyze([tmp_path / "whole"], tmp_path / "ta"), analyze([cut], tmp_path / "tb")
+    for name in TABLE_FILES:
+        assert out_a[name].read_text() == out_b[name].read_text(), name

@@ -1,0 +1,7 @@
+# @package _global_
+# experiment=smoke, Table III cell: a target task with ref=none, replicate 0
+defaults:
+  - override /task: close_drawer
+  - override /ref: none
+replicate: 0
+export_archive: false
