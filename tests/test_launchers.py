@@ -1,10 +1,16 @@
-"""Sweeps run through the joblib launcher and submitit's local executor: one run directory per job."""
+"""Sweeps run through the joblib launcher, submitit's local executor and (extra .[ray]) Ray: one run
+directory per job."""
 import json
 import subprocess
 import sys
 
+import importlib.util
+
 import pandas as pd
 import pytest
+
+#: the optional extra `pip install -e '.[ray]'` (in its own environment: it pins cloudpickle 2)
+HAS_RAY = importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is not None
 
 POLICY = '''
 import numpy as np
@@ -18,7 +24,9 @@ class Policy:
 
 
 @pytest.mark.parametrize("launcher", [["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
-                                      ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"]])
+                                      ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
+                                      pytest.param(["hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2"],
+                                                   marks=pytest.mark.skipif(not HAS_RAY, reason="extra .[ray] not installed"))])
 def test_two_job_sweep(tmp_path, launcher):
     policy = tmp_path / "policy"
     policy.mkdir()
