@@ -64,14 +64,22 @@ class SynthAgent:
                 candidates = analysis.label_candidates(demos)
             else:
                 candidates = analysis.colour_candidates(demos, [p[ref] for p in pos], k=4, seed=self.seed + slot)
-            scored = analysis.rank_targets([(*analysis.score_target(c, demos, pos, ref), c) for c in candidates],
-                                           instructions)
+            for radius in analysis.SEARCH_RADII:  # a wide place region (a sink basin): look further
+                scored = analysis.rank_targets(
+                    [(*analysis.score_target(c, demos, pos, ref, radius=radius), c) for c in candidates], instructions)
+                if scored and np.isfinite(scored[0][0]):
+                    break
             log({"step": "choose_target", "slot": slot, "candidates": len(candidates),
                  "best": [{"spec": c, "spread_m": round(v, 4)} for v, _, c in scored[:5]]})
-            if scored and np.isfinite(scored[0][0]):
+            # the robot base is the fallback target: it wins when no perceived one explains the
+            # demonstrated waypoints better (a place region where demos released at varying spots)
+            base_spread = analysis.spread_of(pos, [d.base_pos for d in demos], ref)
+            if scored and np.isfinite(scored[0][0]) and scored[0][0] <= base_spread:
                 spread, located, spec = scored[0]
-            else:  # nothing perceivable explains the motion: move relative to the robot base
+            else:
                 spread, located, spec = float("nan"), [d.base_pos for d in demos], {"mode": "none"}
+                log({"step": "choose_target", "slot": slot, "decision": "relative to the robot base",
+                     "base_spread_m": round(base_spread, 4)})
             from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
             err = max(np.linalg.norm(p - d.base_pos - from_base) for p, d in zip(located, demos))
             part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else "colour")

@@ -126,10 +126,36 @@ def label_candidates(demos: list[Demo]) -> list[dict]:
                 if row and row["class"] not in EXCLUDED_CLASSES:
                     seen.add((row["class"], row["part"]))
     candidates = [{"mode": "label", "class": c, "part": p} for (c, p) in sorted(seen)]
-    # Objects that change from case to case are found by the name the instruction gives them.
-    always = set.intersection(*[{r["class"] for r in d.obs0["geom_table"]} for d in demos])
-    candidates += [{"mode": "label", "named": k, "exclude": sorted(always), "part": ""} for k in (0, 1)]
+    # Objects that change from case to case are found by the name the instruction gives them;
+    # fixture words in it ("from the counter") are skipped: fixtures are the classes that span
+    # more than FIXTURE_EXTENT in the first frame (without a point map: those in every demo).
+    fixtures = large_classes(demos)
+    if fixtures is None:
+        fixtures = set.intersection(*[{r["class"] for r in d.obs0["geom_table"]} for d in demos])
+    candidates += [{"mode": "label", "named": k, "exclude": sorted(fixtures), "part": ""} for k in (0, 1)]
     return candidates
+
+
+SEARCH_RADII = (0.3, 0.6)  # m: how far from a demo's waypoint its target may be (tried in order)
+FIXTURE_EXTENT = 0.25  # m: graspable objects are well below, counters, sinks and cabinets above
+
+
+def large_classes(demos: list[Demo], min_extent: float = FIXTURE_EXTENT) -> set[str] | None:
+    """Classes with an instance whose visible points span more than ``min_extent`` in some demo's
+    first frame."""
+    big: set[str] = set()
+    for d in demos:
+        table = {r["id"]: (r["class"], r["instance"]) for r in d.obs0["geom_table"]}
+        points: dict[tuple, list] = {}
+        for cam in perception.AGENT_CAMERAS:
+            if cam + "_points" not in d.obs0:
+                return None
+            seg, pts = d.obs0[cam + "_segmentation"], d.obs0[cam + "_points"]
+            for gid in np.unique(seg):
+                if int(gid) in table:
+                    points.setdefault(table[int(gid)], []).append(pts[seg == gid])
+        big |= {c for (c, _), p in points.items() if np.ptp(np.concatenate(p), axis=0).max() > min_extent}
+    return big
 
 
 def colour_candidates(demos: list[Demo], points: list[np.ndarray], k: int, seed: int, window: int = 5) -> list[dict]:
@@ -169,9 +195,14 @@ def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], re
         if p is None or np.linalg.norm(p - pos[ref]) > radius:
             return float("inf"), []
         located.append(p)
-    offsets = np.array([pos - p for pos, p in zip(anchor_pos, located)])
+    return spread_of(anchor_pos, located, ref), located
+
+
+def spread_of(anchor_pos: list[np.ndarray], located: list[np.ndarray], ref: int) -> float:
+    """How much the anchors' offsets from the located targets vary across demos (m)."""
+    offsets = np.array([pos - np.asarray(p) for pos, p in zip(anchor_pos, located)])
     spread = offsets.std(axis=0).sum(axis=-1)  # per anchor
-    return float(spread[ref] + 0.25 * spread.mean()), located
+    return float(spread[ref] + 0.25 * spread.mean())
 
 
 def segment_speed(demo: Demo, t0: int, t1: int) -> float:
