@@ -66,6 +66,32 @@ def base_xy(env: KitchenEnv) -> np.ndarray:
     return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
 
 
+HANDLE_CLEARANCE = np.radians(40)  # finger axis at least this far from a mug handle's axis
+
+
+def body_yaw(env: KitchenEnv, name: str) -> float:
+    """Yaw (about world z) of a layout object's body."""
+    idx = [o.name for o in env.layout.objects].index(name)
+    w, x, y, z = env.sim.data.get_body_xquat(env.objects[idx].root_body)
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def finger_axis_clear_of_handle(handle_angle: float, min_sep: float = HANDLE_CLEARANCE) -> np.ndarray:
+    """The finger axis (unit xy) closest to world x that keeps ``min_sep`` from a handle pointing
+    at world angle ``handle_angle``, so neither finger lands on the handle."""
+    h = (handle_angle + np.pi / 2) % np.pi - np.pi / 2  # the handle's axis, in [-pi/2, pi/2)
+    a = 0.0 if abs(h) >= min_sep else (h - min_sep if h >= 0 else h + min_sep)
+    return np.array([np.cos(a), np.sin(a)])
+
+
+def grasp_finger_axis(env: KitchenEnv, name: str) -> np.ndarray | None:
+    """For an object with a handle (a mug): a finger axis clear of the handle; otherwise None."""
+    spec = next(o for o in env.layout.objects if o.name == name)
+    if spec.handle is None:
+        return None
+    return finger_axis_clear_of_handle(body_yaw(env, name) + spec.handle)
+
+
 class OpenDrawerExpert:
     """Hook the closed gripper behind the handle bar and pull the drawer straight out."""
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from clo.demos.experts import base_xy, move_action, torso_action, world_to_base
+from clo.demos.experts import base_xy, grasp_finger_axis, move_action, torso_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
 ROT_SCALE = 0.5  # radians per unit of rotation action
@@ -296,6 +296,7 @@ class PickPlaceCounterToCabinetExpert(_Expert):
     tilt = 0.45         # fingertips lead: the wrist stays out of the cabinet, under its top
     HAND_HALF = 0.115   # the hand's half width along the finger axis (keeps it off the side walls)
     GRASP_BELOW_TOP = 0.028
+    XY_TOL = 0.007      # descend past the object's top only when centred over it to within this
     PLACE_DEPTH = 0.09  # object centre behind the cabinet's front face
 
     def __init__(self, env: KitchenEnv):
@@ -309,7 +310,8 @@ class PickPlaceCounterToCabinetExpert(_Expert):
 
     def finger_dir(self) -> np.ndarray:
         if self.spec.shape != "box":
-            return np.array([1.0, 0.0])
+            axis = grasp_finger_axis(self.env, "obj")  # a mug: fingers clear of the handle
+            return np.array([1.0, 0.0]) if axis is None else axis
         x = self.env.obj_rot("obj")[:, 0]  # fingers across the box's x extent
         return x[:2] / (np.linalg.norm(x[:2]) + 1e-9)
 
@@ -346,6 +348,10 @@ class PickPlaceCounterToCabinetExpert(_Expert):
             return self.move(above, -1.0, fdir, gain=1.5)
         if self.phase == "descend":
             target = np.array([obj[0], obj[1], grasp_z])
+            if (np.linalg.norm(eef[:2] - obj[:2]) > self.XY_TOL and eef[2] < obj[2] + self.hh + 0.045
+                    and self._phase_steps < 40):
+                # fingertips near the top: centre over the object before going lower
+                return self.move(np.array([obj[0], obj[1], eef[2]]), -1.0, fdir, gain=1.2, max_speed=0.6)
             if (np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef, window=10))
                     or self._phase_steps > 45):
                 self.goto("close")

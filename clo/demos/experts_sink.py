@@ -11,7 +11,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from clo.demos.experts import base_xy, move_action, torso_action, world_to_base
+from clo.demos.experts import base_xy, grasp_finger_axis, move_action, torso_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv, neutral_action
 
 ROT_SCALE = 0.5          # radians per unit of rotation action
@@ -233,7 +233,8 @@ class _PickPlaceExpert(_SinkExpert):
         """Finger axis for the grasp: world x for round objects; for a box, the box axis (x or y)
         closest to world x whose half-size fits between the fingers."""
         if self.spec.shape != "box":
-            return (1.0, 0.0)
+            axis = grasp_finger_axis(self.env, "obj")  # a mug: fingers clear of the handle
+            return (1.0, 0.0) if axis is None else (float(axis[0]), float(axis[1]))
         w, x, y, z = self.env.sim.data.get_body_xquat(self.env.objects[self.env._obj_index("obj")].root_body)
         yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         axes = [(np.array([np.cos(yaw), np.sin(yaw)]), self.spec.size[0]),

@@ -1,4 +1,5 @@
-"""A parametric countertop coffee machine (no joints) and a primitive mug, from MJCF primitives.
+"""A parametric countertop coffee machine (no joints), from MJCF primitives (the mug comes from
+:mod:`clo.sim.objects`).
 
 Local frame as in :mod:`clo.sim.fixtures`: x runs along the counter, the front face lies at
 y = 0 and faces -y (towards the robot), z is up; ``(spec.x, spec.y, spec.z)`` places the
@@ -32,8 +33,9 @@ BODY_COLOURS = [BODY_BLACK, BODY_STEEL, BODY_RED]
 TRAY = "0.30 0.30 0.32 1"
 NOZZLE = "0.75 0.76 0.78 1"
 BUTTON = "0.15 0.65 0.25 1"
-MUG_DENSITY = 650.0
-MUG_HANDLE_ANGLE = -7 * np.pi / 8  # handle direction in the mug frame (about z, from +x)
+# The coffee tasks' mug (library category ``mug``, :mod:`clo.sim.objects`) has its handle at this
+# angle in the mug frame, so that RoboCasa's mug yaw U(pi/4, pi/2) turns it towards the robot.
+MUG_HANDLE_ANGLE = -7 * np.pi / 8
 
 
 @dataclass(frozen=True)
@@ -104,21 +106,3 @@ def coffee_machine(spec: CoffeeMachineSpec) -> ET.Element:
     ET.SubElement(body, "site", name=s.receptacle_site, pos=_fmt(r), size="0.01", rgba="0 1 0 0", group="5")
     return body
 
-
-def mug_object(o):
-    """A robosuite object for a mug ObjectSpec (``size = [radius, half height]``): a cylinder body
-    with a box handle at :data:`MUG_HANDLE_ANGLE` in the mug frame, free joint at the body centre."""
-    from robosuite.models.objects import CompositeObject
-
-    r, hh = o.size
-    hl, ht, hz = 0.014, 0.006, 0.55 * hh   # handle half sizes: radial, thickness, height
-    c, s_ = np.cos(MUG_HANDLE_ANGLE), np.sin(MUG_HANDLE_ANGLE)
-    hc = (r + hl - 0.003)
-    quat = [np.cos(MUG_HANDLE_ANGLE / 2), 0.0, 0.0, np.sin(MUG_HANDLE_ANGLE / 2)]
-    return CompositeObject(
-        name=o.name, total_size=[r + 2 * hl, r + 2 * hl, hh],
-        geom_types=["cylinder", "box"], geom_sizes=[[r, hh], [hl, ht, hz]],
-        geom_locations=[[0, 0, 0], [hc * c, hc * s_, -0.15 * hh]], geom_quats=[[1, 0, 0, 0], quat],
-        geom_names=["body", "handle"], geom_rgbas=[o.rgba, o.rgba],
-        geom_frictions=[[1.0, 0.005, 0.0001]] * 2, density=o.density,
-        locations_relative_to_center=True)

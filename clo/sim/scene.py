@@ -1,14 +1,29 @@
-"""Shared kitchen layout rules: robot placement and the counter run around a fixture.
+"""The kitchen scene builder: fixtures along one counter run, the robot, objects on free counter space.
 
-The spec's placement (tasks.md): the robot base stands 0.20 m out from the front face of the
-fixture it faces, lined up sideways with the task's reference fixture, jittered U(+-0.15 m)
-sideways and U(+-0.05 m) in depth. Fixtures sit in one straight counter run along x.
+Every task family builds its scene with one :class:`KitchenScene`:
+
+1. ``KitchenScene(rng, ref_x)`` for a counter run of ``2 * COUNTER_RUN`` along x centred on the
+   reference fixture at ``ref_x`` (the kitchen is one straight run with the wall behind, y = depth);
+2. ``add_fixture`` the task's fixture(s) and ``counter_run`` the base cabinets and worktop around
+   them (free-standing on the worktop, under it like a drawer cabinet, or built into it like a
+   sink or a cooktop); ``add_wall`` for wall cabinets;
+3. ``place_robot`` (tasks.md: base 0.20 m out from the fixture's front face, lined up sideways with
+   the reference, jitter U(+-0.15 m) sideways and U(+-0.05 m) in depth, facing the counter);
+4. ``keep_out`` boxes of worktop (fixture footprints, door swings, where the arm works, regions a
+   task object is carried through), ``add`` the task's own objects (their footprints count), then
+   ``add_distractors``: 1-3 objects from :mod:`clo.sim.objects` on free worktop, every footprint
+   clear of every keep-out box and at least ``MIN_GAP`` from every other footprint;
+5. ``layout(meta)`` -> :class:`~clo.sim.kitchen_env.Layout` (``meta["counter_keep_out"]`` records
+   the keep-out boxes).
+
+Everything random is drawn from the ``rng`` handed in (the case seed).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from clo.sim import fixtures as fx
+from clo.sim.kitchen_env import Layout, ObjectSpec
 
 BASE_CLEARANCE = 0.20        # base front 0.20 m out from the fixture front face
 BASE_FRONT_EXTENT = 0.15     # the Omron footprint reaches 0.15 m in front of its origin
@@ -16,6 +31,14 @@ ROBOT_LATERAL_JITTER = 0.15
 ROBOT_DEPTH_JITTER = 0.05
 COUNTER_RUN = 1.6            # counter length on each side of the reference fixture's centre
 COUNTER_DEPTH = 0.60
+COUNTER_TOP = 0.93           # worktop surface (counter_top at z 0.90 + 0.03)
+ROBOT_YAW = float(np.pi / 2)  # facing the counter (+y)
+MIN_GAP = 0.04               # clearance between the footprints of two objects on the worktop
+END_MARGIN = 0.10            # footprints stay this far inside the ends of the run
+FRONT_MARGIN = 0.06          # ... this far behind the counter's front edge (y = 0)
+BACK_MARGIN = 0.03           # ... and this far in front of the wall
+DROP = 0.003                 # objects are placed this far above their support
+PLACE_TRIES = 500
 
 
 def robot_facing(rng: np.random.Generator, ref_x: float, depth_offset: float = 0.0) -> list[float]:
@@ -26,15 +49,139 @@ def robot_facing(rng: np.random.Generator, ref_x: float, depth_offset: float = 0
     return [lateral, y]
 
 
-def counter_run_around(x: float, half_width: float, depth: float = COUNTER_DEPTH,
-                       run: float = COUNTER_RUN) -> tuple[list, dict]:
-    """Base cabinets and worktops left and right of a built-in fixture of width 2*half_width at x."""
-    fixtures = [
-        fx.counter_block("counter_left", x - run, x - half_width, depth=depth),
-        fx.counter_block("counter_right", x + half_width, x + run, depth=depth),
-        fx.counter_top("countertop_left", x - run, x - half_width, depth=depth + 0.02),
-        fx.counter_top("countertop_right", x + half_width, x + run, depth=depth + 0.02),
-    ]
-    classes = {"counter_left": "counter", "counter_right": "counter",
-               "countertop_left": "counter", "countertop_right": "counter"}
-    return fixtures, classes
+def fixture_rgba(rng: np.random.Generator, lo: float = 0.55, hi: float = 0.95) -> str:
+    """A light random fixture colour as an MJCF rgba string."""
+    return " ".join(f"{c:.3f}" for c in (*rng.uniform(lo, hi, 3), 1.0))
+
+
+def box_distance(p, box) -> float:
+    """Distance from xy point p to the axis-aligned box (x0, x1, y0, y1); 0 inside."""
+    x0, x1, y0, y1 = box
+    dx = max(x0 - p[0], 0.0, p[0] - x1)
+    dy = max(y0 - p[1], 0.0, p[1] - y1)
+    return float(np.hypot(dx, dy))
+
+
+def footprints_clear(p, r, placed, keep_out, gap: float = MIN_GAP) -> bool:
+    """A footprint circle (p, r) clear of keep-out boxes and ``gap`` from every placed (q, rq)."""
+    if any(box_distance(p, b) < r for b in keep_out):
+        return False
+    return all(np.hypot(p[0] - q[0], p[1] - q[1]) >= r + rq + gap for q, rq in placed)
+
+
+class KitchenScene:
+    """One scene under construction (see the module docstring for the order of calls)."""
+
+    def __init__(self, rng: np.random.Generator, ref_x: float, depth: float = COUNTER_DEPTH,
+                 run: float = COUNTER_RUN, top_z: float = COUNTER_TOP):
+        self.rng, self.ref_x, self.depth, self.run, self.top_z = rng, float(ref_x), depth, run, top_z
+        self.fixtures: list = []
+        self.classes: dict[str, str] = {}
+        self.objects: list[ObjectSpec] = []
+        self.keep_outs: list[tuple[float, float, float, float]] = []
+        self.footprints: list[tuple[list[float], float]] = []
+        self.robot_pos: list[float] | None = None
+
+    # ------------------------------------------------------------ fixtures
+    @property
+    def x0(self) -> float:
+        return self.ref_x - self.run
+
+    @property
+    def x1(self) -> float:
+        return self.ref_x + self.run
+
+    def add_fixture(self, element, cls: str) -> None:
+        self.fixtures.append(element)
+        self.classes[element.get("name")] = cls
+
+    def counter_run(self, gap: tuple[float, float] | None = None, built_in: bool = False) -> None:
+        """Base cabinets and the worktop along the whole run.
+
+        ``gap=None``: one ``counter`` block and one ``countertop`` (fixtures stand on it).
+        ``gap=(xa, xb)``: the base cabinets ``counter_left``/``counter_right`` leave the gap free for
+        a fixture under the worktop (a drawer cabinet): one ``countertop``; with ``built_in`` the
+        worktop is split too (``countertop_left``/``countertop_right``), for a sink or a cooktop.
+        """
+        d, x0, x1 = self.depth, self.x0, self.x1
+        if gap is None:
+            self.add_fixture(fx.counter_block("counter", x0, x1, depth=d), "counter")
+            self.add_fixture(fx.counter_top("countertop", x0, x1, depth=d + 0.02), "counter")
+            return
+        xa, xb = gap
+        self.add_fixture(fx.counter_block("counter_left", x0, xa, depth=d), "counter")
+        self.add_fixture(fx.counter_block("counter_right", xb, x1, depth=d), "counter")
+        if built_in:
+            self.add_fixture(fx.counter_top("countertop_left", x0, xa, depth=d + 0.02), "counter")
+            self.add_fixture(fx.counter_top("countertop_right", xb, x1, depth=d + 0.02), "counter")
+        else:
+            self.add_fixture(fx.counter_top("countertop", x0, x1, depth=d + 0.02), "counter")
+
+    def add_wall(self, height: float = 1.0, rgba: str = "0.92 0.91 0.88 1") -> None:
+        """A plain wall behind the worktop (for wall cabinets)."""
+        wall = fx.counter_block("wall", self.x0, self.x1, depth=0.02, height=height)
+        wall.set("pos", fx._fmt([self.ref_x, self.depth, self.top_z]))
+        for g in wall.iter("geom"):
+            g.set("rgba", rgba)
+        self.add_fixture(wall, "wall")
+
+    # ------------------------------------------------------------ robot
+    def place_robot(self, x: float | None = None, depth_offset: float = 0.0) -> list[float]:
+        """The spec's base placement, lined up with ``x`` (default: the reference fixture)."""
+        self.robot_pos = robot_facing(self.rng, self.ref_x if x is None else x, depth_offset)
+        return self.robot_pos
+
+    # ------------------------------------------------------------ objects
+    def keep_out(self, x0: float, x1: float, y0: float = -1.0, y1: float = 2.0) -> None:
+        """A box of worktop (world xy) that no distractor footprint may touch; full depth by default."""
+        self.keep_outs.append((float(min(x0, x1)), float(max(x0, x1)), float(min(y0, y1)), float(max(y0, y1))))
+
+    def keep_out_fixture(self, x: float, half_width: float, margin: float) -> None:
+        """Full-depth keep-out over a fixture of half width ``half_width`` at ``x``, grown by ``margin``."""
+        self.keep_out(x - half_width - margin, x + half_width + margin)
+
+    def add(self, spec: ObjectSpec, footprint: bool = True) -> ObjectSpec:
+        """Add a placed object; its footprint counts for the spacing of later counter objects."""
+        from clo.sim.objects import footprint_radius
+        self.objects.append(spec)
+        if footprint:
+            self.footprints.append((list(spec.pos[:2]), footprint_radius(spec)))
+        return spec
+
+    def on_counter(self, spec: ObjectSpec, x: float, y: float) -> ObjectSpec:
+        """Set the spec's position standing on the worktop at (x, y)."""
+        spec.pos = [float(x), float(y), self.top_z + spec.half_height + DROP]
+        return spec
+
+    def free_spot(self, r: float, gap: float = MIN_GAP) -> tuple[float, float]:
+        """A uniformly drawn worktop point whose footprint circle of radius r is free."""
+        xa, xb = self.x0 + END_MARGIN + r, self.x1 - END_MARGIN - r
+        ya, yb = FRONT_MARGIN + r, self.depth - BACK_MARGIN - r
+        for _ in range(PLACE_TRIES):
+            p = (float(self.rng.uniform(xa, xb)), float(self.rng.uniform(ya, yb)))
+            if footprints_clear(p, r, self.footprints, self.keep_outs, gap):
+                return p
+        raise RuntimeError(f"no free worktop spot for a footprint of radius {r:.3f} "
+                           f"(keep-out {self.keep_outs}, {len(self.footprints)} objects placed)")
+
+    def add_distractors(self, n_range=(1, 4), key: str = "distractor", prefix: str = "distr_counter",
+                        gap: float = MIN_GAP) -> list[ObjectSpec]:
+        """``rng.integers(*n_range)`` objects from ``key`` (a group of :mod:`clo.sim.objects`) on free
+        worktop, named ``{prefix}_{i}``."""
+        from clo.sim.objects import footprint_radius, sample_object
+        out = []
+        for i in range(int(self.rng.integers(*n_range))):
+            spec = sample_object(self.rng, key, name=f"{prefix}_{i}")
+            x, y = self.free_spot(footprint_radius(spec), gap)
+            out.append(self.add(self.on_counter(spec, x, y)))
+        return out
+
+    # ------------------------------------------------------------ result
+    def layout(self, meta: dict) -> Layout:
+        if self.robot_pos is None:
+            raise RuntimeError("place_robot() before layout()")
+        meta = {**meta, "counter_keep_out": [list(b) for b in self.keep_outs]}
+        return Layout(fixtures=list(self.fixtures), fixture_classes=dict(self.classes),
+                      robot_pos=list(self.robot_pos), robot_yaw=ROBOT_YAW, objects=list(self.objects),
+                      meta=meta)
+

@@ -4,7 +4,8 @@ PickPlaceCounterToCabinet), rebuilt from MJCF primitives.
 Common deviations from RoboCasa, by necessity: the fixtures are procedural boxes (no meshes);
 the kitchen is one straight counter run with a plain wall behind it; the wall cabinet is the
 parametric fixture of :mod:`clo.sim.cabinet` (one interior compartment, no shelf board, vertical
-bar handles low on the doors); objects are single primitives carrying RoboCasa category names.
+bar handles low on the doors); objects come from the primitive library :mod:`clo.sim.objects`
+(RoboCasa category names; a mug has a box handle) and the scene from :class:`clo.sim.scene.KitchenScene`.
 The wall cabinet hangs lower over the counter than RoboCasa's (underside 1.02-1.08 m, 9-15 cm
 above the worktop) so that its shelf region lies in the spec's height band z 1.0-1.5 m.
 
@@ -17,37 +18,21 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import cabinet as cb
-from clo.sim import fixtures as fx
-from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
-from clo.sim.scene import COUNTER_DEPTH, COUNTER_RUN, robot_facing
+from clo.sim.kitchen_env import KitchenEnv, Layout
+from clo.sim.objects import footprint_radius, half_extents, sample_object
+from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
 from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
 
 CLOSE_SUCCESS = 0.05        # CloseDrawer: open fraction <= 0.05
 OPEN_TH = 0.90              # is_open threshold (every door joint)
 GRIPPER_FAR = 0.25          # gripper_obj_far threshold (m)
 INSIDE_FULL_TH = 0.05       # obj_inside_of full check: region grown by 0.05
-COUNTER_TOP = 0.93          # worktop surface (counter_top at z 0.90 + 0.03)
+OBJ_SIDE_MARGIN = 0.16      # the object stays this far inside the cabinet's sides (doors open 90-100%)
+DOOR_KEEP_OUT = 0.08        # distractors stay this far beside the cabinet (open doors, the arm)
 # RoboCasa's CloseDrawer range q ~ U(-0.30, -0.27) m is given for its drawers; 0.30 m is the full
 # open travel (0.55 * depth) of a drawer this deep, so we scale by our depth / this reference.
 ROBOCASA_DRAWER_DEPTH = 0.30 / 0.55
 CLOSE_INIT_Q = (-0.30, -0.27)
-
-# Graspable objects (category, shape, size, density kg/m^3): 5.6-6.6 cm across (the Panda
-# gripper opens 8 cm), masses 0.06-0.17 kg.
-GRASPABLE = [("cup", "cylinder", [0.032, 0.045], 300.0), ("can", "cylinder", [0.031, 0.058], 450.0),
-             ("box", "box", [0.028, 0.024, 0.045], 350.0), ("mug", "cylinder", [0.033, 0.042], 320.0),
-             ("yogurt", "cylinder", [0.029, 0.040], 500.0)]
-INSIDE = [("cup", "cylinder", [0.036, 0.045]), ("can", "cylinder", [0.032, 0.058]),
-          ("box", "box", [0.04, 0.03, 0.05]), ("bowl", "cylinder", [0.06, 0.025]),
-          ("jar", "cylinder", [0.035, 0.06])]
-BACK_DISTRACTORS = [("cup", "cylinder", [0.036, 0.045]), ("can", "cylinder", [0.032, 0.058]),
-                    ("box", "box", [0.035, 0.025, 0.05]), ("jar", "cylinder", [0.035, 0.06])]
-DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
-               ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
-               ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09]),
-               ("sponge", "box", [0.045, 0.03, 0.015])]
-COLOURS = [[0.8, 0.2, 0.2, 1], [0.2, 0.6, 0.2, 1], [0.2, 0.3, 0.8, 1], [0.9, 0.7, 0.1, 1],
-           [0.6, 0.3, 0.7, 1], [0.9, 0.5, 0.2, 1], [0.95, 0.95, 0.92, 1], [0.3, 0.75, 0.8, 1]]
 
 
 # ------------------------------------------------------------------ pure success predicates
@@ -64,15 +49,6 @@ def joint_norm(q: float, qmin: float, qmax: float) -> float:
 def doors_open(qs, ranges, th: float = OPEN_TH) -> bool:
     """RoboCasa's is_open(th): every door joint's normalised value >= th."""
     return all(joint_norm(q, lo, hi) >= th for q, (lo, hi) in zip(qs, ranges, strict=True))
-
-
-def half_extents(shape: str, size) -> np.ndarray:
-    """Half sizes of a primitive's bounding box in its own frame."""
-    if shape == "box":
-        return np.asarray(size[:3], dtype=float)
-    if shape == "cylinder":
-        return np.array([size[0], size[0], size[1]], dtype=float)
-    return np.full(3, float(size[0]))
 
 
 def bbox_corners(pos, rotmat, half) -> np.ndarray:
@@ -95,10 +71,6 @@ def gripper_obj_far(eef, obj_pos, th: float = GRIPPER_FAR) -> bool:
 def counter_to_cabinet_success(corners, lo, hi, eef, obj_pos) -> bool:
     """PickPlaceCounterToCabinet: obj_inside_of(obj, shelf, full) and gripper_obj_far."""
     return obj_inside_region(corners, lo, hi) and gripper_obj_far(eef, obj_pos)
-
-
-def _rgba(rng, lo=0.55, hi=0.95) -> str:
-    return " ".join(f"{c:.3f}" for c in (*rng.uniform(lo, hi, 3), 1.0))
 
 
 # ------------------------------------------------------------------ CloseDrawer
@@ -151,28 +123,22 @@ class CabinetTask(KitchenEnv):
         z = float(rng.uniform(1.02, 1.08))
         hinge = str(rng.choice(["left", "right"]))
         sx = float(rng.uniform(-0.6, 0.6))  # where along the counter run the cabinet hangs
-        rgba = _rgba(rng)
+        rgba = fixture_rgba(rng)
         return cb.WallCabinetSpec("cabinet", x=sx, y=COUNTER_DEPTH - depth, z=z, width=width, depth=depth,
                                   height=height, doors=doors, hinge=hinge if doors == "single" else "left",
                                   rgba=rgba, door_rgba=rgba)
 
-    def _scene(self, rng: np.random.Generator):
+    def _scene(self, rng: np.random.Generator) -> KitchenScene:
         spec = self._sample_cabinet(rng)
         self.cabinet = spec
-        sx, run = spec.x, COUNTER_RUN
-        wall = fx.counter_block("wall", sx - run, sx + run, depth=0.02, height=1.0)
-        wall.set("pos", fx._fmt([sx, COUNTER_DEPTH, COUNTER_TOP]))
-        for g in wall.iter("geom"):
-            g.set("rgba", "0.92 0.91 0.88 1")
-        fixtures = [
-            cb.wall_cabinet(spec),
-            fx.counter_block("counter", sx - run, sx + run, depth=COUNTER_DEPTH),
-            fx.counter_top("countertop", sx - run, sx + run, depth=COUNTER_DEPTH + 0.02),
-            wall,
-        ]
-        classes = {"cabinet": "cabinet", "counter": "counter", "countertop": "counter", "wall": "wall"}
+        scene = KitchenScene(rng, spec.x)
+        scene.add_fixture(cb.wall_cabinet(spec), "cabinet")
+        scene.counter_run()
+        scene.add_wall()
         # Robot: 0.20 m out from the counter front, lined up sideways with the cabinet, facing it.
-        return spec, fixtures, classes, robot_facing(rng, sx)
+        scene.place_robot()
+        scene.keep_out_fixture(spec.x, spec.width / 2, DOOR_KEEP_OUT)
+        return scene
 
     def _cabinet_meta(self) -> dict:
         s = self.cabinet
@@ -185,30 +151,6 @@ class CabinetTask(KitchenEnv):
                 "shelf_region": {"lo": lo, "hi": hi}, "shelf_floor_z": s.floor_z,
                 "counter_top_z": COUNTER_TOP,
                 "fixture_refs": {"cabinet": "cabinet", "counter": "countertop"}}
-
-    @staticmethod
-    def _free(pos, placed, min_dist) -> bool:
-        return all(np.linalg.norm(np.asarray(pos[:2]) - np.asarray(p[:2])) > min_dist + r for p, r in placed)
-
-    def _counter_distractors(self, rng, placed: list, n_range=(1, 4)) -> list[ObjectSpec]:
-        """1-3 distractors on the counter left or right of the cabinet (clear of the door swing)."""
-        s = self.cabinet
-        objs = []
-        for i in range(int(rng.integers(*n_range))):
-            cat, shape, size = DISTRACTORS[rng.integers(len(DISTRACTORS))]
-            obj = ObjectSpec(name=f"distr_counter_{i}", category=cat, shape=shape, size=list(size),
-                             rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                             yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-            for _ in range(200):
-                side = float(rng.choice([-1.0, 1.0]))
-                x = s.x + side * float(rng.uniform(s.width / 2 + 0.12, COUNTER_RUN - 0.15))
-                y = float(rng.uniform(0.10, COUNTER_DEPTH - 0.10))
-                if self._free([x, y], placed, 0.10):
-                    break
-            obj.pos = [x, y, COUNTER_TOP + obj.half_height + 0.003]
-            placed.append((obj.pos, 0.05))
-            objs.append(obj)
-        return objs
 
     # ---------------------------------------------------------------- doors
     def door_q(self, key: str) -> float:
@@ -271,19 +213,15 @@ class OpenCabinet(CabinetTask):
     horizon_steps = 1050
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        spec, fixtures, classes, robot_pos = self._scene(rng)
-        cat, shape, size = INSIDE[rng.integers(len(INSIDE))]
-        obj = ObjectSpec(name=f"obj_{cat}", category=cat, shape=shape, size=list(size),
-                         rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=400.0)
+        scene = self._scene(rng)
+        spec = self.cabinet
+        obj = sample_object(rng, "shelf")
         obj.pos = [spec.x + float(rng.uniform(-0.08, 0.08)) * spec.width,
                    spec.y + spec.depth / 2 + float(rng.uniform(-0.03, 0.03)),
                    spec.floor_z + obj.half_height + 0.003]
-        placed = [(obj.pos, 0.06), (robot_pos + [0.0], 0.35)]
-        objects = [obj] + self._counter_distractors(rng, placed)
-        meta = {**self._cabinet_meta(), "obj": obj.name}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot_pos,
-                      robot_yaw=float(np.pi / 2), objects=objects, meta=meta)
+        scene.add(obj, footprint=False)  # on the cabinet floor, above the worktop
+        scene.add_distractors()
+        return scene.layout({**self._cabinet_meta(), "obj": obj.name})
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         for d in self.cabinet.door_infos:
@@ -303,8 +241,8 @@ class PickPlaceCounterToCabinet(CabinetTask):
     1-2 distractors on the counter beside it and one at the back of the cabinet.
 
     Deviation: RoboCasa samples the object in a 0.60 x 0.30 box at the front of the counter in front
-    of the cabinet; ours is 0.60 wide at most (narrower where the cabinet is: it stays 0.10 m inside
-    the cabinet's sides, clear of the open doors) and its centre lies 0.06-0.20 m behind the counter
+    of the cabinet; ours is 0.60 wide at most (narrower where the cabinet is: it stays 0.16 m inside
+    the cabinet's sides, so the forearm clears the open doors) and its centre lies 0.06-0.20 m behind the counter
     front, since our lower wall cabinet overhangs the back of the counter.
     Success: obj_inside_of(obj, shelf region, full: all 8 bounding-box corners inside the region
     grown by 0.05) and gripper_obj_far (end effector > 0.25 m from the object).
@@ -314,33 +252,24 @@ class PickPlaceCounterToCabinet(CabinetTask):
     horizon_steps = 750
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        spec, fixtures, classes, robot_pos = self._scene(rng)
-        cat, shape, size, density = GRASPABLE[rng.integers(len(GRASPABLE))]
-        obj = ObjectSpec(name="obj", category=cat, shape=shape, size=list(size),
-                         rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=density)
-        half_x = min(0.30, spec.width / 2 - 0.10)
+        scene = self._scene(rng)
+        spec = self.cabinet
+        obj = sample_object(rng, "graspable", name="obj")
+        half_x = min(0.30, spec.width / 2 - OBJ_SIDE_MARGIN)
         region = [spec.x - half_x, spec.x + half_x, 0.06, 0.20]
-        obj.pos = [float(rng.uniform(region[0], region[1])), float(rng.uniform(region[2], region[3])),
-                   COUNTER_TOP + obj.half_height + 0.003]
-        placed = [(obj.pos, 0.06), (robot_pos + [0.0], 0.35)]
-        objects = [obj]
+        scene.add(scene.on_counter(obj, rng.uniform(region[0], region[1]), rng.uniform(region[2], region[3])))
         # one distractor at the back of the cabinet
-        dcat, dshape, dsize = BACK_DISTRACTORS[rng.integers(len(BACK_DISTRACTORS))]
-        back = ObjectSpec(name="distr_cab", category=dcat, shape=dshape, size=list(dsize),
-                          rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                          yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-        hr = float(np.linalg.norm(dsize[:2]) if dshape == "box" else dsize[0])
+        back = sample_object(rng, "shelf_back", name="distr_cab")
+        hr = footprint_radius(back)
         lo, hi = spec.interior
         back.pos = [spec.x + float(rng.uniform(lo[0] + hr + 0.02, hi[0] - hr - 0.02)),
                     spec.y + hi[1] - hr - 0.01, spec.floor_z + back.half_height + 0.003]
-        objects.append(back)
-        objects += self._counter_distractors(rng, placed, n_range=(1, 3))
+        scene.add(back, footprint=False)
+        scene.add_distractors(n_range=(1, 3))
         norms = {d.key: float(rng.uniform(0.90, 1.00)) for d in spec.door_infos}
-        meta = {**self._cabinet_meta(), "obj": obj.name, "obj_category": cat, "door_init_norms": norms,
-                "obj_region": {"x0": region[0], "x1": region[1], "y0": region[2], "y1": region[3]}}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot_pos,
-                      robot_yaw=float(np.pi / 2), objects=objects, meta=meta)
+        return scene.layout({**self._cabinet_meta(), "obj": obj.name, "obj_category": obj.category,
+                             "door_init_norms": norms,
+                             "obj_region": {"x0": region[0], "x1": region[1], "y0": region[2], "y1": region[3]}})
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         for d in self.cabinet.door_infos:

@@ -10,9 +10,9 @@ returns ``{"turned_on": bool}`` so demos and episodes store it and replays resto
 Deviations from RoboCasa, by necessity: the microwave is a procedural box (no meshes) with a
 side control panel carrying two box buttons (start above stop) and a horizontal bar handle on
 the lower door front, shaped so a downward-pointing Panda gripper can hook it; it always stands
-on one straight counter run (RoboCasa samples kitchen layouts and microwave models, some mounted
-above the counter); the container (a plate) and the object on it are primitives with RoboCasa
-category names. The microwave is left-hinged as RoboCasa's are (``MicrowaveSpec(hinge="right")``
+on one straight counter run (:class:`clo.sim.scene.KitchenScene`; RoboCasa samples kitchen
+layouts and microwave models, some mounted above the counter); the container (a plate) and the
+object on it come from the primitive library :mod:`clo.sim.objects` (RoboCasa category names). The microwave is left-hinged as RoboCasa's are (``MicrowaveSpec(hinge="right")``
 builds the mirror image, but the tasks do not sample it). The latch follows RoboCasa v1.0's
 ``update_state`` (door ``is_open(0.90)`` turns it off; older RoboCasa used ``door > 0.005``).
 """
@@ -20,25 +20,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from clo.sim import fixtures as fx
 from clo.sim import microwave as mw
-from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+from clo.sim.kitchen_env import KitchenEnv, Layout
+from clo.sim.objects import sample_object
+from clo.sim.scene import COUNTER_TOP, KitchenScene
 
 OPEN_TH = 0.90             # is_open threshold (door open fraction)
 BUTTON_FAR_TH = 0.15       # gripper_button_far threshold (m)
-COUNTER_TOP = 0.93         # worktop surface height (counter_top at z 0.90 + 0.03)
-BASE_CLEARANCE = 0.20      # base front 0.20 m out from the counter front face
-BASE_FRONT_EXTENT = 0.15   # the Omron footprint reaches 0.15 m in front of its origin
 GRIPPER_PREFIX = "gripper0_"
-
-FOODS = [("apple", "ball", [0.032]), ("potato", "ball", [0.03]), ("tomato", "ball", [0.03]),
-         ("bread", "box", [0.045, 0.035, 0.025]), ("cheese", "box", [0.035, 0.03, 0.02]),
-         ("mug", "cylinder", [0.035, 0.045])]
-DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
-               ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
-               ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09])]
-COLOURS = [[0.8, 0.2, 0.2, 1], [0.2, 0.6, 0.2, 1], [0.2, 0.3, 0.8, 1], [0.9, 0.7, 0.1, 1],
-           [0.6, 0.3, 0.7, 1], [0.9, 0.5, 0.2, 1]]
+DOOR_KEEP_OUT = 0.08       # distractor footprints stay this far beside the microwave (door swing)
+PLATE_FIT = dict(fit_max=(0.08, 0.08, 0.008))  # a plate that fits on the turntable
 BODY_COLOURS = [mw.BODY_WHITE, mw.BODY_BLACK, mw.BODY_STEEL]
 
 
@@ -91,7 +82,6 @@ class MicrowaveTask(KitchenEnv):
     # ------------------------------------------------------------ layout
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         sx = float(rng.uniform(-0.6, 0.6))        # where along the counter run the microwave stands
-        counter_depth = 0.60
         width = float(rng.uniform(0.50, 0.58))
         depth = float(rng.uniform(0.36, 0.40))
         height = float(rng.uniform(0.28, 0.32))
@@ -101,51 +91,33 @@ class MicrowaveTask(KitchenEnv):
         spec = mw.MicrowaveSpec("microwave", x=sx, y=setback, z=COUNTER_TOP, width=width, depth=depth,
                                 height=height, panel_width=panel, hinge="left", rgba=rgba)
         self.microwave = spec
-        run = 1.6
-        fixtures = [
-            mw.microwave(spec),
-            fx.counter_block("counter", sx - run, sx + run, depth=counter_depth),
-            fx.counter_top("countertop", sx - run, sx + run, depth=counter_depth + 0.02),
-        ]
+        scene = KitchenScene(rng, sx)
+        scene.add_fixture(mw.microwave(spec), "microwave")
+        scene.counter_run()
         # Robot: 0.20 m out from the counter front, lined up with the microwave, facing it.
-        lateral = sx + float(rng.uniform(-0.15, 0.15))
-        y = -(BASE_CLEARANCE + BASE_FRONT_EXTENT) + float(rng.uniform(-0.05, 0.05))
+        scene.place_robot()
 
         # A container (plate) on the turntable, the object on it.
         c, ch = spec.cavity
         floor_top = COUNTER_TOP + spec.wall + 0.008
-        cat, shape, size = FOODS[rng.integers(len(FOODS))]
-        plate_r = float(rng.uniform(0.065, 0.08))
+        plate = sample_object(rng, "plate", name="container_plate", yaw=0.0, **PLATE_FIT)
         cx = sx + c[0] + float(rng.uniform(-0.03, 0.03))
         cy = setback + c[1] + float(rng.uniform(-0.03, 0.03))
-        plate = ObjectSpec(name="container_plate", category="plate", shape="cylinder",
-                           size=[plate_r, 0.008], rgba=[0.95, 0.95, 0.93, 1],
-                           pos=[cx, cy, floor_top + 0.008 + 0.002], yaw=0.0, density=600.0)
-        obj = ObjectSpec(name=f"obj_{cat}", category=cat, shape=shape, size=list(size),
-                         rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=600.0)
+        plate.pos = [cx, cy, floor_top + plate.half_height + 0.002]
+        obj = sample_object(rng, "microwavable")
         obj.pos = [cx + float(rng.uniform(-0.015, 0.015)), cy + float(rng.uniform(-0.015, 0.015)),
-                   floor_top + 0.016 + obj.half_height + 0.004]
-        objects = [plate, obj]
+                   floor_top + 2 * plate.half_height + obj.half_height + 0.004]
+        scene.add(plate, footprint=False)
+        scene.add(obj, footprint=False)
         # 1-3 distractors on the counter, clear of the microwave and of the door's swing.
-        clear = width / 2 + 0.12
-        for i in range(int(rng.integers(1, 4))):
-            dcat, dshape, dsize = DISTRACTORS[rng.integers(len(DISTRACTORS))]
-            d = ObjectSpec(name=f"distr_counter_{i}", category=dcat, shape=dshape, size=list(dsize),
-                           rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                           yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-            side = float(rng.choice([-1.0, 1.0]))
-            x = sx + side * float(rng.uniform(clear, run - 0.15))
-            d.pos = [x, float(rng.uniform(0.12, counter_depth - 0.12)), COUNTER_TOP + d.half_height + 0.003]
-            objects.append(d)
-        classes = {"microwave": "microwave", "counter": "counter", "countertop": "counter"}
-        meta = {"microwave_x": sx, "microwave_front_y": setback, "microwave_width": width,
-                "microwave_depth": depth, "microwave_height": height, "microwave_panel_width": panel,
-                "microwave_hinge": spec.hinge, "door_width": spec.door_width,
-                "microwave_joint": spec.joint_name, "obj": obj.name, "container": plate.name,
-                "fixture_refs": {"microwave": "microwave"}}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=[lateral, y],
-                      robot_yaw=float(np.pi / 2), objects=objects, meta=meta)
+        scene.keep_out_fixture(sx, width / 2, DOOR_KEEP_OUT)
+        scene.add_distractors()
+        return scene.layout({
+            "microwave_x": sx, "microwave_front_y": setback, "microwave_width": width,
+            "microwave_depth": depth, "microwave_height": height, "microwave_panel_width": panel,
+            "microwave_hinge": spec.hinge, "door_width": spec.door_width,
+            "microwave_joint": spec.joint_name, "obj": obj.name, "container": plate.name,
+            "fixture_refs": {"microwave": "microwave"}})
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         self.set_joint_qpos(self.microwave.joint_name, 0.0)

@@ -3,8 +3,9 @@ PickPlaceSinkToCounter, rebuilt from MJCF primitives.
 
 Common deviations from RoboCasa, by necessity: the sink is the procedural fixture of
 :mod:`clo.sim.sink` (a single basin, one lever faucet; no meshes); the kitchen is one straight
-counter run (base cabinets and worktop left and right of the sink); objects are single
-primitives (ball, cylinder) carrying RoboCasa category names; the water is a site whose alpha is
+counter run (base cabinets and worktop left and right of the sink, :class:`clo.sim.scene.KitchenScene`);
+objects come from the primitive library :mod:`clo.sim.objects` (RoboCasa category names; a mug
+has a box handle); the water is a site whose alpha is
 set to 1 when on (RoboCasa uses 0.5 and also scales its radius with the pressure).
 
 The success predicates are small pure functions (:func:`water_on`, :func:`point_in_region`,
@@ -15,35 +16,20 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import sink as sk
-from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
-from clo.sim.scene import COUNTER_DEPTH, COUNTER_RUN, counter_run_around, robot_facing
+from clo.sim.kitchen_env import KitchenEnv, Layout
+from clo.sim.objects import footprint_radius, sample_object
+from clo.sim.scene import COUNTER_DEPTH, KitchenScene, fixture_rgba
 
 WATER_ON_MIN = 0.40
 GRIPPER_FAR = 0.25
 RECEPTACLE_FRAC = 0.7
 INSIDE_PARTIAL_TH = 0.0     # RoboCasa's obj_inside_of: partial check uses th = 0 (centre inside)
-
-# Graspable and washable (RoboCasa "washable" groups), as primitives: (category, shape, size, density).
-# Radii stay <= 0.034 m so the Panda's 0.08 m opening clears them by >= 6 mm a side.
-WASHABLE = [("cup", "cylinder", [0.030, 0.045], 250.0), ("mug", "cylinder", [0.031, 0.048], 300.0),
-            ("can", "cylinder", [0.029, 0.058], 400.0), ("apple", "ball", [0.033], 600.0),
-            ("orange", "ball", [0.034], 600.0), ("lemon", "ball", [0.028], 600.0),
-            ("peach", "ball", [0.032], 600.0), ("bottle", "cylinder", [0.027, 0.075], 300.0)]
-# Food for the sink-to-counter task: upright cylinders and boxes (a primitive sphere would roll off
-# a flat plate after release; RoboCasa's fruit meshes do not roll like that). Footprint half-sizes
-# stay <= 0.03 m so the gripper closes across them; half-heights >= 0.025 m keep the fingertips
-# above the basin floor.
-FOOD = [("yogurt", "cylinder", [0.028, 0.035], 500.0), ("canned_food", "cylinder", [0.029, 0.045], 600.0),
-        ("cupcake", "cylinder", [0.029, 0.028], 400.0), ("cheese", "box", [0.030, 0.024, 0.025], 600.0),
-        ("butter", "box", [0.028, 0.022, 0.025], 600.0), ("tofu", "box", [0.030, 0.028, 0.026], 500.0)]
-# Wide, flat receptacles: (category, radius range, half-height).
-CONTAINERS = [("plate", (0.095, 0.115), 0.010), ("bowl", (0.080, 0.095), 0.022)]
-DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
-               ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
-               ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09]),
-               ("sponge", "box", [0.045, 0.03, 0.015])]
-COLOURS = [[0.8, 0.2, 0.2, 1], [0.2, 0.6, 0.2, 1], [0.2, 0.3, 0.8, 1], [0.9, 0.7, 0.1, 1],
-           [0.6, 0.3, 0.7, 1], [0.9, 0.5, 0.2, 1], [0.95, 0.95, 0.92, 1], [0.3, 0.75, 0.8, 1]]
+SINK_KEEP_OUT = 0.02        # distractor footprints stay this far beside the sink
+# Food picked out of the sink (group "sink_food" of clo.sim.objects): footprint half sizes <= 0.03 m
+# so the gripper closes across them, half heights >= 0.025 m keep the fingertips off the basin floor.
+SINK_FOOD_FIT = dict(fit_max=(0.030, 0.030, 1.0), fit_min=(0.0, 0.0, 0.025))
+# Containers on the counter: wide flat receptacles (radius >= 0.08 m).
+CONTAINER_FIT = dict(fit_min=(0.08, 0.08, 0.0))
 
 
 # ------------------------------------------------------------------ pure success predicates
@@ -83,10 +69,6 @@ def sink_to_counter_success(obj_touches_container: bool, obj_pos, container_pos,
             and bool(container_touches_counter) and gripper_obj_far(eef, obj_pos))
 
 
-def _rgba(rng, lo=0.55, hi=0.95) -> str:
-    return " ".join(f"{c:.3f}" for c in (*rng.uniform(lo, hi, 3), 1.0))
-
-
 class SinkTask(KitchenEnv):
     """Shared scene: a sink in a straight counter run, the robot in front of it."""
 
@@ -108,17 +90,18 @@ class SinkTask(KitchenEnv):
             faucet_x=float(rng.uniform(-0.03, 0.03)), faucet_gap=faucet_gap,
             column_height=float(rng.uniform(0.42, 0.48)), spout_reach=spout_reach,
             handle_z=float(rng.uniform(0.10, 0.13)), lever_length=float(rng.uniform(0.09, 0.11)),
-            rgba=_rgba(rng))
+            rgba=fixture_rgba(rng))
 
-    def _scene(self, rng: np.random.Generator):
+    def _scene(self, rng: np.random.Generator) -> KitchenScene:
         spec = self._sample_sink(rng)
         self.sink = spec
-        sx, hw, d = spec.x, spec.width / 2, spec.depth
-        counters, classes = counter_run_around(sx, hw, depth=d)
-        fixtures = [sk.sink(spec), *counters]
-        classes = {"sink": "sink", **classes}
+        scene = KitchenScene(rng, spec.x, depth=spec.depth, top_z=spec.top_z)
+        scene.add_fixture(sk.sink(spec), "sink")
+        scene.counter_run(gap=(spec.x - spec.width / 2, spec.x + spec.width / 2), built_in=True)
         # The robot faces the sink, lined up sideways with it (RoboCasa: init_robot_base_pos = sink).
-        return spec, fixtures, classes, robot_facing(rng, sx)
+        scene.place_robot()
+        scene.keep_out_fixture(spec.x, spec.width / 2, SINK_KEEP_OUT)
+        return scene
 
     def _sink_meta(self) -> dict:
         s = self.sink
@@ -126,34 +109,6 @@ class SinkTask(KitchenEnv):
         return {"sink_x": s.x, "sink_width": s.width, "basin_region": {"lo": lo, "hi": hi},
                 "basin_floor_z": s.floor_z, "counter_top_z": s.top_z,
                 "fixture_refs": {"sink": "sink", "counter": "countertop_left"}}
-
-    @staticmethod
-    def _free(pos, placed, min_dist) -> bool:
-        return all(np.linalg.norm(np.asarray(pos[:2]) - np.asarray(p[:2])) > min_dist + r for p, r in placed)
-
-    def _counter_distractors(self, rng, placed: list, keep_out=None, n_range=(1, 4)) -> list[ObjectSpec]:
-        """1-3 distractors on the counter left/right of the sink, clear of ``placed`` and keep-out boxes."""
-        s = self.sink
-        objs = []
-        top = s.top_z
-        for i in range(int(rng.integers(*n_range))):
-            cat, shape, size = DISTRACTORS[rng.integers(len(DISTRACTORS))]
-            obj = ObjectSpec(name=f"distr_counter_{i}", category=cat, shape=shape, size=list(size),
-                             rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                             yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-            for _ in range(200):
-                side = rng.choice([-1.0, 1.0])
-                x = s.x + side * float(rng.uniform(s.width / 2 + 0.06, COUNTER_RUN - 0.15))
-                y = float(rng.uniform(0.08, s.depth - 0.08))
-                if not self._free([x, y], placed, 0.10):
-                    continue
-                if keep_out and any(b[0] <= x <= b[1] and b[2] <= y <= b[3] for b in keep_out):
-                    continue
-                break
-            obj.pos = [x, y, top + obj.half_height + 0.003]
-            placed.append((obj.pos, 0.05))
-            objs.append(obj)
-        return objs
 
     def _counter_region(self, side: float, radius: float, size=(0.30, 0.40)) -> tuple[float, float, float, float]:
         """The 0.30 x 0.40 sampling box at the front of the counter beside the sink (x0, x1, y0, y1)."""
@@ -219,13 +174,10 @@ class SinkTask(KitchenEnv):
 
 class _FaucetTask(SinkTask):
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        spec, fixtures, classes, robot = self._scene(rng)
+        scene = self._scene(rng)
         q0 = self._sample_handle(rng)
-        objects = self._counter_distractors(rng, placed=[])
-        meta = {**self._sink_meta(), "handle_init_q": q0,
-                "fixture_refs": {"sink": "sink"}}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot,
-                      robot_yaw=float(np.pi / 2), objects=objects, meta=meta)
+        scene.add_distractors()
+        return scene.layout({**self._sink_meta(), "handle_init_q": q0, "fixture_refs": {"sink": "sink"}})
 
     def _sample_handle(self, rng) -> float:
         raise NotImplementedError
@@ -288,32 +240,25 @@ class PickPlaceCounterToSink(SinkTask):
     horizon_steps = 600
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        spec, fixtures, classes, robot = self._scene(rng)
+        scene = self._scene(rng)
+        spec = self.sink
         side = float(rng.choice([-1.0, 1.0]))
-        cat, shape, size, dens = WASHABLE[rng.integers(len(WASHABLE))]
-        size = [float(v * rng.uniform(0.95, 1.0)) for v in size]
-        obj = ObjectSpec(name="obj", category=cat, shape=shape, size=size,
-                         rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=dens)
-        x0, x1, y0, y1 = self._counter_region(side, size[0])
-        obj.pos = [float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)), spec.top_z + obj.half_height + 0.002]
+        obj = sample_object(rng, "washable", name="obj")
+        x0, x1, y0, y1 = self._counter_region(side, footprint_radius(obj))
+        scene.add(scene.on_counter(obj, rng.uniform(x0, x1), rng.uniform(y0, y1)))
         # A distractor at the back of the basin.
-        dcat, dshape, dsize, ddens = WASHABLE[rng.integers(len(WASHABLE))]
+        dist_sink = sample_object(rng, "washable", name="distr_sink")
         lo, hi = spec.basin_region()
-        r = dsize[0]
-        dist_sink = ObjectSpec(
-            name="distr_sink", category=dcat, shape=dshape, size=list(dsize),
-            rgba=COLOURS[rng.integers(len(COLOURS))],
-            pos=[float(rng.uniform(lo[0] + r + 0.03, hi[0] - r - 0.03)), float(hi[1] - r - rng.uniform(0.01, 0.04)),
-                 spec.floor_z + (dsize[1] if dshape == "cylinder" else r) + 0.002],
-            yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=ddens)
-        keep_out = [(min(x0, x1) - 0.10, max(x0, x1) + 0.10, -1.0, y1 + 0.10)]
-        distr = self._counter_distractors(rng, placed=[(obj.pos, 0.10)], keep_out=keep_out)
-        meta = {**self._sink_meta(), "obj_side": "left" if side < 0 else "right", "obj_category": cat,
-                "handle_init_q": 0.0,
-                "fixture_refs": {"sink": "sink", "counter": "countertop_left" if side < 0 else "countertop_right"}}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot,
-                      robot_yaw=float(np.pi / 2), objects=[obj, dist_sink, *distr], meta=meta)
+        r = footprint_radius(dist_sink)
+        dist_sink.pos = [float(rng.uniform(lo[0] + r + 0.03, hi[0] - r - 0.03)),
+                         float(hi[1] - r - rng.uniform(0.01, 0.04)), spec.floor_z + dist_sink.half_height + 0.002]
+        scene.add(dist_sink, footprint=False)
+        scene.keep_out(x0 - 0.10, x1 + 0.10, -1.0, y1 + 0.10)  # where the object is picked up
+        scene.add_distractors()
+        return scene.layout({**self._sink_meta(), "obj_side": "left" if side < 0 else "right",
+                             "obj_category": obj.category, "handle_init_q": 0.0,
+                             "fixture_refs": {"sink": "sink",
+                                              "counter": "countertop_left" if side < 0 else "countertop_right"}})
 
     def check_success(self) -> bool:
         self._update_water()
@@ -346,34 +291,29 @@ class PickPlaceSinkToCounter(SinkTask):
     horizon_steps = 900
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        spec, fixtures, classes, robot = self._scene(rng)
+        scene = self._scene(rng)
+        spec = self.sink
         side = float(rng.choice([-1.0, 1.0]))
-        cat, shape, size, dens = FOOD[rng.integers(len(FOOD))]
-        size = [float(v * rng.uniform(0.95, 1.0)) for v in size]
+        obj = sample_object(rng, "sink_food", name="obj", **SINK_FOOD_FIT)
         lo, hi = spec.basin_region()
-        r = float(np.hypot(size[0], size[1])) if shape == "box" else size[0]  # footprint radius
+        r = footprint_radius(obj)
         cx = (lo[0] + hi[0]) / 2
         rx0, rx1 = max(lo[0] + r + 0.01, cx - 0.125 + r), min(hi[0] - r - 0.01, cx + 0.125 - r)
         ry0, ry1 = max(lo[1] + r + 0.01, hi[1] - 0.25 + r), hi[1] - r - 0.01
-        hh = {"cylinder": size[1], "box": size[2] if len(size) > 2 else r}.get(shape, r)
-        obj = ObjectSpec(name="obj", category=cat, shape=shape, size=size,
-                         rgba=COLOURS[rng.integers(len(COLOURS))],
-                         pos=[float(rng.uniform(rx0, rx1)), float(rng.uniform(ry0, ry1)), spec.floor_z + hh + 0.002],
-                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=dens)
-        ccat, (rlo, rhi), chh = CONTAINERS[rng.integers(len(CONTAINERS))]
-        crad = float(rng.uniform(rlo, rhi))
+        obj.pos = [float(rng.uniform(rx0, rx1)), float(rng.uniform(ry0, ry1)), spec.floor_z + obj.half_height + 0.002]
+        scene.add(obj, footprint=False)  # in the basin
+        cont = sample_object(rng, "container", name="container", **CONTAINER_FIT)
+        crad = float(cont.size[0])
         x0, x1, y0, y1 = self._counter_region(side, crad)
-        cont = ObjectSpec(name="container", category=ccat, shape="cylinder", size=[crad, chh],
-                          rgba=COLOURS[rng.integers(len(COLOURS))],
-                          pos=[float(rng.uniform(x0, x1)), float(rng.uniform(y0, max(y0, y1))), spec.top_z + chh + 0.002],
-                          yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=600.0)
-        keep_out = [(min(x0, x1) - crad - 0.08, max(x0, x1) + crad + 0.08, -1.0, y1 + crad + 0.10)]
-        distr = self._counter_distractors(rng, placed=[(cont.pos, crad + 0.05)], keep_out=keep_out)
-        meta = {**self._sink_meta(), "container_side": "left" if side < 0 else "right", "obj_category": cat,
-                "container_category": ccat, "container_radius": crad, "handle_init_q": 0.0,
-                "fixture_refs": {"sink": "sink", "counter": "countertop_left" if side < 0 else "countertop_right"}}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot,
-                      robot_yaw=float(np.pi / 2), objects=[obj, cont, *distr], meta=meta)
+        scene.add(scene.on_counter(cont, rng.uniform(x0, x1), rng.uniform(y0, max(y0, y1))))
+        cont.pos[2] = spec.top_z + cont.half_height + 0.002
+        scene.keep_out(x0 - crad - 0.08, x1 + crad + 0.08, -1.0, y1 + crad + 0.10)  # where the food goes
+        scene.add_distractors()
+        return scene.layout({**self._sink_meta(), "container_side": "left" if side < 0 else "right",
+                             "obj_category": obj.category, "container_category": cont.category,
+                             "container_radius": crad, "handle_init_q": 0.0,
+                             "fixture_refs": {"sink": "sink",
+                                              "counter": "countertop_left" if side < 0 else "countertop_right"}})
 
     def _contact_sets(self):
         if getattr(self, "_contact_cache_model", None) is not self.sim.model:

@@ -7,34 +7,28 @@ can call them with numbers.
 
 Common deviations from RoboCasa, by necessity: the kitchen is one straight counter run; the
 stove (:mod:`clo.sim.stove`) and the coffee machine (:mod:`clo.sim.coffee`) are procedural
-fixtures; cookware, the mug and the distractors are primitives with RoboCasa category names.
+fixtures; cookware, the mug and the distractors come from the primitive library
+:mod:`clo.sim.objects` (RoboCasa category names), the scene from :class:`clo.sim.scene.KitchenScene`.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from clo.sim import coffee as cf
-from clo.sim import fixtures as fx
 from clo.sim import stove as st
 from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
-from clo.sim.scene import COUNTER_DEPTH, COUNTER_RUN, counter_run_around, robot_facing
+from clo.sim.objects import sample_object
+from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
 
-COUNTER_TOP = 0.93          # worktop surface (counter_top at z 0.90 + 0.03)
 KNOB_ON_MIN = st.ON_MIN     # 0.35 rad
 MUG_XY_TH = 0.04
 MUG_Z_TH = 0.10
 GRIPPER_FAR = 0.25
 BUTTON_FAR_TH = 0.15
 GRIPPER_PREFIX = "gripper0_"
-
-DISTRACTORS = [("apple", "ball", [0.035]), ("can", "cylinder", [0.032, 0.06]),
-               ("cup", "cylinder", [0.04, 0.05]), ("box", "box", [0.04, 0.03, 0.05]),
-               ("orange", "ball", [0.037]), ("bottle", "cylinder", [0.03, 0.09]),
-               ("sponge", "box", [0.045, 0.03, 0.015])]
-COOKWARE = [("pan", (0.085, 0.10), (0.018, 0.025)), ("pot", (0.075, 0.09), (0.045, 0.06))]
-COLOURS = [[0.8, 0.2, 0.2, 1], [0.2, 0.6, 0.2, 1], [0.2, 0.3, 0.8, 1], [0.9, 0.7, 0.1, 1],
-           [0.6, 0.3, 0.7, 1], [0.9, 0.5, 0.2, 1], [0.95, 0.95, 0.92, 1], [0.3, 0.75, 0.8, 1]]
-COOKWARE_COLOURS = [[0.25, 0.25, 0.27, 1], [0.55, 0.56, 0.58, 1], [0.45, 0.20, 0.12, 1]]
+STOVE_KEEP_OUT = 0.04       # distractor footprints stay this far beside the cooktop
+MUG_REGION_KEEP_OUT = 0.10  # ... this far beside the mug's 0.30 x 0.40 box (where it is carried)
+MACHINE_KEEP_OUT = 0.06     # ... this far beside the coffee machine (StartCoffeeMachine)
 
 
 # ------------------------------------------------------------------ pure success predicates
@@ -75,36 +69,9 @@ def start_coffee_success(turned_on: bool, eef_to_buttons, th: float = BUTTON_FAR
     return bool(turned_on) and bool(np.all(d > th))
 
 
-def _rgba(rng, lo=0.55, hi=0.95) -> str:
-    return " ".join(f"{c:.3f}" for c in (*rng.uniform(lo, hi, 3), 1.0))
-
-
 # ------------------------------------------------------------------ shared scene helpers
 class _CounterScene(KitchenEnv):
     """A straight counter run around a reference fixture; the robot faces the fixture."""
-
-    @staticmethod
-    def _free(pos, placed, min_dist) -> bool:
-        return all(np.linalg.norm(np.asarray(pos[:2]) - np.asarray(p[:2])) > min_dist + r for p, r in placed)
-
-    def _counter_distractors(self, rng, intervals, placed: list, n_range=(1, 4)) -> list[ObjectSpec]:
-        """1-3 distractors on the worktop, with x inside one of ``intervals`` [(x0, x1), ...]."""
-        objs = []
-        for i in range(int(rng.integers(*n_range))):
-            cat, shape, size = DISTRACTORS[rng.integers(len(DISTRACTORS))]
-            obj = ObjectSpec(name=f"distr_counter_{i}", category=cat, shape=shape, size=list(size),
-                             rgba=COLOURS[rng.integers(len(COLOURS))], pos=[0, 0, 0],
-                             yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)))
-            for _ in range(200):
-                x0, x1 = intervals[rng.integers(len(intervals))]
-                x = float(rng.uniform(x0, x1))
-                y = float(rng.uniform(0.10, COUNTER_DEPTH - 0.08))
-                if self._free([x, y], placed, 0.10):
-                    break
-            obj.pos = [x, y, COUNTER_TOP + obj.half_height + 0.003]
-            placed.append((obj.pos, 0.05))
-            objs.append(obj)
-        return objs
 
     # contacts
     def _gripper_geom_ids(self) -> set[int]:
@@ -144,31 +111,27 @@ class TurnOnStove(_CounterScene):
                             knob_z=float(rng.uniform(0.835, 0.855)),
                             knob_pitch=float(rng.uniform(0.09, 0.10)),
                             burner_x=float(width * rng.uniform(0.30, 0.33)),
-                            burner_radius=float(rng.uniform(0.075, 0.09)), rgba=_rgba(rng))
+                            burner_radius=float(rng.uniform(0.075, 0.09)), rgba=fixture_rgba(rng))
         self.stove = spec
-        hw, run = width / 2, COUNTER_RUN
-        counters, classes = counter_run_around(sx, hw)
-        fixtures = [st.stove(spec), *counters]
-        classes = {"stove": "stove", **classes}
-        robot = robot_facing(rng, sx)
+        hw = width / 2
+        scene = KitchenScene(rng, sx)
+        scene.add_fixture(st.stove(spec), "stove")
+        scene.counter_run(gap=(sx - hw, sx + hw), built_in=True)
+        scene.place_robot()
         knob = str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
         on_target = bool(rng.random() < 0.5)
         pan_loc = knob if on_target else str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
-        cat, (r0, r1), (h0, h1) = COOKWARE[rng.integers(len(COOKWARE))]
-        r, hh = float(rng.uniform(r0, r1)), float(rng.uniform(h0, h1))
+        pan = sample_object(rng, "cookware", name="obj_cookware")
         c = spec.burner_local(pan_loc)
-        pan = ObjectSpec(name="obj_cookware", category=cat, shape="cylinder", size=[r, hh],
-                         rgba=COOKWARE_COLOURS[rng.integers(len(COOKWARE_COLOURS))],
-                         pos=[sx + float(c[0]), float(c[1]), spec.top_z + hh + 0.002],
-                         yaw=float(rng.uniform(-np.pi / 4, np.pi / 4)), density=700.0)
-        distr = self._counter_distractors(
-            rng, [(sx - run + 0.15, sx - hw - 0.08), (sx + hw + 0.08, sx + run - 0.15)], placed=[])
-        meta = {"stove_x": sx, "stove_width": width, "knob": knob, "knob_joint": spec.joint_name(knob),
-                "knob_order": list(st.KNOB_ORDER), "cookware_loc": pan_loc, "cookware_category": cat,
-                "cookware_on_target": pan_loc == knob,
-                "fixture_refs": {"stove": "stove", "counter": "countertop_left"}}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot,
-                      robot_yaw=float(np.pi / 2), objects=[pan, *distr], meta=meta)
+        pan.pos = [sx + float(c[0]), float(c[1]), spec.top_z + pan.half_height + 0.002]
+        scene.add(pan, footprint=False)  # on the cooktop
+        scene.keep_out_fixture(sx, hw, STOVE_KEEP_OUT)
+        scene.add_distractors()
+        return scene.layout({
+            "stove_x": sx, "stove_width": width, "knob": knob, "knob_joint": spec.joint_name(knob),
+            "knob_order": list(st.KNOB_ORDER), "cookware_loc": pan_loc, "cookware_category": pan.category,
+            "cookware_on_target": pan_loc == knob,
+            "fixture_refs": {"stove": "stove", "counter": "countertop_left"}})
 
     @property
     def knob(self) -> str:
@@ -212,21 +175,18 @@ class TurnOnStove(_CounterScene):
 class _CoffeeTask(_CounterScene):
     """A coffee machine standing on the counter, the robot in front of it."""
 
-    def _machine(self, rng) -> tuple[cf.CoffeeMachineSpec, list, dict]:
+    def _machine(self, rng) -> tuple[cf.CoffeeMachineSpec, KitchenScene]:
         sx = float(rng.uniform(-0.6, 0.6))
         spec = cf.CoffeeMachineSpec(
             "coffee_machine", x=sx, y=float(rng.uniform(0.10, 0.14)), z=COUNTER_TOP,
             width=float(rng.uniform(0.20, 0.24)), depth=float(rng.uniform(0.30, 0.34)),
             height=float(rng.uniform(0.38, 0.42)), rgba=cf.BODY_COLOURS[rng.integers(len(cf.BODY_COLOURS))])
         self.coffee_machine = spec
-        run = COUNTER_RUN
-        fixtures = [
-            cf.coffee_machine(spec),
-            fx.counter_block("counter", sx - run, sx + run, depth=COUNTER_DEPTH),
-            fx.counter_top("countertop", sx - run, sx + run, depth=COUNTER_DEPTH + 0.02),
-        ]
-        classes = {"coffee_machine": "coffee_machine", "counter": "counter", "countertop": "counter"}
-        return spec, fixtures, classes
+        scene = KitchenScene(rng, sx)
+        scene.add_fixture(cf.coffee_machine(spec), "coffee_machine")
+        scene.counter_run()
+        scene.place_robot()
+        return spec, scene
 
     def _meta(self) -> dict:
         s = self.coffee_machine
@@ -235,30 +195,19 @@ class _CoffeeTask(_CounterScene):
                 "start_buttons": [s.start_button],
                 "fixture_refs": {"coffee_machine": "coffee_machine", "counter": "countertop"}}
 
-    def _load_model(self):
-        """As KitchenEnv's, but the mug (an ObjectSpec with category "mug") gets its handle."""
-        super()._load_model()
-        if not any(o.category == "mug" for o in self.layout.objects):
-            return
-        from robosuite.models.tasks import ManipulationTask
-        arena = self.model.mujoco_arena
-        robot = self.robots[0].robot_model
-        self.objects = [cf.mug_object(o) if o.category == "mug" else obj
-                        for o, obj in zip(self.layout.objects, self.objects)]
-        self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot], mujoco_objects=self.objects)
-
     def mug_pos(self) -> np.ndarray:
         return self.obj_pos("obj_mug")
 
     def receptacle_pos(self) -> np.ndarray:
         return self.site_pos(self.coffee_machine.receptacle_site)
 
-    def _mug_spec(self, rng, pos, yaw) -> ObjectSpec:
-        r = float(rng.uniform(0.031, 0.034))
-        hh = float(rng.uniform(0.042, 0.048))
-        return ObjectSpec(name="obj_mug", category="mug", shape="cylinder", size=[r, hh],
-                          rgba=COLOURS[rng.integers(len(COLOURS))], pos=[pos[0], pos[1], COUNTER_TOP + hh + 0.002],
-                          yaw=float(yaw), density=cf.MUG_DENSITY)
+    def _mug_spec(self, rng, pos, yaw_range) -> ObjectSpec:
+        """The mug (library category ``mug``) standing at ``pos``; its handle at
+        :data:`clo.sim.coffee.MUG_HANDLE_ANGLE` in the mug frame, so RoboCasa's yaw U(pi/4, pi/2)
+        turns the handle towards the robot."""
+        mug = sample_object(rng, "mug", name="obj_mug", yaw_range=yaw_range, handle_angle=cf.MUG_HANDLE_ANGLE)
+        mug.pos = [float(pos[0]), float(pos[1]), COUNTER_TOP + mug.half_height + 0.002]
+        return mug
 
 
 class CoffeeSetupMug(_CoffeeTask):
@@ -282,24 +231,19 @@ class CoffeeSetupMug(_CoffeeTask):
     horizon_steps = 600
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        spec, fixtures, classes = self._machine(rng)
-        robot = robot_facing(rng, spec.x)
+        spec, scene = self._machine(rng)
         side = float(rng.choice([-1.0, 1.0]))
         edge = spec.x + side * spec.width / 2
         r = 0.04
         xa, xb = edge + side * (r + 0.05), edge + side * (0.30 - r)
         x = float(rng.uniform(min(xa, xb), max(xa, xb)))
         y = float(rng.uniform(r + 0.06, 0.40 - r))
-        mug = self._mug_spec(rng, [x, y], rng.uniform(np.pi / 4, np.pi / 2))
-        lo, hi = min(xa, xb) - 0.10, max(xa, xb) + 0.10
-        run = COUNTER_RUN
-        intervals = [(spec.x - run + 0.15, min(lo, spec.x - spec.width / 2 - 0.05)),
-                     (max(hi, spec.x + spec.width / 2 + 0.05), spec.x + run - 0.15)]
-        distr = self._counter_distractors(rng, intervals, placed=[(mug.pos, 0.10)])
-        meta = {**self._meta(), "mug_side": "left" if side < 0 else "right", "obj": "obj_mug",
-                "mug_radius": mug.size[0], "mug_half_height": mug.size[1]}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot, robot_yaw=float(np.pi / 2),
-                      objects=[mug, *distr], meta=meta)
+        mug = scene.add(self._mug_spec(rng, [x, y], (np.pi / 4, np.pi / 2)))
+        scene.keep_out_fixture(spec.x, spec.width / 2, 0.05)
+        scene.keep_out(min(xa, xb) - MUG_REGION_KEEP_OUT, max(xa, xb) + MUG_REGION_KEEP_OUT)
+        scene.add_distractors()
+        return scene.layout({**self._meta(), "mug_side": "left" if side < 0 else "right", "obj": "obj_mug",
+                             "mug_radius": mug.size[0], "mug_half_height": mug.size[1]})
 
     def check_success(self) -> bool:
         return coffee_setup_mug_success(self.mug_pos(), self.receptacle_pos(), self.eef_pos())
@@ -335,18 +279,15 @@ class StartCoffeeMachine(_CoffeeTask):
         super().__init__(case)
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        spec, fixtures, classes = self._machine(rng)
-        robot = robot_facing(rng, spec.x)
+        spec, scene = self._machine(rng)
         site = spec.world(spec.receptacle_local)
-        mug = self._mug_spec(rng, [site[0], site[1]], rng.uniform(np.pi / 4, np.pi / 2))
-        mug.pos[2] = site[2] + mug.size[1] + 0.002
-        run = COUNTER_RUN
-        intervals = [(spec.x - run + 0.15, spec.x - spec.width / 2 - 0.10),
-                     (spec.x + spec.width / 2 + 0.10, spec.x + run - 0.15)]
-        distr = self._counter_distractors(rng, intervals, placed=[(mug.pos, 0.10)])
-        meta = {**self._meta(), "obj": "obj_mug", "mug_radius": mug.size[0], "mug_half_height": mug.size[1]}
-        return Layout(fixtures=fixtures, fixture_classes=classes, robot_pos=robot, robot_yaw=float(np.pi / 2),
-                      objects=[mug, *distr], meta=meta)
+        mug = self._mug_spec(rng, [site[0], site[1]], (np.pi / 4, np.pi / 2))
+        mug.pos[2] = site[2] + mug.half_height + 0.002
+        scene.add(mug)
+        scene.keep_out_fixture(spec.x, spec.width / 2, MACHINE_KEEP_OUT)
+        scene.add_distractors()
+        return scene.layout({**self._meta(), "obj": "obj_mug", "mug_radius": mug.size[0],
+                             "mug_half_height": mug.size[1]})
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         self._turned_on = False
