@@ -13,6 +13,7 @@ from .branches import branch_table
 from .load import NoRunsError, format_skipped, load_runs
 from .render import write_table
 from .tables import per_run_counts, table1, table2, table3
+from .usage import usage_table
 
 Log = Callable[[str], None]
 
@@ -41,6 +42,16 @@ def run_summary(df: pd.DataFrame) -> pd.DataFrame:
         ["run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",
          "replicate", "generations", "first_executable_generation", "selected_generation",
          "episodes", "test_successes", "test_n"]]
+
+
+def found_archives(dirs: Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """initial4/best4 archives (with a manifest) inside the given directories, e.g. a smoke sweep's."""
+    out = []
+    for d in dirs:
+        for kind in ("initial4", "best4"):
+            out += sorted(p.parent for p in Path(d).glob(f"*/{kind}/manifest.json"))
+            out += sorted(p.parent for p in Path(d).glob(f"{kind}/manifest.json"))
+    return list(dict.fromkeys(out))
 
 
 def analyze(
@@ -77,11 +88,13 @@ def analyze(
         "table1_source": lambda: table1(df, reported=reported, notes=notes),
         "table2_ablation": lambda: table2(df, notes=notes),
         "table3_transfer": lambda: table3(df, notes=notes),
+        "llm_usage": lambda: usage_table(df),
     }
     reasons = {
         "table1_source": "no iterative/online runs with obs=full, ref=none",
         "table2_ablation": "fewer than two obs options among iterative ref=none runs",
         "table3_transfer": "no iterative target-task runs with obs=full",
+        "llm_usage": "no run made LLM calls",
     }
     for name, build in builders.items():
         table = build()
@@ -96,7 +109,7 @@ def analyze(
         say("fig3_train_validation: no Train/Validation rows of source runs, not written")
     written.update(figs)
 
-    archive_list = [Path(a) for a in archives]
+    archive_list = [Path(a) for a in archives] or found_archives(dirs)
     if archive_list:
         bt = branch_table(archive_list, notes=notes)
         if bt is None:

@@ -430,3 +430,19 @@ def test_run_without_flagged_rows_counts_zero(source_sweep: Path, tmp_path: Path
     assert csv.loc["Iterative software (ours)", "OpenDrawer_successes"] == 17
     assert csv.loc["Iterative software (ours)", "OpenDrawer_n"] == 60
     assert csv.loc["First executable software", "OpenDrawer_n"] == 60
+
+
+def test_llm_usage_counts_each_generation_once(source_sweep: Path, tmp_path: Path) -> None:
+    run = source_sweep / "0"
+    df = pd.read_parquet(run / "results.parquet")
+    # an LLM agent's session totals are repeated on every Train/Validation row of its generation
+    per_gen = {1: (3, 100, 0.5), 2: (5, 200, 1.0), 3: (7, 300, 1.5)}
+    for col, k in (("llm_calls", 0), ("prompt_tokens", 1), ("cost_usd", 2)):
+        df[col] = [per_gen[g][k] if s in ("train", "val") else 0 for g, s in zip(df.generation, df.split)]
+    write_results(run / "results.parquet", df)
+    out = tmp_path / "o"
+    analyze([source_sweep], out, warn=None)
+    usage = pd.read_csv(out / "llm_usage.csv").set_index("task")
+    task = df.task.iloc[0]
+    assert usage.loc[task, "llm_calls"] == 15 and usage.loc[task, "prompt_tokens"] == 600
+    assert usage.loc[task, "cost_usd"] == pytest.approx(3.0) and usage.loc[task, "runs"] == 1

@@ -122,6 +122,9 @@ def test_online_episodes_close_the_loop_count_calls_and_replay(compose, tmp_path
     table = pd.read_csv(tmp_path / "analysis" / "table1_source.csv").set_index("method")
     assert table.loc["Online (ours)", "OpenDrawer_n"] == 2
     assert table.loc["Online (ours)", "llm_calls_per_episode"] == HORIZON // 5
+    usage = pd.read_csv(tmp_path / "analysis" / "llm_usage.csv").iloc[0]
+    assert usage["llm_calls"] == 2 * (HORIZON // 5) and usage["calls_per_episode"] == HORIZON // 5
+    assert usage["prompt_tokens"] == df["prompt_tokens"].sum()
 
     # replay: the same episodes from the cache, zero requests
     n = len(server.requests)

@@ -1,0 +1,53 @@
+"""LLM usage per method, model and task: calls, tokens and cost (written only when any run used an LLM).
+
+Rows of ``method=iterative`` carry their generation's agent-session totals on each Train and
+Validation row (results.parquet), so a run's usage is the sum over generations of one such row;
+``method=online`` rows carry each episode's own usage, so a run's usage is their sum.
+"""
+from __future__ import annotations
+
+import pandas as pd
+
+from .render import Table
+
+USAGE = ["llm_calls", "prompt_tokens", "completion_tokens", "cost_usd"]
+
+
+def per_run_usage(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per run: method, model, task and its LLM usage totals."""
+    if not set(USAGE) <= set(df.columns) or df.empty:
+        return pd.DataFrame(columns=["run_dir", "method", "model", "task", "episodes", *USAGE])
+    parts = []
+    it = df[(df["method"] != "online") & df["split"].isin(["train", "val"])]
+    if not it.empty:
+        gen = it.groupby(["run_dir", "generation"], as_index=False).first()
+        parts.append(gen.groupby("run_dir", as_index=False).agg(
+            method=("method", "first"), model=("model", "first"), task=("task", "first"),
+            **{c: (c, "sum") for c in USAGE}).assign(episodes=0))
+    on = df[(df["method"] == "online") & (df["split"] == "test")]
+    if not on.empty:
+        parts.append(on.groupby("run_dir", as_index=False).agg(
+            method=("method", "first"), model=("model", "first"), task=("task", "first"),
+            episodes=("case_id", "size"), **{c: (c, "sum") for c in USAGE}))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
+def usage_table(df: pd.DataFrame) -> Table | None:
+    runs = per_run_usage(df)
+    if runs.empty or not (runs["llm_calls"] > 0).any():
+        return None
+    g = runs.groupby(["method", "model", "task"], as_index=False).agg(
+        runs=("run_dir", "size"), episodes=("episodes", "sum"), **{c: (c, "sum") for c in USAGE})
+    g["tokens"] = g["prompt_tokens"] + g["completion_tokens"]
+    g["calls_per_run"] = g["llm_calls"] / g["runs"]
+    g["cost_usd_per_run"] = g["cost_usd"] / g["runs"]
+    g["calls_per_episode"] = g["llm_calls"].where(g["episodes"] > 0) / g["episodes"].where(g["episodes"] > 0)
+    rows = [[r.method, r.model, r.task, str(r.runs), f"{r.llm_calls:.0f}", f"{r.tokens:.0f}", f"{r.cost_usd:.4f}",
+             f"{r.calls_per_run:.1f}", "" if pd.isna(r.calls_per_episode) else f"{r.calls_per_episode:.1f}"]
+            for r in g.itertuples()]
+    return Table(name="llm_usage", caption="LLM usage (all runs; sums, and means per run or episode).",
+                 header=["Method", "Model", "Task", "Runs", "Calls", "Tokens", "Cost (USD)", "Calls/run",
+                         "Calls/episode"],
+                 rows=rows, data=g, align="lll" + "r" * 6,
+                 notes=["iterative: agent sessions of every generation (repairs included); "
+                        "online: the calls made during the Test episodes."])
