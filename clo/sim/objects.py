@@ -13,11 +13,13 @@ palette. Categories are grouped:
   drawer), ``distractor`` (on the counter), ``container`` (receptacles: plate, bowl), ``cookware``.
 
 :func:`sample_object` draws one object (category, size, colour, yaw) from a category, kind or
-group name with the case's ``rng``. Sizes: graspable categories stay 5.3-6.8 cm across (the Panda
+group name with the case's ``rng``. Sizes: graspable categories stay 5.1-6.8 cm across (the Panda
 gripper opens 8 cm); ``fit_max``/``fit_min`` clip a draw to a space (bounding-box half extents),
-e.g. a plate that fits inside a microwave. Mugs carry a box handle (:data:`MUG_HANDLE_ANGLE` in the
-mug frame). Masses follow from density x primitive volume (most 0.02-0.25 kg; cookware up to
-~1.6 kg). Sliding frictions are 0.8-1.2 (MuJoCo's default torsional/rolling terms).
+e.g. a plate that fits inside a microwave. Mugs carry a box handle (a spec's ``handle`` is its
+angle in the mug frame, :data:`MUG_HANDLE_ANGLE` by default). Masses follow from density x
+primitive volume (most 0.02-0.25 kg; cookware up to ~1.6 kg). Sliding frictions are 1.0 for
+everything the experts grasp or carry, 0.9 for cookware, 1.2 for sponges (MuJoCo's default
+torsional/rolling terms).
 """
 from __future__ import annotations
 
@@ -106,16 +108,16 @@ def _cat(name, kind, shape, size, density, groups, **kw) -> Category:
 # grasp allows (a 0.2 kg mug, a 0.15 kg can); hollow things (cups, bowls) as solids of lower density.
 CATEGORIES: dict[str, Category] = {c.name: c for c in [
     # drinkware
-    _cat("cup", "cup", "cylinder", [(0.029, 0.033), (0.042, 0.050)], 280.0,
+    _cat("cup", "cup", "cylinder", [(0.0285, 0.032), (0.042, 0.047)], 280.0,
          {"graspable", "washable", "shelf", "shelf_back", "distractor"}, palette=CERAMIC + BRIGHT[:3]),
     _cat("mug", "mug", "cylinder", [(0.031, 0.034), (0.042, 0.048)], 650.0,
          {"graspable", "washable", "microwavable"}, palette=CERAMIC + BRIGHT, handle=MUG_HANDLE_ANGLE),
-    _cat("bottle", "bottle", "cylinder", [(0.027, 0.030), (0.072, 0.090)], 300.0,
-         {"washable", "distractor"}, palette=GLASS, friction=(0.9, 0.005, 0.0001)),
+    _cat("bottle", "bottle", "cylinder", [(0.0257, 0.0285), (0.070, 0.076)], 300.0,
+         {"washable", "distractor"}, palette=GLASS),
     _cat("jar", "jar", "cylinder", [(0.032, 0.036), (0.050, 0.060)], 500.0,
          {"shelf", "shelf_back"}, palette=GLASS + DAIRY[:1]),
     # cans and boxes
-    _cat("can", "can", "cylinder", [(0.028, 0.032), (0.055, 0.060)], 420.0,
+    _cat("can", "can", "cylinder", [(0.0276, 0.031), (0.055, 0.058)], 420.0,
          {"graspable", "washable", "shelf", "shelf_back", "distractor"}, palette=METAL),
     _cat("canned_food", "can", "cylinder", [(0.0275, 0.029), (0.043, 0.045)], 600.0,
          {"sink_food"}, palette=METAL),
