@@ -224,3 +224,20 @@ def test_task_layouts_keep_counter_objects_apart(task):
                     continue
                 d = np.hypot(a.pos[0] - b.pos[0], a.pos[1] - b.pos[1])
                 assert d >= ob.footprint_radius(a) + ob.footprint_radius(b) + sc.MIN_GAP - 1e-9, (task, i)
+
+
+def test_geom_table_labels_mug_parts_with_the_object_and_its_category():
+    from clo.obs.builder import geom_table
+    from clo.sim.cases import make_case
+    from clo.sim.registry import make_env
+
+    case = make_case("CoffeeSetupMug", "train", 0)
+    env = make_env("CoffeeSetupMug", case)
+    env.reset_to_case(case)
+    rows = {r["geom"]: r for r in geom_table(env)}
+    for part in ("body", "handle"):
+        r = rows[f"obj_mug_{part}"]
+        assert (r["instance"], r["class"], r["part"]) == ("obj_mug", "mug", part)
+    d = next(o for o in env.layout.objects if o.name == "distr_counter_0")
+    r = next(r for r in rows.values() if r["instance"] == "distr_counter_0")
+    assert r["class"] == d.category

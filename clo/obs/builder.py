@@ -47,7 +47,7 @@ def geom_table(env: KitchenEnv) -> list[dict]:
         body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[gid])) or "world"
         if body.startswith(ROBOT_PREFIXES) or root.startswith(ROBOT_PREFIXES):
             instance, cls = body.split("_")[0], "robot"
-        elif root.endswith("_main") and root[:-5] in classes:
+        elif root.endswith(("_main", "_root")) and root[:-5] in classes:  # primitive / composite (mug)
             instance, cls = root[:-5], classes[root[:-5]]
         elif root in classes:
             instance, cls = root, classes[root]
