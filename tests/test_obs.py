@@ -309,3 +309,43 @@ def test_pool_results_equal_serial(env, tmp_path):
         np.testing.assert_array_equal(a.trace["eef_pos"], b.trace["eef_pos"])
     # different cases give different episodes (the comparison is not vacuous)
     assert not np.array_equal(serial[0].trace["eef_pos"], serial[1].trace["eef_pos"])
+
+
+POOL_OWNER = """
+import os, sys
+from pathlib import Path
+from types import SimpleNamespace
+sys.path.insert(0, {tests!r})
+from test_obs import TASK, obs_cfg
+from clo.obs.schema import interface_dict
+from clo.runtime.evaluator import Evaluator
+from clo.sim.cases import make_cases
+runtime = SimpleNamespace(workers=2, sandbox="auto", memory_mb=4096, step_timeout_s=20.0, init_timeout_s=30.0,
+                          episode_timeout_s=300.0, progress=False)
+ev = Evaluator(TASK, 5, obs_cfg("full"), runtime, Path({scratch!r}))
+ev.run(Path({policy!r}), dict(interface_dict("full", TASK, "", 5, 64, 64)), make_cases(TASK, "val", 2), "pool")
+print(" ".join(str(p) for p in ev._pool._processes), flush=True)
+import time; time.sleep(600)
+"""
+
+
+def test_pool_workers_die_with_a_killed_run(tmp_path):
+    """SIGKILL of a run must not leave its evaluation workers (and their simulators) behind."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    pdir = write_policy(tmp_path, STATE_ONLY)
+    code = POOL_OWNER.format(tests=str(Path(__file__).parent), scratch=str(tmp_path / "s"), policy=str(pdir))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    pids = [int(p) for p in proc.stdout.readline().split()]
+    assert len(pids) == 2 and all(os.path.exists(f"/proc/{p}") for p in pids)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(os.path.exists(f"/proc/{p}") for p in pids):
+        time.sleep(0.1)
+    assert not any(os.path.exists(f"/proc/{p}") for p in pids)

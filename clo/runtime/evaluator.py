@@ -81,9 +81,23 @@ def _worker_episode(task: str, case: Case, policy_dir: str, interface: dict, obs
                        Path(scratch_dir), horizon, Path(video_path) if video_path else None)
 
 
-def _worker_init() -> None:
+def _worker_init(parent_pid: int) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     logging.basicConfig(level=logging.WARNING)
+    _die_with_parent(parent_pid)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """A run killed with SIGKILL must not leave its simulators running (Linux PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the pool's own shutdown still applies
+        return
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -131,7 +145,7 @@ class Evaluator:
         if self._pool is None:
             ctx = multiprocessing.get_context(START_METHOD)
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
-                                             initializer=_worker_init)
+                                             initializer=_worker_init, initargs=(os.getpid(),))
         return self._pool
 
     # -- running --------------------------------------------------------------------------
