@@ -107,3 +107,21 @@ def test_sigkill_in_the_middle_of_a_sweep_then_rerun_gives_the_same_tables(tmp_p
     out_a, out_b = analyze([tmp_path / "whole"], tmp_path / "ta"), analyze([cut], tmp_path / "tb")
     for name in TABLE_FILES:
         assert out_a[name].read_text() == out_b[name].read_text(), name
+
+
+def test_agent_memory_is_restored_to_the_last_completed_generation(tmp_path):
+    from clo.method.workspace import Workspace
+
+    ws = Workspace(tmp_path / "ws")
+    ws.init({"task": "T"}, "# interface\n")
+    (ws.root / "notes").mkdir()
+    (ws.root / "notes" / "attempts.json").write_text("[1]")
+    ws.save_memory(tmp_path / "g01_memory")
+    (ws.root / "notes" / "attempts.json").write_text("[1, 2]")   # an interrupted generation's note
+    (ws.root / "scratch.txt").write_text("half-done")
+    ws.restore_memory(tmp_path / "g01_memory")
+    assert (ws.root / "notes" / "attempts.json").read_text() == "[1]"
+    assert not (ws.root / "scratch.txt").exists()
+    assert (ws.policy_dir / "policy.py").exists() and ws.interface() == {"task": "T"}  # managed: kept
+    ws.restore_memory(None)
+    assert not (ws.root / "notes").exists() and ws.interface_md.exists()

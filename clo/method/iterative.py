@@ -17,6 +17,7 @@ from clo.method.setup import RunContext
 from clo.method.workspace import Workspace
 
 log = logging.getLogger(__name__)
+MEMORY = "workspace_memory"  # per generation: the agent's own workspace files when it completed
 
 
 @dataclass
@@ -81,6 +82,9 @@ def run_iterative(ctx: RunContext) -> dict:
     rec.keep_generations({c.generation for c in candidates})
     if candidates:
         log.info("resuming after generation %d", candidates[-1].generation)
+    last = run_dir / "generations" / f"g{candidates[-1].generation:02d}" if candidates else None
+    ws.restore_memory(last / MEMORY if last else None)  # forget what an interrupted attempt wrote
+    ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
 
     for g in range(len(candidates) + 1, K + 1):
         gen_dir = run_dir / "generations" / f"g{g:02d}"
@@ -135,6 +139,7 @@ def run_iterative(ctx: RunContext) -> dict:
         cand = Candidate(g, executable, sum(r.success for r in train), len(train),
                          val_summary["successes"], val_summary["episodes"], attempts)
         candidates.append(cand)
+        ws.save_memory(gen_dir / MEMORY)
         (gen_dir / "candidate.json").write_text(json.dumps(asdict(cand), indent=1))  # marks g complete
         ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
         log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,

@@ -88,6 +88,30 @@ class Workspace:
         shutil.rmtree(self.policy_dir, ignore_errors=True)
         shutil.copytree(src, self.policy_dir, ignore=shutil.ignore_patterns("__pycache__"))
 
+    # The agent's own files (notes, scratch) outside the managed entries: its memory across
+    # generations. A snapshot is kept with each completed generation, so a resumed run redoes an
+    # interrupted generation from the memory it had then, not from the half-finished attempt's.
+    MANAGED = ("interface.md", "interface.json", "demos", "archive", "feedback", "policy")
+
+    def memory_entries(self) -> list[Path]:
+        if not self.root.exists():
+            return []
+        return sorted(p for p in self.root.iterdir() if p.name not in self.MANAGED)
+
+    def save_memory(self, dst: Path) -> None:
+        shutil.rmtree(dst, ignore_errors=True)
+        dst.mkdir(parents=True)
+        for p in self.memory_entries():
+            (shutil.copytree if p.is_dir() else shutil.copy2)(p, dst / p.name)
+
+    def restore_memory(self, src: Path | None) -> None:
+        """Make the agent's memory what ``src`` holds (None: empty)."""
+        for p in self.memory_entries():
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+        if src is not None and src.is_dir():
+            for p in sorted(src.iterdir()):
+                (shutil.copytree if p.is_dir() else shutil.copy2)(p, self.root / p.name)
+
     def set_current(self, **task) -> None:
         (self.feedback_dir / "current.json").write_text(json.dumps(task, indent=1))
 
