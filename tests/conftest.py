@@ -33,3 +33,19 @@ def drawer_env():
     from clo.sim.cases import make_case
     from clo.sim.tasks.open_drawer import OpenDrawer
     return OpenDrawer(make_case("OpenDrawer", "train", 0))
+
+
+@pytest.fixture
+def key(monkeypatch):
+    """The test API key, set in the environment variable the LLM test configs name."""
+    from llm_server import KEY_ENV, SECRET
+    monkeypatch.setenv(KEY_ENV, SECRET)
+    return SECRET
+
+
+@pytest.fixture
+def server():
+    """A scripted OpenAI-compatible server on 127.0.0.1 (tests/llm_server.py)."""
+    from llm_server import FakeLLMServer
+    with FakeLLMServer() as s:
+        yield s

@@ -24,6 +24,10 @@ from typing import Any, Callable, Union
 
 Entry = Union[dict, Callable[[dict], dict]]
 
+#: the API key tests put in the environment (fixture ``key`` in conftest.py), and its variable
+SECRET = "sk-test-SECRET-7f3a9c1e5b"
+KEY_ENV = "CLO_TEST_LLM_KEY"
+
 
 def tool_call(name: str, **arguments: Any) -> dict:
     return {"id": "call_" + uuid.uuid4().hex[:12], "type": "function",

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from llm_server import FakeLLMServer, error, hang, reply, tool_call  # noqa: E402
+from llm_server import KEY_ENV, SECRET, FakeLLMServer, error, hang, reply, tool_call  # noqa: E402
 
 from clo.agents.llm import LLMCodingAgent  # noqa: E402
 from clo.agents.llm.tools import WorkspaceTools, extract_policy  # noqa: E402
@@ -26,8 +26,6 @@ from clo.obs.schema import interface_dict, interface_markdown  # noqa: E402
 
 pytest.importorskip("litellm")
 
-SECRET = "sk-test-SECRET-7f3a9c1e5b"
-KEY_ENV = "CLO_TEST_LLM_KEY"
 MODEL = "openai/clo-fake-model"
 
 POLICY = '''import numpy as np
@@ -48,19 +46,7 @@ class Policy:
 '''
 
 
-# ------------------------------------------------------------------------------ fixtures
-
-@pytest.fixture
-def key(monkeypatch):
-    monkeypatch.setenv(KEY_ENV, SECRET)
-    return SECRET
-
-
-@pytest.fixture
-def server():
-    with FakeLLMServer() as s:
-        yield s
-
+# ------------------------------------------------------------------------------ helpers
 
 def make_ws(root: Path, n_demos: int = 3) -> Workspace:
     ws = Workspace(root)

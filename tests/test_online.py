@@ -11,23 +11,10 @@ import pytest
 from clo.cli import run_job
 from clo.method.online import AnswerError, parse_actions
 from clo.validate import ConfigError
-from llm_server import FakeLLMServer, reply
+from llm_server import KEY_ENV, SECRET, reply
 from multirun_analysis import analyze
 
-KEY_ENV, SECRET = "CLO_TEST_ONLINE_KEY", "sk-online-test-secret-0123456789"
 HORIZON = 60
-
-
-@pytest.fixture
-def key(monkeypatch):
-    monkeypatch.setenv(KEY_ENV, SECRET)
-    return SECRET
-
-
-@pytest.fixture
-def server():
-    with FakeLLMServer() as s:
-        yield s
 
 
 def overrides(server, tmp_path, *extra):

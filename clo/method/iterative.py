@@ -73,6 +73,10 @@ def write_transcript(path: Path, turn: AgentTurn) -> None:
             f.write(json.dumps(entry, default=str) + "\n")
 
 
+def write_history(ws: Workspace, candidates: list[Candidate]) -> None:
+    ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
+
+
 def run_iterative(ctx: RunContext) -> dict:
     cfg, run_dir, rec = ctx.cfg, ctx.run_dir, ctx.recorder
     ws: Workspace = ctx.workspace
@@ -84,7 +88,7 @@ def run_iterative(ctx: RunContext) -> dict:
         log.info("resuming after generation %d", candidates[-1].generation)
     last = run_dir / "generations" / f"g{candidates[-1].generation:02d}" if candidates else None
     ws.restore_memory(last / MEMORY if last else None)  # forget what an interrupted attempt wrote
-    ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
+    write_history(ws, candidates)
 
     for g in range(len(candidates) + 1, K + 1):
         gen_dir = run_dir / "generations" / f"g{g:02d}"
@@ -141,7 +145,7 @@ def run_iterative(ctx: RunContext) -> dict:
         candidates.append(cand)
         ws.save_memory(gen_dir / MEMORY)
         (gen_dir / "candidate.json").write_text(json.dumps(asdict(cand), indent=1))  # marks g complete
-        ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
+        write_history(ws, candidates)
         log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,
                  cand.val_successes, cand.val_episodes)
 

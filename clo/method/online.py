@@ -21,12 +21,12 @@ import json
 import logging
 import re
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
+from clo.agents.base import AgentTurn
 from clo.agents.llm.agent import render
 from clo.agents.llm.context import demo_summary
 from clo.llm.client import LLMClient, SessionStopped
@@ -40,20 +40,11 @@ from clo.sim.kitchen_env import POLICY_CAMERAS
 log = logging.getLogger(__name__)
 SPLIT = "test"          # the paper reports the online baseline on Test
 GENERATION = 1          # one "generation": the online controller itself
+INSTRUCTION_SLOT = "{{episode_instruction}}"  # filled after each episode's reset
 
 
 class AnswerError(ValueError):
     """The model's answer is not an executable action sequence (told to the model, not raised)."""
-
-
-@dataclass
-class EpisodeUsage:
-    """LLM usage of one episode (the attributes ``RunRecorder.add`` reads)."""
-
-    llm_calls: int = 0
-    prompt_tokens: int = 0
-    completion_tokens: int = 0
-    cost_usd: float = 0.0
 
 
 # ------------------------------------------------------------------------------- answers
@@ -189,11 +180,13 @@ def episode_budget(cfg) -> SimpleNamespace:
                            cost_usd=float(cfg.budget.cost_usd))
 
 
-def run_online_episode(env, case: Case, client: LLMClient, system: str, cfg) -> EpisodeResult:
+def run_online_episode(env, case: Case, client: LLMClient, system_template: str, cfg) -> EpisodeResult:
     """One episode driven by the model; the client's usage is the episode's usage."""
     horizon, m = int(cfg.task.horizon), cfg.method
     t0 = time.perf_counter()
     env.reset_to_case(case)
+    system = system_template.replace(INSTRUCTION_SLOT, env.instruction())
+    client.log_event({"event": "session_start", "case_id": case.case_id, "instruction": env.instruction()})
     start_latches = env.latch_state()
     builder = ObservationBuilder(env, cfg.obs.option, height=cfg.obs.height, width=cfg.obs.width,
                                  shadows=cfg.obs.shadows, reflections=cfg.obs.reflections)
@@ -258,14 +251,15 @@ def run_online_episode(env, case: Case, client: LLMClient, system: str, cfg) -> 
 def system_prompt(ctx: RunContext) -> str:
     cfg = ctx.cfg
     iface = interface_markdown(cfg.obs.option, cfg.task.name, "", cfg.task.horizon, cfg.obs.height, cfg.obs.width)
-    return render("online_system", instruction="(given per episode in the first observation)",
+    return render("online_system", instruction=INSTRUCTION_SLOT,
                   interface_md=iface, demo_summary=demo_summary(ctx.workspace, tools=False),
                   max_actions=int(cfg.method.max_actions_per_call), horizon=int(cfg.task.horizon))
 
 
-def episode_record(r: EpisodeResult, usage: EpisodeUsage, instruction: str) -> dict:
+def episode_record(r: EpisodeResult, usage: AgentTurn, instruction: str) -> dict:
     return dict(r.summary(), instruction=instruction, latches=r.latches, render_passes=dict(r.render_passes),
-                **vars(usage))
+                llm_calls=usage.llm_calls, prompt_tokens=usage.prompt_tokens,
+                completion_tokens=usage.completion_tokens, cost_usd=usage.cost_usd)
 
 
 def run_online(ctx: RunContext) -> dict:
@@ -282,15 +276,12 @@ def run_online(ctx: RunContext) -> dict:
         if case.case_id in done:
             continue
         env = ctx.evaluator.env(case)
-        env.reset_to_case(case)
-        system = base_system.replace("(given per episode in the first observation)", env.instruction())
         client = LLMClient(cfg.model, episode_budget(cfg), transcript_path=llm_dir / "calls.jsonl",
                            cache_dir=cache_dir, replay=cfg.model.replay, seed=cfg.seed,
                            session=f"{SPLIT}/{case.case_id}")
-        client.log_event({"event": "session_start", "case_id": case.case_id, "instruction": env.instruction()})
-        result = run_online_episode(env, case, client, system, cfg)
+        result = run_online_episode(env, case, client, base_system, cfg)
         t = client.totals()
-        usage = EpisodeUsage(t["calls"], t["prompt_tokens"], t["completion_tokens"], float(t["cost_usd"]))
+        usage = AgentTurn(t["calls"], t["prompt_tokens"], t["completion_tokens"], float(t["cost_usd"]))
         client.log_event({"event": "session_end", "case_id": case.case_id, "success": result.success,
                           "steps": result.steps, "totals": t})
         with records_path.open("a") as f:
