@@ -89,6 +89,8 @@ class RuntimeConfig:
     episode_timeout_s: float = 300.0
     progress: bool = True
     video: bool = False          # MP4 of the left camera per episode, beside the episode records
+    #: a generation byte-identical to an earlier one reuses that one's episodes on the same split
+    reuse_identical_evaluations: bool = True
 
 
 @dataclass

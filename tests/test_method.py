@@ -148,3 +148,45 @@ def test_same_seed_gives_byte_identical_code(tiny_run, tmp_path):
     assert outputs[0] == outputs[1]
     g1 = run / "generations" / "g01" / "policy"
     assert outputs[0]["policy.py"] == (g1 / "policy.py").read_bytes()            # what the run wrote
+
+
+class CountingEvaluator:
+    def __init__(self):
+        self.calls = []
+
+    def run(self, policy_dir, interface, cases, label, video_dir=None):
+        self.calls.append(label)
+        return [f"{label}:{c}" for c in cases]
+
+
+class InfoRecorder:
+    def __init__(self):
+        self.info = {}
+
+    def write_run_json(self, **updates):
+        self.info.update(updates)
+
+
+@pytest.mark.parametrize("reuse", [True, False])
+def test_an_unchanged_generation_reuses_its_parents_episodes(compose, tmp_path, reuse):
+    from clo.method.setup import RunContext
+
+    cfg = compose([f"runtime.reuse_identical_evaluations={reuse}"])
+    evaluator, recorder = CountingEvaluator(), InfoRecorder()
+    ctx = RunContext(cfg, tmp_path, "r", tmp_path, recorder, None, evaluator, {},
+                     {"train": [0, 1], "val": [2]})
+    g1, g2, g3 = (tmp_path / f"g{i}" for i in (1, 2, 3))
+    for d, code in ((g1, "A = 1\n"), (g2, "A = 1\n"), (g3, "A = 2\n")):
+        (d / "__pycache__").mkdir(parents=True)
+        (d / "policy.py").write_text(code)
+        (d / "__pycache__" / "policy.pyc").write_bytes(d.name.encode())  # caches do not count
+    first = ctx.evaluate(g1, "train", "g1 train")
+    second = ctx.evaluate(g2, "train", "g2 train")               # same code
+    ctx.evaluate(g2, "val", "g2 val")                            # another split is simulated
+    ctx.evaluate(g3, "train", "g3 train")                        # changed code is simulated
+    if reuse:
+        assert second == first and evaluator.calls == ["g1 train", "g2 val", "g3 train"]
+        assert recorder.info["reused_evaluations"] == {"g2 train": "g1 train"}
+    else:
+        assert evaluator.calls == ["g1 train", "g2 train", "g2 val", "g3 train"]
+        assert "reused_evaluations" not in recorder.info

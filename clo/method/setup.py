@@ -1,6 +1,7 @@
 """Everything a run needs before the loop starts: cases, demos, workspace, evaluator, records."""
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 from dataclasses import dataclass, field
@@ -31,10 +32,34 @@ class RunContext:
     evaluator: Evaluator
     interface: dict
     cases: dict[str, list[Case]] = field(default_factory=dict)
+    #: (policy digest, split) -> (label, results) of the evaluations done in this process
+    evaluated: dict = field(default_factory=dict)
 
     def evaluate(self, policy_dir: Path, split: str, label: str, video_dir: Path | None = None):
+        """Episodes of ``policy_dir`` on the split's cases. An episode is a function of the policy
+        code and its case, so a package byte-identical to one already evaluated on this split
+        (a generation the agent left unchanged) reuses those results instead of re-simulating
+        them (``runtime.reuse_identical_evaluations``); the reuse is logged and kept in run.json."""
+        key = (policy_digest(policy_dir), split)
+        if self.cfg.runtime.reuse_identical_evaluations and key in self.evaluated:
+            earlier, results = self.evaluated[key]
+            log.info("%s: the policy is byte-identical to %s's; reusing its %d episodes", label, earlier, len(results))
+            reused = dict(self.recorder.info.get("reused_evaluations") or {}, **{label: earlier})
+            self.recorder.write_run_json(reused_evaluations=reused)
+            return list(results)
         video = video_dir if self.cfg.runtime.video else None
-        return self.evaluator.run(policy_dir, self.interface, self.cases[split], label, video_dir=video)
+        results = self.evaluator.run(policy_dir, self.interface, self.cases[split], label, video_dir=video)
+        self.evaluated[key] = (label, list(results))
+        return results
+
+
+def policy_digest(policy_dir: Path) -> str:
+    """SHA-256 over the package's files (relative path and bytes), caches left out."""
+    h = hashlib.sha256()
+    for p in sorted(Path(policy_dir).rglob("*")):
+        if p.is_file() and "__pycache__" not in p.parts:
+            h.update(str(p.relative_to(policy_dir)).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def identity(cfg, run_id: str) -> dict:

@@ -144,14 +144,17 @@ class SynthAgent:
         attempts = json.loads(notes.read_text()) if notes.exists() else []
         tried = {a["fix"] for a in attempts if a["parent"] == task["revise_from"]}
         changes, fixes = revise(params, diagnoses, tried)
+        if not changes:  # nothing to address: the package stays byte-identical to its parent
+            turn.transcript.append({"step": "revise", "tried_before_from_parent": sorted(tried), "fixes": [],
+                                    "changes": [], "decision": "no failure to address; package unchanged"})
+            return turn
         params.setdefault("fixes", []).extend(fixes)  # what an archived copy lends to other tasks
         attempts += [{"parent": task["revise_from"], "generation": task["generation"], "fix": f} for f in fixes]
         notes.parent.mkdir(exist_ok=True)
         notes.write_text(json.dumps(attempts, indent=1))
         turn.transcript.append({"step": "revise", "tried_before_from_parent": sorted(tried), "fixes": fixes,
                                 "changes": changes})
-        changelog.append(f"generation {task['generation']} (from {task['revise_from']}): "
-                         + ("; ".join(changes) if changes else "no failure to address; unchanged"))
+        changelog.append(f"generation {task['generation']} (from {task['revise_from']}): " + "; ".join(changes))
         self.write(ws, params, changelog)
         return turn
 
