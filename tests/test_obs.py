@@ -285,6 +285,32 @@ def test_robot_state_and_contacts_match_reference_accessors(env):
     assert env._observables["robot0_eef_pos"].is_enabled()
 
 
+def test_base_pose_is_the_controller_frame_and_moves_with_the_base(env, case):
+    """robot0_base_pos/quat are the frame of the arm's position actions; driving the base sideways
+    moves it (and the end effector) by the base joint's travel, not the arm-base-relative pose."""
+    env.reset_to_case(case)
+    b = ObservationBuilder(env, "full")
+    try:
+        before = b.robot_state()
+        a = np.zeros(12)
+        a[6], a[8], a[11] = -1.0, 0.6, -1.0  # base side velocity, arm mode
+        for _ in range(20):
+            env.step(a)
+        after = b.robot_state()
+    finally:
+        b.close()
+    travel = after["robot0_mobile_base_qpos"][1] - before["robot0_mobile_base_qpos"][1]
+    assert travel > 0.05
+    moved = after["robot0_base_pos"] - before["robot0_base_pos"]
+    assert np.linalg.norm(moved) == pytest.approx(abs(travel), abs=0.01)
+    np.testing.assert_allclose(after["robot0_eef_pos"] - before["robot0_eef_pos"], moved, atol=0.02)
+    np.testing.assert_allclose(after["robot0_base_to_eef_pos"], before["robot0_base_to_eef_pos"], atol=0.02)
+    # an arm action +x in the controller frame moves the end effector along that frame's x axis
+    R = np.array(env.sim.data.site_xmat[env.sim.model.site_name2id("robot0_right_center")]).reshape(3, 3)
+    from clo.obs.builder import _mat_to_quat_xyzw
+    np.testing.assert_allclose(after["robot0_base_quat"], _mat_to_quat_xyzw(R))
+
+
 # ---------------------------------------------------------------------------------------------
 # worker pool
 

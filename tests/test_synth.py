@@ -85,3 +85,52 @@ def test_generated_policy_succeeds_where_no_demo_had_the_drawer(compose, tmp_pat
     results = ev.run(tmp_path / "run" / "generations" / "g01" / "policy", iface, far, "moved")
     ev.close()
     assert [r.success for r in results] == [True, True], [(r.case.case_id, r.steps, r.error) for r in results]
+
+
+PICK = (phase("approach_obj"), phase("reach_obj"), phase("grasp_obj", 1.0, True), phase("carry_sink", 1.0, tol=0.03),
+        phase("release_sink", -1.0, True), phase("retreat_sink"))
+
+
+def traces_for(labels, widths):
+    import numpy as np
+
+    return {"case_0_phase": np.array(labels), "case_0_eef_pos": np.zeros((len(labels), 3)),
+            "case_0_gripper_qpos": np.array([[w / 2, -w / 2] for w in widths])}
+
+
+EPISODE = {"case_id": 0, "success": False, "error": ""}
+
+
+def test_a_waypoint_beyond_the_demonstrated_reach_is_diagnosed_and_fixed_by_driving():
+    from clo.agents.synth.agent import SynthAgent
+    from clo.agents.synth.revise import revise
+
+    params = params_of(*PICK)
+    params["demo_base"] = {"reach": 0.71, "forward_max": 0.0, "speed": 0.6}
+    # the arm stalls 15 cm short of a grasp waypoint 0.93 m from its base, closes on nothing, goes on
+    labels = (["approach_obj [go 0.300 base 0.930]"] * 5 + ["reach_obj [go 0.150 base 0.930]"] * 5
+              + ["grasp_obj [go 0.150 base 0.930]"] * 3 + ["carry_sink [go 0.010 base 0.500]"] * 5
+              + ["release_sink [go 0.010 base 0.500]"] * 3 + ["retreat_sink [go 0.010 base 0.500]"] * 5)
+    traces = traces_for(labels, [0.08] * 10 + [0.0] * 11 + [0.08] * 5)
+    assert SynthAgent.diagnose(EPISODE, traces, params) == "out_of_reach"
+    changes, fixes = revise(params, ["out_of_reach", "success"], set())
+    assert fixes == ["drive_base"] and "0.71 m" in changes[0]
+    assert params["drive"] == {"reach": 0.67, "forward_max": 0.0, "speed": 0.6, "max_steps": 150}
+    # a waypoint within reach that is missed is not a reach problem: the empty grip is found while
+    # the object should be held (between grasp and release), not after the release opened it
+    near = [lbl.replace("base 0.930", "base 0.500").replace("go 0.150", "go 0.005") for lbl in labels]
+    assert SynthAgent.diagnose(EPISODE, traces_for(near, [0.08] * 10 + [0.0] * 11 + [0.08] * 5), params) \
+        == "missed_grasp"
+    held = [0.08] * 10 + [0.05] * 11 + [0.08] * 5
+    assert SynthAgent.diagnose(EPISODE, traces_for(near, held), params) == "final_reached_not_done"
+
+
+def test_driving_is_lent_across_phase_structures(tmp_path):
+    source = params_of(*PICK)
+    source["fixes"] = ["drive_base", "lower_release"]
+    write_impl(tmp_path, "PickPlaceCounterToSink", source)
+    target = params_of(*PULL)
+    target["demo_base"] = {"reach": 0.70, "forward_max": 0.1, "speed": 0.5}
+    assert transfer.reuse(target, tmp_path, lambda _: None) == ["PickPlaceCounterToSink"]
+    assert target["fixes"] == ["PickPlaceCounterToSink:drive_base"]
+    assert target["drive"]["reach"] == 0.66 and target["drive"]["forward_max"] == 0.1

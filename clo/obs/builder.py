@@ -22,6 +22,7 @@ from clo.sim.kitchen_env import POLICY_CAMERAS, KitchenEnv
 
 ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
 HISTORY = 10
+CONTROLLER_SITE = "robot0_right_center"  # where robosuite's arm controller takes its frame from
 
 
 def _quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
@@ -168,7 +169,9 @@ class ObservationBuilder:
         self._arm_q = np.asarray(robot._ref_joint_pos_indexes)
         self._arm_v = np.asarray(robot._ref_joint_vel_indexes)
         self._eef_site = mujoco.mj_name2id(m, S, "gripper0_right_grip_site")
-        self._base_body = mujoco.mj_name2id(m, B, "robot0_base")
+        # the controller frame: robosuite's OSC takes arm deltas in the frame of this site, which
+        # moves with the mobile base and the torso (the robot's root body "robot0_base" does not)
+        self._base_site = mujoco.mj_name2id(m, S, CONTROLLER_SITE)
         grip = [mujoco.mj_name2id(m, J, n) for n in robot.gripper["right"].joints]
         self._grip_q = np.array([m.jnt_qposadr[j] for j in grip])
         self._grip_v = np.array([m.jnt_dofadr[j] for j in grip])
@@ -177,7 +180,7 @@ class ObservationBuilder:
         base = ["mobilebase0_joint_mobile_forward", "mobilebase0_joint_mobile_side",
                 "mobilebase0_joint_mobile_yaw"]
         self._mbase_q = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, J, n)] for n in base])
-        if min(self._eef_site, self._base_body, torso, *grip) < 0:
+        if min(self._eef_site, self._base_site, torso, *grip) < 0:
             raise RuntimeError("robot sites/bodies/joints missing from the model")
 
     def robot_state(self) -> dict[str, np.ndarray]:
@@ -185,8 +188,8 @@ class ObservationBuilder:
         qpos, qvel = d.qpos, d.qvel
         eef_pos = d.site_xpos[self._eef_site].copy()
         eef_mat = d.site_xmat[self._eef_site].reshape(3, 3)
-        base_pos = d.xpos[self._base_body].copy()
-        base_mat = d.xmat[self._base_body].reshape(3, 3)
+        base_pos = d.site_xpos[self._base_site].copy()
+        base_mat = d.site_xmat[self._base_site].reshape(3, 3)
         return {
             "robot0_joint_pos": qpos[self._arm_q], "robot0_joint_vel": qvel[self._arm_v],
             "robot0_eef_pos": eef_pos, "robot0_eef_quat": _mat_to_quat_xyzw(eef_mat),
@@ -207,8 +210,7 @@ class ObservationBuilder:
         arm_vel = robot._ref_joint_vel_indexes
         eef_pos = np.array(d.get_site_xpos("gripper0_right_grip_site"))
         eef_mat = np.array(d.get_site_xmat("gripper0_right_grip_site"))
-        base_pos = np.array(d.get_body_xpos("robot0_base"))
-        base_mat = np.array(d.get_body_xmat("robot0_base"))
+        base_pos, base_mat = robot.composite_controller.get_controller_base_pose("right")
         grip = [env.sim.model.joint_name2id(n) for n in robot.gripper["right"].joints]
         gq = np.array([d.qpos[env.sim.model.jnt_qposadr[j]] for j in grip])
         gv = np.array([d.qvel[env.sim.model.jnt_dofadr[j]] for j in grip])

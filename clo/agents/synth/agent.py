@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import pprint
+import re
 import shutil
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from clo.agents.synth.revise import revise
 from clo.method.workspace import Workspace
 
 TEMPLATES = Path(__file__).parent / "templates"
+GO_BASE = re.compile(r"\[go ([0-9.]+) base ([0-9.]+)\]")  # the generated policy's phase label
 POS_SCALE = 0.05
 
 
@@ -125,8 +127,12 @@ class SynthAgent:
                     "max_steps": int(max(8, np.median([anchors[i][j].dwell for i in range(len(demos))]))),
                     "extend": 0.0, "hold": True, "quat": phases[-1]["quat"],
                 })
+        # What the demos show about the base (facts for later revisions; generation 1 keeps the
+        # base still: base motion is not part of the demos' common phase structure)
+        demo_base = analysis.base_motion(demos)
+        log({"step": "base_motion", **demo_base})
         return {"task": iface["task"], "targets": targets, "stall_window": 15, "stall_tol": 0.002,
-                "rot_gain": 1.0, "phases": phases}
+                "rot_gain": 1.0, "phases": phases, "demo_base": demo_base}
 
     # ------------------------------------------------------------ later generations
     def improve(self, ws: Workspace) -> AgentTurn:
@@ -178,10 +184,16 @@ class SynthAgent:
             return "target_not_seen"
         names = [p["name"] for p in params["phases"]]
         reached = [p.split(" ")[0] for p in phases]
+        short = SynthAgent.short_of_reach(phases, params)
+        if short:
+            return "out_of_reach"
         grasps = [i for i, p in enumerate(params["phases"]) if p["hold"] and p["gripper"] > 0]
         if grasps and names[grasps[0]] in reached:
-            after = [i for i, p in enumerate(reached) if p == names[grasps[0]]][-1]
-            width = np.abs(traces[f"{key}_gripper_qpos"][after:]).sum(axis=1)
+            after = [i for i, p in enumerate(reached) if p == names[grasps[0]]][-1] + 1
+            releases = [i for i, p in enumerate(reached) if i >= after and any(
+                p == q["name"] for q in params["phases"] if q["hold"] and q["gripper"] < 0)]
+            held = traces[f"{key}_gripper_qpos"][after:releases[0] if releases else None]
+            width = np.abs(held).sum(axis=1)  # while the object should be held
             if len(width) and np.median(width) < 0.004:
                 return "missed_grasp"
         last = reached[-1] if reached else ""
@@ -189,6 +201,27 @@ class SynthAgent:
             return f"stuck:{last}"
         moving = np.linalg.norm(eef[-1] - eef[-min(20, len(eef))]) > 0.01
         return "final_still_moving" if moving else "final_reached_not_done"
+
+    @staticmethod
+    def short_of_reach(labels: list[str], params: dict, margin: float = 0.02) -> str:
+        """The first moving phase that ended well short of its waypoint while that waypoint lay
+        beyond the reach the demos showed (the labels carry "[go D base B]"), or ""."""
+        reach = (params.get("demo_base") or {}).get("reach")
+        if reach is None:
+            return ""
+        last: dict[str, tuple[float, float]] = {}
+        for label in labels:
+            m = GO_BASE.search(label)
+            if m:
+                last[label.split(" ")[0]] = (float(m.group(1)), float(m.group(2)))
+        drive_reach = (params.get("drive") or {}).get("reach", reach)
+        for p in params["phases"]:
+            if p["hold"] or p["name"] not in last:
+                continue
+            go, base = last[p["name"]]
+            if go > max(0.04, 3 * p["tol"]) and base > min(reach, drive_reach) - margin:
+                return p["name"]
+        return ""
 
     # ------------------------------------------------------------ output
     @staticmethod
@@ -213,7 +246,9 @@ class SynthAgent:
             "Phases: " + " -> ".join(p["name"] for p in params["phases"]) + ".",
             "Each moves the end effector to a waypoint offset from its target (offsets averaged over",
             "the demos) and advances when the waypoint is reached, progress stalls, or its step budget",
-            "runs out; grasp/release phases wait for the gripper.", "",
+            "runs out; grasp/release phases wait for the gripper."
+            + (f" Before a waypoint farther than {params['drive']['reach']:.2f} m from the arm base (horizontally),"
+               " the base drives until it is within that reach." if params.get("drive") else ""), "",
             "Changelog:", *[f"- {c}" for c in changelog],
         ])
         template = (TEMPLATES / "waypoint_policy.py").read_text()

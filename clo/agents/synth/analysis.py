@@ -239,3 +239,19 @@ def rank_targets(scored: list[tuple], instruction: str, slack: float = 0.01) -> 
     ties = [s for s in scored if s[0] <= best + slack]
     rest = [s for s in scored if s[0] > best + slack]
     return sorted(ties, key=lambda s: (-instruction_overlap(s[2], instruction), s[0])) + rest
+
+
+def base_motion(demos: list[Demo]) -> dict:
+    """What the demos show about driving the mobile base: how far from the arm base the end
+    effector reached (horizontally), how far forward the base went, and the base speed command
+    they used. A policy drives only when a waypoint lies beyond that reach."""
+    reach = max(float(np.linalg.norm((d.eef - d.base_path)[:, :2], axis=1).max()) for d in demos)
+    forward = 0.0
+    for d in demos:
+        fwd_axis = perception.quat_to_mat(d.base_quat)[:, 0]
+        forward = max(forward, float(((d.base_path - d.base_path[0]) @ fwd_axis).max()))
+    cmds = np.abs(np.concatenate([d.base_cmd for d in demos]).ravel())
+    cmds = cmds[cmds > 1e-3]
+    return {"reach": round(reach, 3), "forward_max": round(forward, 3),
+            "speed": round(float(np.median(cmds)), 3) if len(cmds) else 0.5,
+            "demos_driving": sum(int(np.linalg.norm(d.base_path[-1] - d.base_path[0]) > 0.02) for d in demos)}

@@ -94,10 +94,25 @@ def fix_loosen(params: dict, n: int, name: str) -> str:
     return f"{n} episode(s) stuck in {name}: looser tolerance {p['tol']} m, advance after {p['max_steps']} steps"
 
 
+def fix_drive_base(params: dict, n: int) -> str:
+    """Drive the base until each waypoint is within the reach the demos showed (less a margin);
+    if the policy drives already, bring waypoints 5 cm closer still."""
+    facts = params.get("demo_base") or {}
+    if "reach" not in facts:
+        return ""
+    if params.get("drive"):
+        params["drive"]["reach"] = round(max(0.4, params["drive"]["reach"] - 0.05), 3)
+        return f"{n} episode(s) still fell short of a waypoint: drive until it is {params['drive']['reach']:.2f} m from the arm base"
+    params["drive"] = {"reach": round(facts["reach"] - 0.04, 3), "forward_max": facts.get("forward_max", 0.0),
+                       "speed": round(float(np.clip(facts.get("speed", 0.6), 0.4, 0.8)), 3), "max_steps": 150}
+    return (f"{n} episode(s) stalled short of a waypoint beyond the arm's demonstrated reach "
+            f"({facts['reach']:.2f} m): drive the base until it is within {params['drive']['reach']:.2f} m")
+
+
 FIXES = {
     "extend_final": fix_extend_final, "deeper_interaction": fix_deeper_interaction,
     "lower_release": fix_lower_release, "faster_final": fix_faster_final, "lower_grasp": fix_lower_grasp,
-    "longer_grasp": fix_longer_grasp, "widen_search": fix_widen_search,
+    "longer_grasp": fix_longer_grasp, "widen_search": fix_widen_search, "drive_base": fix_drive_base,
 }
 
 
@@ -116,6 +131,8 @@ def candidate_fixes(params: dict, diagnosis: str) -> list[str]:
         return ["lower_grasp", "longer_grasp"]
     if diagnosis == "target_not_seen":
         return ["widen_search"]
+    if diagnosis == "out_of_reach":
+        return ["drive_base"]
     if diagnosis.startswith("stuck:"):
         return [f"loosen:{diagnosis[6:]}"]
     return []

@@ -9,7 +9,8 @@ writes its own parameter block from the demos, then inspects every archived impl
 * an implementation whose phase structure matches the new one (the same sequence of phase roles
   and gripper events) lends all its fixes, applied to the corresponding phases;
 * one whose structure differs lends only the fixes that do not depend on the phase structure
-  (wider search, a faster or longer last stroke).
+  (wider search, a faster or longer last stroke, driving the base to waypoints beyond the arm's
+  reach).
 
 An implementation without fixes (every initial4 entry: a first executable generation) has
 nothing to lend beyond what synthesis derives from the demos, and is recorded as inspected only.
@@ -22,7 +23,7 @@ from pathlib import Path
 from clo.agents.synth import revise
 
 #: fixes that mean the same whatever the phase structure
-GENERIC_FIXES = ("widen_search", "faster_final", "extend_final")
+GENERIC_FIXES = ("widen_search", "faster_final", "extend_final", "drive_base")
 
 
 def signature(params: dict) -> tuple:

@@ -23,6 +23,8 @@ class Policy:
         self.unseen = set()
         self.recent = []
         self.steps_in_phase = 0
+        self.drive_steps = 0
+        self.base0 = np.asarray(obs["robot0_base_pos"], dtype=float)
         self.phase = self.phases[0]["name"]
 
     # ------------------------------------------------------------ perception
@@ -60,6 +62,19 @@ class Policy:
                 goal = goal + direction / norm * phase["extend"]
         return goal
 
+    def base_need(self, obs, goal):
+        """How far the base must still drive (controller frame: forward, sideways) to bring the
+        waypoint within the reach the demos showed; zero when PARAMS has no "drive" block."""
+        drive = PARAMS.get("drive")
+        if not drive:
+            return np.zeros(2)
+        base = np.asarray(obs["robot0_base_pos"], dtype=float)
+        e = world_to_base(obs, goal - base)  # x forward, y sideways
+        travelled = world_to_base(obs, base - self.base0)[0]
+        forward = max(0.0, min(e[0] - drive["reach"], drive["forward_max"] - travelled))
+        room = np.sqrt(max(drive["reach"] ** 2 - (e[0] - forward) ** 2, 0.0))
+        return np.array([forward, np.sign(e[1]) * max(0.0, abs(e[1]) - room)])
+
     def done_with(self, phase, eef, goal, obs):
         if phase["hold"]:  # wait for the gripper to close or open
             return self.steps_in_phase >= phase["max_steps"]
@@ -74,18 +89,31 @@ class Policy:
         eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
         phase = self.phases[self.index]
         goal = self.goal(self.index)
+        action = np.zeros(12)
+        action[11] = -1.0  # arm mode: base velocities still drive the base, the arm holds its pose
+        need = np.zeros(2) if phase["hold"] else self.base_need(obs, goal)
+        if np.abs(need).max() > 0.01 and self.drive_steps < PARAMS["drive"]["max_steps"]:
+            # the waypoint is beyond the arm's demonstrated reach: drive the base first
+            self.drive_steps += 1
+            self.recent = []
+            action[7:9] = np.where(np.abs(need) > 0.01, np.sign(need) * PARAMS["drive"]["speed"], 0.0)
+            action[6] = phase["gripper"]
+            self.phase = f"{phase['name']} (driving)"
+            return action
         self.steps_in_phase += 1
         if self.index < len(self.phases) - 1 and self.done_with(phase, eef, goal, obs):
             self.index += 1
-            self.recent, self.steps_in_phase = [], 0
+            self.recent, self.steps_in_phase, self.drive_steps = [], 0, 0
             phase = self.phases[self.index]
             goal = self.goal(self.index)
-        self.phase = phase["name"] + (" (target_not_seen)" if phase["target"] in self.unseen else "")
+        # the label (kept in the episode trace) says how far the waypoint still is, and how far
+        # it is from the arm base horizontally: Train feedback can tell an unreachable one
+        base = np.asarray(obs["robot0_base_pos"], dtype=float)
+        self.phase = (phase["name"] + (" (target_not_seen)" if phase["target"] in self.unseen else "")
+                      + f" [go {np.linalg.norm(goal - eef):.3f} base {np.linalg.norm((goal - base)[:2]):.3f}]")
         delta = world_to_base(obs, goal - eef)
-        action = np.zeros(12)
         action[0:3] = np.clip(phase["gain"] * delta / POS_SCALE, -phase["max_speed"], phase["max_speed"])
         if phase.get("quat") is not None:  # hold the demonstrated gripper orientation
             action[3:6] = np.clip(PARAMS["rot_gain"] * rotation_to(obs, phase["quat"]) / ROT_SCALE, -0.5, 0.5)
         action[6] = phase["gripper"]
-        action[11] = -1.0  # arm mode; the base stays put
         return action
