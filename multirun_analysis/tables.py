@@ -285,13 +285,21 @@ def table3(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
         rows.append(row)
         records.append(rec)
 
-    # Overall: macro average over tasks within each replicate, then mean ± std over replicates.
+    # Overall: macro average over tasks within each replicate, then mean ± std over replicates,
+    # over the (task, replicate) cells every column ran, so that the columns compare like with
+    # like when a sweep is partial (a column that lacks a cell would otherwise average other tasks).
     overall_rows = []
     rules.add(len(rows))
-    n_reps = int(reps.groupby("ref")["replicate"].nunique().max())
-    row, rec = [f"Mean ({len(tasks)} tasks, {n_reps} runs)", ""], {"transfer": "", "task": "Mean"}
+    cells = reps.groupby(["task", "replicate"])["ref"].nunique()
+    common = set(cells[cells == len(refs)].index)
+    shared = reps[[c in common for c in zip(reps["task"], reps["replicate"])]]
+    n_reps = int(shared["replicate"].nunique())
+    n_tasks = int(shared["task"].nunique())
+    label = f"Mean ({n_tasks} tasks, {n_reps} runs)" if len(common) == len(cells) else \
+        f"Mean ({n_tasks} tasks, {n_reps} runs; cells every column ran)"
+    row, rec = [label, ""], {"transfer": "", "task": "Mean"}
     for ref in refs:
-        sub = reps[reps["ref"] == ref]
+        sub = shared[shared["ref"] == ref]
         per_rep = sub.groupby("replicate").agg(
             pct=("pct", "mean"), successes=("successes", "sum"), n=("n", "sum"),
             tasks=("task", "nunique")).reset_index()
@@ -320,6 +328,7 @@ def table3(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
         rules_before=rules,
         notes=["Std: sample standard deviation (ddof=1) across replicates; n/a with one replicate.",
                "Mean row: macro-average over the tasks within each replicate, then mean \u00b1 "
-               "sample std over replicates; counts summed over tasks and replicates."],
+               "sample std over replicates; counts summed over tasks and replicates; only the "
+               "(task, replicate) cells that every column ran count."],
         extra_csv={"table3_transfer_replicates": detail},
     )

@@ -322,21 +322,21 @@ def test_table3_transfer(transfer_sweep: Path, tmp_path: Path) -> None:
     # sample std (ddof=1) of 20, 60, 40 is 20.0 (ddof=0 would give 16.3)
     assert by_task["OpenMicrowave"] == ["Intermediate", "OpenMicrowave", "30.0 \u00b1 n/a (3/10)",
                                         "40.0 \u00b1 20.0 (12/30)"]
-    # Overall: per-replicate macro averages (best4: 60, 30, 45) -> 45.0 +- 15.0.
-    # Pooling all six task-replicate values would give +- 34.5; std of task means 7.1.
-    mean_row = by_task["Mean (2 tasks, 3 runs)"]
-    assert mean_row[3] == "45.0 \u00b1 15.0 (27/60)"
-    # none: replicate 0 has both tasks (70, 30 -> 50), replicates 1 and 2 only CloseDrawer (70)
+    # Overall: per-replicate macro averages over the cells both columns ran: replicate 0 has both
+    # tasks, replicates 1 and 2 only CloseDrawer (none lacks OpenMicrowave there).
+    # best4: (100 + 20) / 2 = 60, 0, 50 -> 36.7 +- 32.1; none: 50, 70, 70 -> 63.3 +- 11.5.
+    mean_row = by_task["Mean (2 tasks, 3 runs; cells every column ran)"]
+    assert mean_row[3] == "36.7 \u00b1 32.1 (17/40)"
     assert mean_row[2] == "63.3 \u00b1 11.5 (24/40)"
 
     csv = pd.read_csv(out / "table3_transfer.csv").set_index("task")
-    assert csv.loc["Mean", "best4_std_pct"] == pytest.approx(15.0)
+    assert csv.loc["Mean", "best4_std_pct"] == pytest.approx(32.146, abs=1e-3)
     assert csv.loc["OpenMicrowave", "best4_std_pct"] == pytest.approx(20.0)
     assert math.isnan(csv.loc["OpenMicrowave", "none_std_pct"])
     assert csv.loc["CloseDrawer", "best4_replicates"] == 3
     reps = pd.read_csv(out / "table3_transfer_replicates.csv")
     overall = reps[(reps["task"] == "Mean") & (reps["ref"] == "best4")].sort_values("replicate")
-    assert overall["pct"].tolist() == pytest.approx([60.0, 30.0, 45.0])
+    assert overall["pct"].tolist() == pytest.approx([60.0, 0.0, 50.0])
     tex = (out / "table3_transfer.tex").read_text()
     assert r"\bottomrule" in tex and r"$\pm$" in tex
 
