@@ -163,9 +163,9 @@ class ObservationBuilder:
         return flags
 
     def _setup_state_ids(self, m) -> None:
-        """Indices into qpos/qvel/site/body arrays, so robot_state() is a few numpy reads."""
+        """Indices into qpos/qvel/site arrays, so robot_state() is a few numpy reads."""
         robot = self.env.robots[0]
-        J, S, B = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_BODY
+        J, S = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE
         self._arm_q = np.asarray(robot._ref_joint_pos_indexes)
         self._arm_v = np.asarray(robot._ref_joint_vel_indexes)
         self._eef_site = mujoco.mj_name2id(m, S, "gripper0_right_grip_site")
