@@ -47,11 +47,16 @@ def read_manifest(archive: Path) -> dict:
     return json.loads(p.read_text()) if p.exists() else {"tasks": {}}
 
 
+def policy_path(archive: Path, task: str) -> Path:
+    """Where a task's frozen policy package lives in an archive."""
+    return Path(archive) / task / "policy"
+
+
 def export(archive: Path, task: str, policy_dir: Path, record: dict) -> dict:
     """Copy a frozen policy package into the archive and update its manifest."""
     archive = Path(archive)
     with _locked(archive):
-        dst = archive / task / "policy"
+        dst = policy_path(archive, task)
         shutil.rmtree(dst, ignore_errors=True)
         shutil.copytree(policy_dir, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         manifest = read_manifest(archive)

@@ -25,8 +25,13 @@ PUSH = (phase("approach_door"), phase("reach_door"), phase("move_door"))
 
 
 def write_impl(root, name, params):
-    (root / name).mkdir(parents=True)
-    (root / name / "params.json").write_text(json.dumps(params))
+    """An archived implementation, exported the way a source run exports it."""
+    from clo import archive
+
+    package = root.parent / f"{root.name}_packages" / name
+    package.mkdir(parents=True)
+    (package / "params.json").write_text(json.dumps(params))
+    archive.export(root, name, package, {"run_id": "test"})
 
 
 def test_reuse_takes_all_fixes_from_the_same_structure_and_generic_ones_otherwise(tmp_path):

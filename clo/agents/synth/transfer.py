@@ -21,6 +21,7 @@ import json
 from pathlib import Path
 
 from clo.agents.synth import revise
+from clo.archive import policy_path
 
 #: fixes that mean the same whatever the phase structure
 GENERIC_FIXES = ("widen_search", "faster_final", "extend_final", "drive_base")
@@ -35,7 +36,7 @@ def signature(params: dict) -> tuple:
 def read_implementations(archive: Path) -> list[tuple[str, dict]]:
     out = []
     for impl in sorted(Path(archive).iterdir()):
-        p = impl / "params.json"
+        p = policy_path(archive, impl.name) / "params.json"
         if impl.is_dir() and p.is_file():
             try:
                 out.append((impl.name, json.loads(p.read_text())))
