@@ -111,7 +111,7 @@ def test_a_waypoint_beyond_the_demonstrated_reach_is_diagnosed_and_fixed_by_driv
     from clo.agents.synth.revise import revise
 
     params = params_of(*PICK)
-    params["demo_base"] = {"reach": 0.71, "forward_max": 0.0, "speed": 0.6}
+    params["demo_base"] = {"reach": 0.71, "forward_max": 0.0, "speed": 0.6, "demos_driving": 4}
     # the arm stalls 15 cm short of a grasp waypoint 0.93 m from its base, closes on nothing, goes on
     labels = (["approach_obj [go 0.300 base 0.930]"] * 5 + ["reach_obj [go 0.150 base 0.930]"] * 5
               + ["grasp_obj [go 0.150 base 0.930]"] * 3 + ["carry_sink [go 0.010 base 0.500]"] * 5
@@ -135,7 +135,12 @@ def test_driving_is_lent_across_phase_structures(tmp_path):
     source["fixes"] = ["drive_base", "lower_release"]
     write_impl(tmp_path, "PickPlaceCounterToSink", source)
     target = params_of(*PULL)
-    target["demo_base"] = {"reach": 0.70, "forward_max": 0.1, "speed": 0.5}
+    target["demo_base"] = {"reach": 0.70, "forward_max": 0.1, "speed": 0.5, "demos_driving": 2}
     assert transfer.reuse(target, tmp_path, lambda _: None) == ["PickPlaceCounterToSink"]
     assert target["fixes"] == ["PickPlaceCounterToSink:drive_base"]
     assert target["drive"]["reach"] == 0.66 and target["drive"]["forward_max"] == 0.1
+    # a target whose own demos never drove the base does not take up driving
+    still = params_of(*PULL)
+    still["demo_base"] = {"reach": 0.54, "forward_max": 0.0, "speed": 0.5, "demos_driving": 0}
+    assert transfer.reuse(still, tmp_path, lambda _: None) == []
+    assert "drive" not in still

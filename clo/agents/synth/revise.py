@@ -98,8 +98,8 @@ def fix_drive_base(params: dict, n: int) -> str:
     """Drive the base until each waypoint is within the reach the demos showed (less a margin);
     if the policy drives already, bring waypoints 5 cm closer still."""
     facts = params.get("demo_base") or {}
-    if "reach" not in facts:
-        return ""
+    if "reach" not in facts or not facts.get("demos_driving"):
+        return ""  # the demos never drove the base: driving is not a demonstrated behaviour here
     if params.get("drive"):
         params["drive"]["reach"] = round(max(0.4, params["drive"]["reach"] - 0.05), 3)
         return f"{n} episode(s) still fell short of a waypoint: drive until it is {params['drive']['reach']:.2f} m from the arm base"
