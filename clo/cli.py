@@ -1,6 +1,7 @@
 """The `clo` entry point: one Hydra app for every method, task and condition."""
 from __future__ import annotations
 
+import json
 import logging
 import os
 import shutil
@@ -44,7 +45,15 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
     if cfg.method.name == "iterative" and cfg.ref.name != "none":
         ensure_archive(cfg, original_cwd)
     run_dir.mkdir(parents=True, exist_ok=True)
-    ctx = make_context(cfg, run_dir, run_dir.name, digest, original_cwd)
+    try:
+        ctx = make_context(cfg, run_dir, run_dir.name, digest, original_cwd)
+    except BaseException as exc:  # e.g. no demo could be recorded: say so in run.json, not "running"
+        log.error("run set-up failed: %s: %s", type(exc).__name__, exc)
+        if (run_dir / "run.json").exists():
+            info = read_run_json(run_dir)
+            info.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+            (run_dir / "run.json").write_text(json.dumps(info, indent=1, default=str))
+        raise
     try:
         if cfg.method.name == "iterative":
             from clo.method.iterative import run_iterative

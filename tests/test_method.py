@@ -190,3 +190,20 @@ def test_an_unchanged_generation_reuses_its_parents_episodes(compose, tmp_path, 
     else:
         assert evaluator.calls == ["g1 train", "g2 train", "g2 val", "g3 train"]
         assert "reused_evaluations" not in recorder.info
+
+
+def test_a_run_whose_set_up_fails_is_marked_failed(compose, tmp_path, monkeypatch):
+    """An error before the loop (no demo could be recorded) leaves run.json 'failed' with the
+    error, not 'running'."""
+    import clo.method.setup
+    from clo.results import RunRecorder
+
+    def broken_context(cfg, run_dir, run_id, digest, cwd):
+        RunRecorder(run_dir, {"run_id": run_id}, {"config_digest": digest}, resume=False)
+        raise RuntimeError("the scripted expert failed on OpenCabinet case 4 (split train)")
+
+    monkeypatch.setattr(clo.method.setup, "make_context", broken_context)
+    with pytest.raises(RuntimeError, match="scripted expert failed"):
+        run_job(compose(TINY), tmp_path / "run", tmp_path)
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert info["status"] == "failed" and "OpenCabinet case 4" in info["error"]
