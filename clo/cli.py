@@ -21,7 +21,7 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
     """One job in ``run_dir``: validate, build what is missing, run the method, record the outcome."""
     from clo.archive_build import ensure_archive
     from clo.method.setup import make_context
-    from clo.results import config_digest, read_run_json
+    from clo.results import atomic_write_text, config_digest, read_run_json
     from clo.validate import validate
 
     validate(cfg)
@@ -52,7 +52,7 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
         if (run_dir / "run.json").exists():
             info = read_run_json(run_dir)
             info.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
-            (run_dir / "run.json").write_text(json.dumps(info, indent=1, default=str))
+            atomic_write_text(run_dir / "run.json", json.dumps(info, indent=1, default=str))
         raise
     try:
         if cfg.method.name == "iterative":
