@@ -169,6 +169,7 @@ class OpenCabinetExpert(_Expert):
     tilt = 0.35          # fingertips lean into the door, so the wrist stays clear of the door face
     DONE_NORM = 0.95     # pull until this open (success needs 0.90)
     OPEN_ENOUGH = 0.915  # when the pull stalls beyond this, the door counts as done
+    REACH = 0.60         # horizontal base-to-handle distance the hand still grasps from
 
     def __init__(self, env: KitchenEnv):
         super().__init__(env)
@@ -210,12 +211,20 @@ class OpenCabinetExpert(_Expert):
         return [np.array([out[0], out[1], z]), np.array([past[0], past[1], z]), np.array([across[0], across[1], z])]
 
     def base_goal(self) -> np.ndarray:
-        """Base position lined up with the middle of the handle's arc (closed -> open)."""
+        """Base position lined up with the middle of the handle's arc (closed -> open), and
+        driven forward where that leaves the closed handle beyond the arm's reach (a high
+        handle far to the side: the hand stalls above it)."""
         env, d = self.env, self.door
-        hinge = env.site_pos(env.cabinet.hinge_site(self.doors[self.k]))
+        key = self.doors[self.k]
+        hinge = env.site_pos(env.cabinet.hinge_site(key))
         r = env.cabinet.handle_radius_from_hinge
         x = hinge[0] + d.sign * (r - env.cabinet.handle_out) / 2
-        return np.array([x, base_xy(env)[1]])
+        y = base_xy(env)[1]
+        handle = env.site_pos(env.cabinet.handle_site(key))
+        side, ahead = handle[0] - x, handle[1] - y
+        if np.hypot(side, ahead) > self.REACH:
+            y = handle[1] - np.sqrt(max(self.REACH ** 2 - side ** 2, 0.0))
+        return np.array([x, y])
 
     def _act(self) -> np.ndarray:
         env = self.env
@@ -231,7 +240,7 @@ class OpenCabinetExpert(_Expert):
             if self._goal is None:
                 self._goal = self.base_goal()
             goal = self._goal
-            if abs(base_xy(env)[0] - goal[0]) < 0.015 or self._phase_steps > 120:
+            if np.all(np.abs(base_xy(env) - goal) < 0.015) or self._phase_steps > 120:
                 self.goto("approach")
             return drive_action(env, goal, -1.0, gain=8.0)
         if self.phase == "approach":
@@ -338,7 +347,7 @@ class PickPlaceCounterToCabinetExpert(_Expert):
             if self._goal is None:
                 self._goal = np.array([self.place_target(obj)[0], base_xy(env)[1]])
             goal = self._goal
-            if abs(base_xy(env)[0] - goal[0]) < 0.015 or self._phase_steps > 120:
+            if np.all(np.abs(base_xy(env) - goal) < 0.015) or self._phase_steps > 120:
                 self.goto("approach")
             return drive_action(env, goal, -1.0, gain=8.0)
         if self.phase == "approach":
