@@ -91,6 +91,9 @@ class RuntimeConfig:
     video: bool = False          # MP4 of the left camera per episode, beside the episode records
     #: a generation byte-identical to an earlier one reuses that one's episodes on the same split
     reuse_identical_evaluations: bool = True
+    #: a directory shared by a sweep's runs: an episode of a byte-identical package on the same case
+    #: (same task, obs, sandbox settings and clo code) is taken from there (None: off)
+    episode_cache: Optional[str] = None
 
 
 @dataclass

@@ -207,3 +207,55 @@ def test_a_run_whose_set_up_fails_is_marked_failed(compose, tmp_path, monkeypatc
         run_job(compose(TINY), tmp_path / "run", tmp_path)
     info = json.loads((tmp_path / "run" / "run.json").read_text())
     assert info["status"] == "failed" and "OpenCabinet case 4" in info["error"]
+
+
+class TracingEvaluator:
+    """Simulates nothing: an episode of case c succeeds when c.index is even; its trace is c's."""
+
+    def __init__(self, error_kind=""):
+        self.calls, self.error_kind = [], error_kind
+
+    def run(self, policy_dir, interface, cases, label, video_dir=None):
+        from clo.runtime.episode import EpisodeResult
+
+        self.calls.append((label, [c.index for c in cases]))
+        return [EpisodeResult(case=c, success=c.index % 2 == 0, steps=10 + c.index, horizon=50,
+                              error_kind=self.error_kind, sim_s=0.5,
+                              trace={"eef_pos": np.full((3, 3), float(c.index)), "phase": ["reach", "grasp", ""]})
+                for c in cases]
+
+
+def test_a_sweep_shares_episodes_of_byte_identical_packages(compose, tmp_path):
+    """runtime.episode_cache: a second run (a replicate) evaluating a byte-identical package on the
+    same cases simulates nothing and gets the same episodes; changed code, another observation
+    setting, or a timed-out episode is simulated again."""
+    from clo.method.setup import RunContext
+    from clo.runtime.episode_cache import EpisodeCache
+    from clo.sim.cases import make_cases
+
+    cfg = compose([])
+    cases = {"train": make_cases("OpenDrawer", "train", 3)}
+    context = {"task": "OpenDrawer", "obs": "full"}
+
+    def run(name, code, context=context, cases=cases, evaluator=None):
+        pkg = tmp_path / name / "policy"
+        pkg.mkdir(parents=True)
+        (pkg / "policy.py").write_text(code)
+        evaluator, recorder = evaluator or TracingEvaluator(), InfoRecorder()
+        ctx = RunContext(cfg, tmp_path / name, name, tmp_path, recorder, None, evaluator, {}, cases,
+                         episode_cache=EpisodeCache(tmp_path / "cache", context))
+        return ctx.evaluate(pkg, "train", "g1 train"), evaluator.calls, recorder.info
+
+    first, calls, info = run("r0", "A = 1\n")
+    assert calls == [("g1 train", [0, 1, 2])] and "episodes_from_cache" not in info
+    again, calls, info = run("r1", "A = 1\n")
+    assert calls == [] and info["episodes_from_cache"] == {"g1 train": 3}
+    assert [(r.case, r.success, r.steps, r.sim_s) for r in again] == [(r.case, r.success, r.steps, r.sim_s) for r in first]
+    assert [r.trace["phase"] for r in again] == [["reach", "grasp", ""]] * 3
+    np.testing.assert_array_equal(again[2].trace["eef_pos"], np.full((3, 3), 2.0))
+    assert run("r2", "A = 2\n")[1] == [("g1 train", [0, 1, 2])]                      # other code
+    assert run("r3", "A = 1\n", context={**context, "obs": "no_geom"})[1] == [("g1 train", [0, 1, 2])]
+    more = {"train": make_cases("OpenDrawer", "train", 4)}
+    assert run("r4", "A = 1\n", cases=more)[1] == [("g1 train", [3])]                # only the new case
+    run("r5", "B = 1\n", evaluator=TracingEvaluator(error_kind="timeout"))
+    assert run("r6", "B = 1\n")[1] == [("g1 train", [0, 1, 2])]                      # timeouts not kept

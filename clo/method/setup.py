@@ -7,6 +7,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from omegaconf import OmegaConf
 from rich.progress import Progress
 
 from clo import archive
@@ -14,6 +15,7 @@ from clo.demos.hdf5 import export_demos, record_demos
 from clo.method.workspace import Workspace
 from clo.obs.schema import interface_dict, interface_markdown
 from clo.results import RunRecorder
+from clo.runtime.episode_cache import EpisodeCache
 from clo.runtime.evaluator import Evaluator
 from clo.sim.cases import SPLITS, Case, make_cases
 from clo.sim.registry import get_task, source_tasks
@@ -35,12 +37,18 @@ class RunContext:
     #: (policy digest, split) -> (label, results) of the evaluations done in this process
     evaluated: dict = field(default_factory=dict)
 
+    #: episodes shared with the sweep's other runs (``runtime.episode_cache``), or None
+    episode_cache: EpisodeCache | None = None
+
     def evaluate(self, policy_dir: Path, split: str, label: str, video_dir: Path | None = None):
         """Episodes of ``policy_dir`` on the split's cases. An episode is a function of the policy
         code and its case, so a package byte-identical to one already evaluated on this split
         (a generation the agent left unchanged) reuses those results instead of re-simulating
-        them (``runtime.reuse_identical_evaluations``); the reuse is logged and kept in run.json."""
-        key = (policy_digest(policy_dir), split)
+        them (``runtime.reuse_identical_evaluations``); the reuse is logged and kept in run.json.
+        With ``runtime.episode_cache``, episodes another run of the sweep simulated for the same
+        package and case are taken from there (run.json ``episodes_from_cache``)."""
+        digest = policy_digest(policy_dir)
+        key = (digest, split)
         if self.cfg.runtime.reuse_identical_evaluations and key in self.evaluated:
             earlier, results = self.evaluated[key]
             log.info("%s: the policy is byte-identical to %s's; reusing its %d episodes", label, earlier, len(results))
@@ -48,7 +56,21 @@ class RunContext:
             self.recorder.write_run_json(reused_evaluations=reused)
             return list(results)
         video = video_dir if self.cfg.runtime.video else None
-        results = self.evaluator.run(policy_dir, self.interface, self.cases[split], label, video_dir=video)
+        cases, cache = self.cases[split], self.episode_cache if video is None else None
+        cached = {}
+        if cache is not None:
+            cached = {i: r for i, c in enumerate(cases) if (r := cache.get(digest, c)) is not None}
+        todo = [c for i, c in enumerate(cases) if i not in cached]
+        fresh = iter(self.evaluator.run(policy_dir, self.interface, todo, label, video_dir=video) if todo else [])
+        results = [cached[i] if i in cached else next(fresh) for i in range(len(cases))]
+        if cache is not None:
+            for i, r in enumerate(results):
+                if i not in cached:
+                    cache.put(digest, r)
+        if cached:
+            log.info("%s: %d of %d episodes taken from the episode cache %s", label, len(cached), len(cases), cache.root)
+            from_cache = dict(self.recorder.info.get("episodes_from_cache") or {}, **{label: len(cached)})
+            self.recorder.write_run_json(episodes_from_cache=from_cache)
         self.evaluated[key] = (label, list(results))
         return results
 
@@ -100,6 +122,13 @@ def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_c
             link_archive(ws, ref_dir)
             recorder.write_run_json(archive_read={"path": str(ref_dir), "version": manifest.get("version"),
                                                   "tasks": sorted(manifest["tasks"])})
+    if cfg.runtime.episode_cache:
+        root = Path(cfg.runtime.episode_cache)
+        ctx.episode_cache = EpisodeCache(root if root.is_absolute() else original_cwd / root, {
+            "task": task.name, "horizon": cfg.task.horizon, "obs": OmegaConf.to_container(cfg.obs, resolve=True),
+            "sandbox": {k: cfg.runtime[k] for k in ("sandbox", "memory_mb", "step_timeout_s", "init_timeout_s",
+                                                    "episode_timeout_s")},
+            "interface": interface})
     return ctx
 
 
