@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from dataclasses import fields
 from functools import lru_cache
 from pathlib import Path
@@ -28,13 +29,14 @@ SCALARS = [f.name for f in fields(EpisodeResult) if f.name not in ("case", "trac
 
 @lru_cache(maxsize=1)
 def code_digest() -> str:
-    """SHA-256 over clo's package files (sources and templates) and the simulator's versions, so
-    an entry written by other code, committed or not, is never read."""
+    """SHA-256 over clo's package files (sources and templates) and the interpreter's and
+    simulator's versions, so an entry written by other code, committed or not, is never read."""
     import mujoco
     import robosuite
 
     root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256(f"mujoco {mujoco.__version__} robosuite {robosuite.__version__} numpy {np.__version__}".encode())
+    versions = f"python {sys.version} mujoco {mujoco.__version__} robosuite {robosuite.__version__} numpy {np.__version__}"
+    h = hashlib.sha256(versions.encode())
     for p in sorted(root.rglob("*")):
         if p.is_file() and "__pycache__" not in p.parts and p.suffix in (".py", ".xml", ".json", ".md"):
             h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")

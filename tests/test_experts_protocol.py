@@ -1,0 +1,24 @@
+"""The scripted experts record a demo on every Train case the paper's protocols use (Train cases
+are the demos): a case the expert fails stops that run at set-up. Source tasks use the source
+split (the ablation split's Train cases are its first ones), target tasks the transfer split."""
+import pytest
+
+from clo.demos.experts import make_expert
+from clo.sim.cases import make_cases
+from clo.sim.registry import TASKS, make_env
+
+PROTOCOL_SPLIT = {"source": "source", "target": "transfer"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", [t.name for t in TASKS.values() if t.role in PROTOCOL_SPLIT])
+def test_expert_succeeds_on_every_protocol_train_case(compose, task):
+    split = compose([f"split={PROTOCOL_SPLIT[TASKS[task].role]}"]).split
+    cases = make_cases(task, "train", split.train, seed_base=split.seed_base)
+    env, failed = make_env(task, cases[0]), []
+    for case in cases:
+        env.reset_to_case(case)
+        expert = make_expert(env)
+        if not any(env.step_action(expert.act()) for _ in range(env.horizon_steps)):
+            failed.append(case.index)
+    assert not failed, f"{task}: the scripted expert fails on {split.name} Train cases {failed}"
