@@ -37,8 +37,10 @@ def prefer_source(df: pd.DataFrame) -> pd.DataFrame:
 
 def source_candidates(df: pd.DataFrame, method: str = "iterative") -> pd.DataFrame:
     """Rows behind Table I and Fig. 3: ``method``, obs full, ref none, source tasks where present
-    (table1_source preferred)."""
-    base = df[(df["method"] == method) & (df["obs"] == "full") & (df["ref"] == "none")]
+    (table1_source preferred). The transfer experiment's runs are left out: its ref=none runs
+    are Table III's "No reference" column on target tasks, not source policies."""
+    base = df[(df["method"] == method) & (df["obs"] == "full") & (df["ref"] == "none")
+              & (df["experiment"] != TABLE_EXPERIMENTS["table3"])]
     return prefer_source(prefer_experiment(base, TABLE_EXPERIMENTS["table1"]))
 
 

@@ -314,6 +314,8 @@ def test_target_runs_without_refs_stay_out_of_tables_1_and_2_and_delta_uses_comm
 def test_table3_transfer(transfer_sweep: Path, tmp_path: Path) -> None:
     out = tmp_path / "o"
     analyze([transfer_sweep], out, warn=None)
+    # the sweep's ref=none runs are Table III's first column, not a Table I of target tasks
+    assert not (out / "table1_source.md").exists() and not (out / "fig3_train_validation.csv").exists()
     rows = read_md(out / "table3_transfer.md")
     assert rows[0] == ["Transfer", "Target task", "No reference", "Best4"]
     by_task = {r[1] or r[0]: r for r in rows[1:]}
