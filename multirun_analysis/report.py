@@ -91,7 +91,7 @@ def analyze(
         "llm_usage": lambda: usage_table(df),
     }
     reasons = {
-        "table1_source": "no iterative/online runs with obs=full, ref=none",
+        "table1_source": "no iterative/online runs with obs=full, ref=none outside table3_transfer",
         "table2_ablation": "fewer than two obs options among iterative ref=none runs",
         "table3_transfer": "no iterative target-task runs with obs=full",
         "llm_usage": "no run made LLM calls",
