@@ -119,6 +119,15 @@ class _Expert:
         a[10] = torso_action(self.env, self.torso)
         return orient_action(self.env, a, finger_dir, self.tilt, max_speed=rot_speed, tilt_dir=self.tilt_dir)
 
+    def drive(self, goal_of) -> np.ndarray:
+        """Drive the base to ``goal_of()`` (taken when the drive phase starts), then approach."""
+        if self._goal is None:
+            self._goal = goal_of()
+        goal = self._goal
+        if np.all(np.abs(base_xy(self.env) - goal) < 0.015) or self._phase_steps > 120:
+            self.goto("approach")
+        return drive_action(self.env, goal, -1.0, gain=8.0)
+
     def act(self) -> np.ndarray:
         self.t += 1
         self._phase_steps += 1
@@ -237,12 +246,7 @@ class OpenCabinetExpert(_Expert):
         if self.phase == "approach" and self.t == 1:
             self.goto("drive")
         if self.phase == "drive":
-            if self._goal is None:
-                self._goal = self.base_goal()
-            goal = self._goal
-            if np.all(np.abs(base_xy(env) - goal) < 0.015) or self._phase_steps > 120:
-                self.goto("approach")
-            return drive_action(env, goal, -1.0, gain=8.0)
+            return self.drive(self.base_goal)
         if self.phase == "approach":
             above = grasp + np.array([0.0, 0.0, 0.09])
             if np.linalg.norm(eef - above) < 0.01 and orient_error(env, fdir, self.tilt, self.tilt_dir) < 0.06:
@@ -344,12 +348,7 @@ class PickPlaceCounterToCabinetExpert(_Expert):
         if self.phase == "approach" and self.t == 1:
             self.goto("drive")
         if self.phase == "drive":  # line the base up with the object: straight reaches, elbow centred
-            if self._goal is None:
-                self._goal = np.array([self.place_target(obj)[0], base_xy(env)[1]])
-            goal = self._goal
-            if np.all(np.abs(base_xy(env) - goal) < 0.015) or self._phase_steps > 120:
-                self.goto("approach")
-            return drive_action(env, goal, -1.0, gain=8.0)
+            return self.drive(lambda: np.array([self.place_target(obj)[0], base_xy(env)[1]]))
         if self.phase == "approach":
             above = np.array([obj[0], obj[1], obj[2] + self.hh + 0.08])
             if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:

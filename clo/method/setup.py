@@ -61,12 +61,12 @@ class RunContext:
         if cache is not None:
             cached = {i: r for i, c in enumerate(cases) if (r := cache.get(digest, c)) is not None}
         todo = [c for i, c in enumerate(cases) if i not in cached]
-        fresh = iter(self.evaluator.run(policy_dir, self.interface, todo, label, video_dir=video) if todo else [])
-        results = [cached[i] if i in cached else next(fresh) for i in range(len(cases))]
+        fresh = self.evaluator.run(policy_dir, self.interface, todo, label, video_dir=video) if todo else []
         if cache is not None:
-            for i, r in enumerate(results):
-                if i not in cached:
-                    cache.put(digest, r)
+            for r in fresh:
+                cache.put(digest, r)
+        simulated = iter(fresh)
+        results = [cached[i] if i in cached else next(simulated) for i in range(len(cases))]
         if cached:
             log.info("%s: %d of %d episodes taken from the episode cache %s", label, len(cached), len(cases), cache.root)
             from_cache = dict(self.recorder.info.get("episodes_from_cache") or {}, **{label: len(cached)})
