@@ -9,10 +9,12 @@ import subprocess
 import time
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from clo.runtime.episode import EpisodeResult
+if TYPE_CHECKING:
+    from clo.runtime.episode import EpisodeResult
 
 RESULT_COLUMNS = ["run_id", "experiment", "task", "obs", "ref", "model", "method", "replicate", "generation",
                   "split", "case_id", "seed", "success", "steps", "horizon", "error", "sim_s", "policy_s",
@@ -58,6 +60,26 @@ def git_commit() -> str | None:
         return None
 
 
+def read_results(path: Path) -> pd.DataFrame:
+    """Read a ``results.parquet``. pyarrow opens the file itself: ``pd.read_parquet(path)`` hands
+    it a Python file object, whose pre-buffered reads run on pyarrow's IO threads and call back
+    into Python; those threads can outlive the read, and at interpreter exit the process then
+    aborts (SIGABRT, "terminate called without an active exception"; apache/arrow#34314)."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(os.fspath(path)).to_pandas()
+
+
+def write_results(df: pd.DataFrame, path: Path) -> None:
+    """Write a ``results.parquet`` atomically, pyarrow writing the file itself (see read_results)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), os.fspath(tmp))
+    os.replace(tmp, path)
+
+
 def read_run_json(run_dir: Path) -> dict | None:
     p = Path(run_dir) / "run.json"
     return json.loads(p.read_text()) if p.exists() else None
@@ -72,7 +94,7 @@ class RunRecorder:
         self.rows: list[dict] = []
         previous = read_run_json(self.run_dir) if resume else None
         if previous and (self.run_dir / "results.parquet").exists():
-            df = pd.read_parquet(self.run_dir / "results.parquet")
+            df = read_results(self.run_dir / "results.parquet")
             self.rows = df.drop(columns=[c for c in ("selected", "first_executable") if c in df]).to_dict("records")
         self.info = {**identity, **info, "status": "running", "started_at": time.time(),
                      "versions": package_versions(), "git_commit": git_commit()}
@@ -110,9 +132,7 @@ class RunRecorder:
         if not df.empty:
             df["selected"] = df["generation"] == selected if selected is not None else False
             df["first_executable"] = df["generation"] == first_executable if first_executable is not None else False
-        tmp = self.run_dir / "results.parquet.tmp"
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, self.run_dir / "results.parquet")
+        write_results(df, self.run_dir / "results.parquet")
 
     def write_run_json(self, **updates) -> None:
         self.info.update(updates)

@@ -12,6 +12,8 @@ from typing import Any
 
 import pandas as pd
 
+from clo.results import read_results
+
 from .catalog import default_role
 
 RUN_JSON = "run.json"
@@ -88,11 +90,6 @@ def discover(dirs: Iterable[str | os.PathLike[str]]) -> tuple[list[Path], list[S
         for h in sorted(hits, key=_natural_key):
             found.setdefault(h.resolve(), h)
     return list(found.values()), missing
-
-
-def read_results(path: Path) -> pd.DataFrame:
-    """Read one ``results.parquet`` (kept separate so the codec can be swapped)."""
-    return pd.read_parquet(path)
 
 
 def _read_run_json(path: Path) -> dict[str, Any]:

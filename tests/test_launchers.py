@@ -6,8 +6,9 @@ import sys
 
 import importlib.util
 
-import pandas as pd
 import pytest
+
+from clo.results import read_results
 
 #: the optional extra `pip install -e '.[ray]'` (in its own environment: it pins cloudpickle 2)
 HAS_RAY = importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is not None
@@ -42,7 +43,7 @@ def test_two_job_sweep(tmp_path, launcher):
     seeds = set()
     for run in runs:
         assert json.loads((run / "run.json").read_text())["status"] == "done"
-        df = pd.read_parquet(run / "results.parquet")
+        df = read_results(run / "results.parquet")
         assert len(df) == 1 and df.split.iloc[0] == "val"
         seeds.add(int(df.seed.iloc[0]))
     assert len(seeds) == 2  # different seed bases -> different cases

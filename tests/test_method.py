@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from clo.cli import run_job
-from clo.results import RESULT_COLUMNS
+from clo.results import RESULT_COLUMNS, read_results
 
 TINY = ["split.train=1", "split.val=1", "split.test=2", "budget.generations=2", "runtime.progress=false"]
 
@@ -23,7 +23,7 @@ def tiny_run(compose, tmp_path_factory):
 
 def test_run_directory_has_every_split_for_every_generation(tiny_run):
     run, summary, _ = tiny_run
-    df = pd.read_parquet(run / "results.parquet")
+    df = read_results(run / "results.parquet")
     assert set(RESULT_COLUMNS) <= set(df.columns)
     counts = df.groupby(["generation", "split"]).size().to_dict()
     assert counts == {(1, "train"): 1, (1, "val"): 1, (1, "test"): 2, (2, "train"): 1, (2, "val"): 1, (2, "test"): 2}
@@ -62,8 +62,8 @@ def test_test_outcomes_never_reach_the_workspace(tiny_run):
     """Nothing the agent can read mentions a Test case; Validation feedback is aggregate only."""
     run, _, _ = tiny_run
     ws = run / "workspace"
-    test_ids = set(pd.read_parquet(run / "results.parquet").query("split == 'test'")["case_id"])
-    val_ids = set(pd.read_parquet(run / "results.parquet").query("split == 'val'")["case_id"])
+    test_ids = set(read_results(run / "results.parquet").query("split == 'test'")["case_id"])
+    val_ids = set(read_results(run / "results.parquet").query("split == 'val'")["case_id"])
     assert test_ids and val_ids
     for path in ws.rglob("*"):
         if path.is_symlink() or not path.is_file():
@@ -89,7 +89,7 @@ def test_analysis_counts_match_results(tiny_run, tmp_path):
     run, summary, _ = tiny_run
     written = analyze([run], tmp_path)
     table = pd.read_csv(written["table1_source.csv"]).set_index("method")
-    df = pd.read_parquet(run / "results.parquet").query("split == 'test'")
+    df = read_results(run / "results.parquet").query("split == 'test'")
     for label, flag in (("Iterative software (ours)", "selected"), ("First executable software", "first_executable")):
         assert table.loc[label, "OpenDrawer_successes"] == int(df[df[flag]].success.sum())
         assert table.loc[label, "OpenDrawer_n"] == 2
@@ -124,7 +124,7 @@ def test_failing_policy_fails_episodes_and_the_run_goes_on(compose, tmp_path, co
                    "runtime.step_timeout_s=0.5", "runtime.progress=false"])
     summary = run_job(cfg, tmp_path / "run", tmp_path)
     assert summary["episodes"] == 2 and summary["successes"] == 0
-    df = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    df = read_results(tmp_path / "run" / "results.parquet")
     assert len(df) == 2 and (df.error_kind == kind).all()
     episodes = json.loads((tmp_path / "run" / "val" / "episodes.json").read_text())
     assert all(needle in e["error"] + e["traceback"] for e in episodes)

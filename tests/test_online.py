@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from clo.results import read_results
 from clo.cli import run_job
 from clo.method.online import AnswerError, parse_actions
 from clo.validate import ConfigError
@@ -82,7 +83,7 @@ def test_online_episodes_close_the_loop_count_calls_and_replay(compose, tmp_path
     cfg = compose(overrides(server, tmp_path))
     summary = run_job(cfg, tmp_path / "run", tmp_path)
 
-    df = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    df = read_results(tmp_path / "run" / "results.parquet")
     assert sorted(df["split"]) == ["test", "test"] and df["method"].eq("online").all()
     assert df["llm_calls"].tolist() == [HORIZON // 5] * 2 == [len(server.chat_requests) // 2] * 2
     assert df["steps"].tolist() == [HORIZON] * 2 and df["selected"].all()
@@ -118,7 +119,7 @@ def test_online_episodes_close_the_loop_count_calls_and_replay(compose, tmp_path
     cfg = compose(overrides(server, tmp_path, "model.replay=true", f"model.cache_dir={tmp_path / 'run' / 'llm' / 'cache'}",
                             "resume=false"))
     run_job(cfg, tmp_path / "replay", tmp_path)
-    again = pd.read_parquet(tmp_path / "replay" / "results.parquet")
+    again = read_results(tmp_path / "replay" / "results.parquet")
     assert len(server.requests) == n
     cols = ["case_id", "success", "steps", "llm_calls", "prompt_tokens", "completion_tokens"]
     assert again[cols].equals(df[cols])
@@ -132,7 +133,7 @@ def test_unusable_answers_are_told_to_the_model_and_limits_end_the_episode(compo
     reqs = server.chat_requests
     assert len(reqs) == 3                                   # stopped at exactly the limit
     assert "NOT executed: no JSON found" in user_text(reqs[1]["body"])
-    row = pd.read_parquet(tmp_path / "run" / "results.parquet").iloc[0]
+    row = read_results(tmp_path / "run" / "results.parquet").iloc[0]
     assert row["llm_calls"] == 3 and row["steps"] == 10 and not row["success"]
     assert row["error_kind"] == "llm_stopped" and "API-call limit" in row["error"]
 
@@ -164,12 +165,12 @@ def test_a_failed_run_resumes_without_redoing_finished_episodes(compose, tmp_pat
     with pytest.raises(SessionStopped, match="authentication"):
         run_job(cfg, tmp_path / "run", tmp_path)          # the 2nd episode's key is refused
     assert json.loads((tmp_path / "run" / "run.json").read_text())["status"] == "failed"
-    assert len(pd.read_parquet(tmp_path / "run" / "results.parquet")) == 1
+    assert len(read_results(tmp_path / "run" / "results.parquet")) == 1
 
     server.add(good, good)
     n = len(server.chat_requests)
     run_job(cfg, tmp_path / "run", tmp_path)                 # the same command again
-    df = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    df = read_results(tmp_path / "run" / "results.parquet")
     assert len(server.chat_requests) == n + 2                # only the unfinished episode ran
     assert sorted(df["case_id"]) == sorted(set(df["case_id"])) and len(df) == 2
     assert df["llm_calls"].tolist() == [2, 2]

@@ -9,6 +9,8 @@ import time
 import pandas as pd
 import pytest
 
+from clo.results import read_results
+
 ARGS = ["split.train=1", "split.val=1", "split.test=1", "budget.generations=3", "runtime.progress=false"]
 
 
@@ -39,7 +41,7 @@ def test_sigkill_then_resume(tmp_path):
     assert info["status"] == "done" and info["resumed_from"]["status"] == "running"
     assert marker.read_text() == g1_before
     assert (run / "generations" / "g01" / "transcript.jsonl").read_text() == transcript_before
-    df = pd.read_parquet(run / "results.parquet")
+    df = read_results(run / "results.parquet")
     counts = df.groupby(["generation", "split"]).size()
     assert counts.to_dict() == {(g, s): 1 for g in (1, 2, 3) for s in ("train", "val", "test")}
     assert df.case_id.groupby([df.generation, df.split]).nunique().eq(1).all()
@@ -100,7 +102,7 @@ def test_sigkill_in_the_middle_of_a_sweep_then_rerun_gives_the_same_tables(tmp_p
 
     for a, b in zip(job_dirs(tmp_path / "whole"), job_dirs(cut), strict=True):
         assert a.name == b.name
-        ra, rb = (pd.read_parquet(d / "results.parquet") for d in (a, b))
+        ra, rb = (read_results(d / "results.parquet") for d in (a, b))
         assert not rb.duplicated(ROW_KEY).any() and len(rb) == len(ra)          # none duplicated or lost
         sort = lambda df: df[OUTCOME].sort_values(ROW_KEY).reset_index(drop=True)  # noqa: E731
         pd.testing.assert_frame_equal(sort(ra), sort(rb))

@@ -11,6 +11,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from clo.results import read_results
+
 from multirun_analysis import analyze
 
 pytestmark = pytest.mark.slow
@@ -36,7 +38,7 @@ def runs(sweep: Path) -> pd.DataFrame:
     for rj in sweep.rglob("run.json"):
         meta = json.loads(rj.read_text())
         assert meta["status"] == "done", rj
-        df = pd.read_parquet(rj.parent / "results.parquet")
+        df = read_results(rj.parent / "results.parquet")
         for flag in ("selected", "first_executable"):
             test = df[(df["split"] == "test") & df[flag]]
             rows.append({**{k: meta[k] for k in ("task", "task_role", "obs", "ref", "replicate", "method")},
