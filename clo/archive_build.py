@@ -14,10 +14,10 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from clo import archive
+from clo.config import CONF_DIR
 from clo.sim.registry import config_name, source_tasks
 
 log = logging.getLogger(__name__)
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 
 def archive_root(cfg, original_cwd: Path) -> Path:

@@ -9,7 +9,6 @@ import sys
 import traceback
 from pathlib import Path
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 log = logging.getLogger("clo")
 
 
@@ -101,7 +100,7 @@ def main() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import hydra
 
-    from clo.config import register_configs
+    from clo.config import CONF_DIR, register_configs
 
     register_configs()
     app = hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")(run)

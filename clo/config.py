@@ -6,10 +6,15 @@ of the wrong type fails at start with OmegaConf's message naming the key and its
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
+
+#: The Hydra config groups. In the source tree ``clo/conf`` is a link to the top-level ``conf/``;
+#: builds (wheel, sdist) copy its files into the package, so an installed clo has them too.
+CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 
 @dataclass

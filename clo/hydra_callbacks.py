@@ -25,8 +25,11 @@ class ArchiveCallback(Callback):
         refs = swept_values(config, "ref") | {config.ref.name}
         if not refs & {"initial4", "best4"} or config.method.name != "iterative":
             return
+        from hydra.core.hydra_config import HydraConfig
+
         from clo.archive_build import ensure_archive
         from clo.validate import validate
 
+        HydraConfig.instance().set_config(config)  # presets derive paths from ${hydra:sweep.dir}
         validate(config)
         ensure_archive(config, Path(config.hydra.runtime.cwd))

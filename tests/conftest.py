@@ -7,7 +7,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def conf_dir():
-    from clo.cli import CONF_DIR
+    from clo.config import CONF_DIR
     return CONF_DIR
 
 

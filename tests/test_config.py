@@ -96,3 +96,27 @@ def test_task_options_match_the_registry(conf_dir, compose):
     for name, info in TASKS.items():
         cfg = compose([f"task={config_name(name)}"])
         assert (cfg.task.name, cfg.task.role, cfg.task.horizon) == (info.name, info.role, info.horizon)
+
+
+@pytest.mark.parametrize("preset, key, under", [("smoke", "archive_root", "archives"),
+                                                ("table3_transfer", "runtime.episode_cache", "episode_cache")])
+def test_preset_paths_follow_a_moved_sweep(conf_dir, tmp_path, preset, key, under):
+    """`clo -m experiment=smoke hydra.sweep.dir=ELSEWHERE` keeps the archives it builds (and Table III
+    its episode cache) inside ELSEWHERE, not in ./outputs of the current directory."""
+    from hydra import compose as hydra_compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    from clo.config import register_configs
+
+    register_configs()
+    GlobalHydra.instance().clear()
+    moved = tmp_path / "elsewhere"
+    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+        cfg = hydra_compose(config_name="config", return_hydra_config=True,
+                            overrides=[f"experiment={preset}", f"hydra.sweep.dir={moved}", "ref=best4"])
+    HydraConfig.instance().set_config(cfg)
+    assert OmegaConf.select(cfg, key) == f"{moved}/{under}"
+    if preset == "smoke":
+        assert cfg.ref.archive == f"{moved}/archives/best4"

@@ -23,10 +23,11 @@ def smoke(tmp_path_factory):
     root = tmp_path_factory.mktemp("smoke")
     sweep = root / "sweep"
     cmd = [sys.executable, "-m", "clo", "-m", "experiment=smoke", f"hydra.sweep.dir={sweep}",
-           f"archive_root={sweep / 'archives'}", "runtime.progress=false"]
+           "runtime.progress=false"]
     done = subprocess.run(cmd, cwd=root, env=dict(os.environ, PYTHONUNBUFFERED="1"), capture_output=True,
                           text=True, timeout=3600)
     assert done.returncode == 0, done.stderr[-4000:]
+    assert not (root / "outputs").exists(), "a moved sweep left files in ./outputs"  # the archives follow the sweep
     return sweep, analyze([sweep], root / "analysis")
 
 

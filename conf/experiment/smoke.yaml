@@ -10,7 +10,8 @@ defaults:
   - override /budget: quick
 
 experiment: smoke
-archive_root: outputs/multirun/smoke/archives
+# inside the sweep directory, wherever hydra.sweep.dir puts it
+archive_root: ${hydra:sweep.dir}/archives
 split:
   train: 2
   val: 2

@@ -13,7 +13,7 @@ export_archive: false
 # synth under Full is deterministic and its replicates write byte-identical packages; this shares
 # their episodes (and those of a reference condition that changed nothing) instead of re-simulating
 runtime:
-  episode_cache: outputs/multirun/table3_transfer/episode_cache
+  episode_cache: ${hydra:sweep.dir}/episode_cache
 
 hydra:
   sweep:
