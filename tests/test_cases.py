@@ -1,5 +1,4 @@
 """Cases are seeded: the same case id gives the same initial state anywhere; splits are disjoint."""
-import json
 import subprocess
 import sys
 

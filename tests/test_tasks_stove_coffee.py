@@ -134,7 +134,7 @@ def test_mug_has_a_handle_and_sits_near_the_machine(envs):
         env.reset_to_case(make_case("CoffeeSetupMug", "val", i))
         m = env.sim.model
         m.geom_name2id("obj_mug_body"), m.geom_name2id("obj_mug_handle")
-        mug, site = env.mug_pos(), env.receptacle_pos()
+        mug, _ = env.mug_pos(), env.receptacle_pos()  # both resolve on every case
         spec = env.coffee_machine
         sides.add(env.layout.meta["mug_side"])
         assert spec.width / 2 < abs(mug[0] - spec.x) < spec.width / 2 + 0.30
