@@ -63,4 +63,8 @@ def ensure_archive(cfg, original_cwd: Path) -> None:
     for task in todo:
         run_dir = root / "builds" / f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{task}"
         log.info("archive %s lacks %s: building it first in %s", root, task, run_dir)
-        run_job(source_config(cfg, task), run_dir, original_cwd)
+        summary = run_job(source_config(cfg, task), run_dir, original_cwd)
+        if (summary or {}).get("outcome") == "no_executable_policy":
+            raise archive.ArchiveMissing(
+                f"the archive-building source run of {task} in {run_dir} produced no executable policy, "
+                f"so {root} has no {task} reference; build it with another model.")

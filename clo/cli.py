@@ -35,7 +35,7 @@ def run_job(cfg, run_dir: Path, original_cwd: Path) -> dict:
                               f"now {digest}); choose another run directory or pass resume=false to start it over")
         if previous.get("status") == "done":
             log.info("already done, skipped: %s", run_dir)
-            return {k: previous.get(k) for k in ("selected_generation", "first_executable_generation",
+            return {k: previous.get(k) for k in ("outcome", "selected_generation", "first_executable_generation",
                                                  "test_successes", "test_episodes")}
     elif previous:  # resume=false: start over
         for sub in ("generations", "workspace", "selected", "test", "scratch"):

@@ -5,6 +5,7 @@ import hashlib
 import json
 import os
 import platform
+import socket
 import subprocess
 import time
 from importlib import metadata
@@ -97,7 +98,8 @@ class RunRecorder:
             df = read_results(self.run_dir / "results.parquet")
             self.rows = df.drop(columns=[c for c in ("selected", "first_executable") if c in df]).to_dict("records")
         self.info = {**identity, **info, "status": "running", "started_at": time.time(),
-                     "versions": package_versions(), "git_commit": git_commit()}
+                     "versions": package_versions(), "git_commit": git_commit(),
+                     "pid": os.getpid(), "host": socket.gethostname()}  # lets the analysis tell running from killed
         if previous:
             self.info["resumed_from"] = {k: previous.get(k) for k in ("status", "started_at", "finished_at")}
         self.write_run_json()

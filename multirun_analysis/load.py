@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import socket
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,9 +22,11 @@ RESULTS = "results.parquet"
 
 # run.json keys joined onto every episode row (all other keys are ignored).
 RUN_FIELDS: tuple[str, ...] = (
-    "run_id", "status", "experiment", "task", "task_role", "obs", "ref", "model", "method",
+    "run_id", "status", "outcome", "experiment", "task", "task_role", "obs", "ref", "model", "method",
     "replicate", "generations", "first_executable_generation", "selected_generation",
 )
+HYDRA_DIR = ".hydra"
+NO_EXECUTABLE_ERROR = "no generation produced an executable policy"
 # Columns that exist in both files: results.parquet wins, run.json fills gaps.
 IDENTITY: tuple[str, ...] = (
     "run_id", "experiment", "task", "obs", "ref", "model", "method", "replicate",
@@ -38,11 +41,27 @@ DEFAULTS: dict[str, Any] = {
 
 @dataclass(frozen=True)
 class SkippedRun:
+    """A run directory that is not counted: ``reason`` is short (the skipped-runs line),
+    ``detail`` says why at length (the run.json error, interrupted, ...) for the runs-not-counted
+    table; the identity fields come from run.json (or .hydra/config.yaml) where it has them."""
+
     path: Path
     reason: str
+    status: str = ""
+    detail: str = ""
+    task: str = ""
+    obs: str = ""
+    ref: str = ""
+    model: str = ""
+    method: str = ""
+    experiment: str = ""
 
     def __str__(self) -> str:
         return f"{self.path} ({self.reason})"
+
+    @property
+    def why(self) -> str:
+        return self.detail or self.reason
 
 
 class NoRunsError(ValueError):
@@ -65,10 +84,74 @@ def _natural_key(path: Path) -> list[Any]:
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", str(path))]
 
 
+def _one_line(text: object, limit: int = 300) -> str:
+    line = " ".join(str(text or "").split())
+    return line if len(line) <= limit else line[:limit] + "..."
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except (OSError, OverflowError, ValueError):
+        return False
+    return True
+
+
+def running_detail(meta: dict[str, Any]) -> str:
+    """Is a run whose run.json says ``running`` still running, or was it interrupted?"""
+    pid, host = meta.get("pid"), meta.get("host")
+    if not isinstance(pid, int) or pid <= 0:
+        return "status running and run.json has no process id: interrupted, or still running"
+    if host and host != socket.gethostname():
+        return f"status running on host {host} (process {pid}): cannot check from here whether it is alive"
+    if _pid_alive(pid):
+        return f"still running (process {pid})"
+    return f"interrupted: status running but its process {pid} is gone"
+
+
+def failed_detail(meta: dict[str, Any]) -> str:
+    error = _one_line(meta.get("error")) or "failed (run.json records no error)"
+    if NO_EXECUTABLE_ERROR in error and "not because of the agent" not in error:
+        error += (" [recorded before such runs counted as results: rerun the same command in this "
+                  "directory to record it as 0/N]")
+    return error
+
+
+def _identity(meta: dict[str, Any]) -> dict[str, str]:
+    return {k: "" if meta.get(k) is None else str(meta.get(k))
+            for k in ("task", "obs", "ref", "model", "method", "experiment")}
+
+
+def _hydra_identity(job_dir: Path) -> dict[str, str]:
+    """task/obs/ref/model of a Hydra job directory from its .hydra/config.yaml (best effort)."""
+    try:
+        import yaml
+
+        cfg = yaml.safe_load((job_dir / HYDRA_DIR / "config.yaml").read_text(encoding="utf-8")) or {}
+    except Exception:  # noqa: BLE001 - identity is a courtesy; the row is listed either way
+        return {}
+    pick = {"task": ("task", "name"), "obs": ("obs", "option"), "ref": ("ref", "name"),
+            "model": ("model", "name"), "method": ("method", "name")}
+    out = {}
+    for key, (group, field) in pick.items():
+        node = cfg.get(group) if isinstance(cfg, dict) else None
+        if isinstance(node, dict) and node.get(field) is not None:
+            out[key] = str(node.get(field))
+    if isinstance(cfg, dict) and cfg.get("experiment"):
+        out["experiment"] = str(cfg["experiment"])
+    return out
+
+
 def discover(dirs: Iterable[str | os.PathLike[str]]) -> tuple[list[Path], list[SkippedRun]]:
     """Run directories (those holding ``run.json``) at or below each of ``dirs``.
 
-    The search does not descend into a run directory or into hidden directories.
+    The search does not descend into a run directory or into hidden directories. A Hydra job
+    directory (``.hydra/``) without ``run.json`` is returned as skipped: its job stopped before its
+    run started (a bad config, a missing API key or archive, a killed job).
     """
     found: dict[Path, Path] = {}  # resolved -> as found (for messages)
     missing: list[SkippedRun] = []
@@ -86,6 +169,11 @@ def discover(dirs: Iterable[str | os.PathLike[str]]) -> tuple[list[Path], list[S
                 hits.append(Path(root))
                 dirnames[:] = []
             else:
+                if HYDRA_DIR in dirnames and (Path(root) / HYDRA_DIR / "config.yaml").is_file():
+                    missing.append(SkippedRun(Path(root), "no run.json", status="not started",
+                                              detail="no run.json: the job stopped before its run started "
+                                                     "(bad config, missing API key or archive, killed?); "
+                                                     "see the job's log", **_hydra_identity(Path(root))))
                 dirnames[:] = [n for n in dirnames if not n.startswith(".")]
         for h in sorted(hits, key=_natural_key):
             found.setdefault(h.resolve(), h)
@@ -115,20 +203,27 @@ def _load_one(run_dir: Path) -> pd.DataFrame | SkippedRun:
     except (OSError, ValueError) as e:
         return SkippedRun(run_dir, f"run.json unreadable: {_short(e)}")
     status = meta.get("status")
+    ident = _identity(meta)
     if status != "done":
-        return SkippedRun(run_dir, f"status {status}")
+        detail = (failed_detail(meta) if status == "failed" else running_detail(meta) if status == "running"
+                  else f"status {status}")
+        return SkippedRun(run_dir, f"status {status}", status=str(status), detail=detail, **ident)
+
+    def skip(reason: str) -> SkippedRun:
+        return SkippedRun(run_dir, reason, status=str(status), **ident)
+
     results = run_dir / RESULTS
     if not results.is_file():
-        return SkippedRun(run_dir, f"{RESULTS} missing")
+        return skip(f"{RESULTS} missing")
     try:
         df = read_results(results)
     except Exception as e:  # noqa: BLE001 - any reader failure means "unreadable"
-        return SkippedRun(run_dir, f"{RESULTS} unreadable: {_short(e)}")
+        return skip(f"{RESULTS} unreadable: {_short(e)}")
     lacking = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if lacking:
-        return SkippedRun(run_dir, f"{RESULTS} lacks columns {', '.join(lacking)}")
+        return skip(f"{RESULTS} lacks columns {', '.join(lacking)}")
     if df.empty:
-        return SkippedRun(run_dir, f"{RESULTS} has no rows")
+        return skip(f"{RESULTS} has no rows")
     return _tidy(df.copy(), meta, run_dir)
 
 
@@ -143,6 +238,7 @@ def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame
             df[col] = df[col].where(df[col].notna(), fill)
     task = str(df["task"].iloc[0]) if "task" in df.columns and len(df) else ""
     df["status"] = meta.get("status")
+    df["outcome"] = str(meta.get("outcome") or "")  # policy_selected, no_executable_policy, ...
     df["task_role"] = meta.get("task_role") or default_role(task)
     for col in ("generations", "first_executable_generation", "selected_generation"):
         df[col] = pd.array([meta.get(col)] * len(df), dtype="Int64")
@@ -167,7 +263,7 @@ def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame
 def load_runs(dirs: Iterable[str | os.PathLike[str]]) -> tuple[pd.DataFrame, list[SkippedRun]]:
     """All usable runs below ``dirs`` as one tidy frame (one row per episode).
 
-    Columns: everything in results.parquet, plus ``status``, ``task_role``, ``generations``,
+    Columns: everything in results.parquet, plus ``status``, ``outcome``, ``task_role``, ``generations``,
     ``first_executable_generation``, ``selected_generation`` from run.json and ``run_dir``.
     ``selected``/``first_executable`` are derived from run.json when the parquet lacks them.
     Runs that are not ``done`` or whose results cannot be read are returned in ``skipped``.

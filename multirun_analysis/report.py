@@ -10,8 +10,8 @@ from pathlib import Path
 import pandas as pd
 
 from .branches import branch_table
-from .load import NoRunsError, format_skipped, load_runs
-from .render import write_table
+from .load import NoRunsError, SkippedRun, format_skipped, load_runs
+from .render import Table, to_markdown, write_table
 from .tables import per_run_counts, table1, table2, table3
 from .usage import usage_table
 
@@ -31,7 +31,10 @@ def default_out(dirs: Sequence[str | os.PathLike[str]]) -> Path:
 def run_summary(df: pd.DataFrame) -> pd.DataFrame:
     """One row per run: identity, generations and selected-generation Test counts."""
     counts = per_run_counts(df, "selected")
+    if "outcome" not in df.columns:
+        df = df.assign(outcome="")
     meta = df.groupby("run_dir", sort=False).agg(
+        outcome=("outcome", "first"),
         generations=("generations", "first"),
         first_executable_generation=("first_executable_generation", "first"),
         selected_generation=("selected_generation", "first"),
@@ -40,8 +43,32 @@ def run_summary(df: pd.DataFrame) -> pd.DataFrame:
     counts = counts.rename(columns={"successes": "test_successes", "n": "test_n"})
     return meta.merge(counts, on="run_dir", how="left")[
         ["run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",
-         "replicate", "generations", "first_executable_generation", "selected_generation",
+         "replicate", "outcome", "generations", "first_executable_generation", "selected_generation",
          "episodes", "test_successes", "test_n"]]
+
+
+NOT_COUNTED_COLUMNS = ["run_dir", "task", "obs", "ref", "model", "method", "experiment", "status", "reason"]
+
+
+def not_counted_table(skipped: list[SkippedRun], counted: int) -> Table:
+    """Every run directory found but left out of the tables (failed, interrupted, still running,
+    unreadable, never started), with why; one row saying "none" when every run counted."""
+    records = [{"run_dir": str(s.path), "task": s.task, "obs": s.obs, "ref": s.ref, "model": s.model,
+                "method": s.method, "experiment": s.experiment, "status": s.status, "reason": s.why}
+               for s in skipped]
+    header = ["Run directory", "Task", "Obs", "Ref", "Model", "Status", "Reason"]
+    rows = [[r["run_dir"], r["task"], r["obs"], r["ref"], r["model"], r["status"], r["reason"]] for r in records]
+    total = counted + len(records)
+    if rows:
+        note = (f"{len(rows)} of {total} run directories not counted in any table. Runs whose agent never "
+                "wrote an executable policy are results (outcome no_executable_policy, 0/N) and are counted.")
+    else:
+        rows = [["none", "", "", "", "", "", ""]]
+        note = f"none: all {counted} run directories found were counted."
+    return Table(name="runs_not_counted", caption="Runs not counted (infrastructure failures, interrupted, "
+                                                  "still running or unreadable).",
+                 header=header, rows=rows, data=pd.DataFrame(records, columns=NOT_COUNTED_COLUMNS),
+                 align="l" * len(header), notes=[note])
 
 
 def found_archives(dirs: Sequence[str | os.PathLike[str]]) -> list[Path]:
@@ -66,7 +93,9 @@ def analyze(
     """Load every run below ``dirs`` and write the tables and figure into ``out``.
 
     Returns file name -> path of everything written. ``log`` gets progress notes (tables not
-    written and why, runs counted as 0); ``warn`` gets the skipped-runs line.
+    written and why, runs counted as 0) and the runs-not-counted table (also written as
+    runs_not_counted.md/.csv; it says "none" when every run counted); ``warn`` gets the
+    skipped-runs line.
     Raises NoRunsError when no usable run is found.
     """
     if not dirs:
@@ -116,6 +145,13 @@ def analyze(
             say("branch_counts: no archived implementations found, not written")
         else:
             written.update(write_table(bt, out_dir))
+
+    nc = not_counted_table(skipped, int(df["run_dir"].nunique()))
+    md, csv = out_dir / f"{nc.name}.md", out_dir / f"{nc.name}.csv"
+    md.write_text(to_markdown(nc), encoding="utf-8")
+    nc.data.to_csv(csv, index=False)
+    written.update({md.name: md, csv.name: csv})
+    say(to_markdown(nc).rstrip())
 
     summary = out_dir / "runs.csv"
     run_summary(df).to_csv(summary, index=False)

@@ -14,6 +14,7 @@ from .render import CHECK, Table, fmt_count, fmt_delta, fmt_pct, fmt_pct_count, 
 from .reported import REPORTED_N, TABLE1_REPORTED
 
 Counts = dict[str, tuple[int, int]]  # task -> (successes, n)
+NO_EXECUTABLE = "no_executable_policy"  # run.json outcome of a run that never wrote executable code
 
 RUN_META: list[str] = [
     "run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",
@@ -49,7 +50,8 @@ def per_run_counts(df: pd.DataFrame, flag: str | None,
     """One row per run: Test ``successes`` and ``n`` over the rows where ``flag`` holds.
 
     ``flag=None`` takes every Test row. A run with Test rows but none flagged (no selected or
-    no executable generation) counts as 0 successes out of its distinct Test cases.
+    no executable generation: run.json outcome ``no_executable_policy``, whose Test rows are all
+    failures) counts as 0 successes out of its distinct Test cases.
     Runs without Test rows are left out (and noted).
     """
     test = df[df["split"] == "test"]
@@ -59,7 +61,10 @@ def per_run_counts(df: pd.DataFrame, flag: str | None,
         if chosen.empty:
             successes, n = 0, int(g["case_id"].nunique())
             if notes is not None:
-                notes.append(f"{run_dir}: no Test rows with {flag}; counted as 0/{n}")
+                outcome = str(g["outcome"].iloc[0]) if "outcome" in g.columns else ""
+                notes.append(f"{run_dir}: no executable policy (outcome {outcome}); counted as 0/{n}"
+                             if outcome == NO_EXECUTABLE else
+                             f"{run_dir}: no Test rows with {flag}; counted as 0/{n}")
         else:
             successes, n = int(chosen["success"].sum()), len(chosen)
         first = g.iloc[0]

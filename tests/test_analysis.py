@@ -9,6 +9,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from clo.results import read_results
+
 import multirun_analysis
 from multirun_analysis import analyze, count_source, load_runs
 from multirun_analysis.__main__ import main
@@ -161,7 +163,7 @@ def test_load_runs_skips_and_joins(source_sweep: Path) -> None:
 def test_flags_derived_from_run_json_when_missing(tmp_path: Path) -> None:
     run = make_run(tmp_path / "r", task="OpenDrawer", selected=2, n=SOURCE_N,
                    successes=source_gens([1, 2], [1, 2], [4, 11]))
-    df = pd.read_parquet(run / "results.parquet").drop(columns=["selected",
+    df = read_results(run / "results.parquet").drop(columns=["selected",
                                                             "first_executable"])
     write_results(run / "results.parquet", df)
     tidy, _ = load_runs([tmp_path])
@@ -436,7 +438,7 @@ def test_run_without_flagged_rows_counts_zero(source_sweep: Path, tmp_path: Path
 
 def test_llm_usage_counts_each_generation_once(source_sweep: Path, tmp_path: Path) -> None:
     run = source_sweep / "0"
-    df = pd.read_parquet(run / "results.parquet")
+    df = read_results(run / "results.parquet")
     # an LLM agent's session totals are repeated on every Train/Validation row of its generation
     per_gen = {1: (3, 100, 0.5), 2: (5, 200, 1.0), 3: (7, 300, 1.5)}
     for col, k in (("llm_calls", 0), ("prompt_tokens", 1), ("cost_usd", 2)):
@@ -448,3 +450,86 @@ def test_llm_usage_counts_each_generation_once(source_sweep: Path, tmp_path: Pat
     task = df.task.iloc[0]
     assert usage.loc[task, "llm_calls"] == 15 and usage.loc[task, "prompt_tokens"] == 600
     assert usage.loc[task, "cost_usd"] == pytest.approx(3.0) and usage.loc[task, "runs"] == 1
+
+
+# ------------------------------------------------------------------ no executable policy, runs not counted
+def make_nocode_run(run_dir: Path, *, task: str, n: dict[str, int], **kw) -> Path:
+    """The layout clo writes when no generation became executable (outcome no_executable_policy):
+    failed Train rows, and every Test case as a failed generation-0 row, nothing selected."""
+    make_run(run_dir, task=task, n=n, selected=None, first_exec=None,
+             successes={("train", 1): 0, ("test", 0): 0}, **kw)
+    meta = json.loads((run_dir / "run.json").read_text())
+    meta.update(outcome="no_executable_policy", generations=1)
+    (run_dir / "run.json").write_text(json.dumps(meta))
+    df = pd.read_parquet(run_dir / "results.parquet")
+    test = df["split"] == "test"
+    df.loc[test, "error_kind"] = "no_executable_policy"
+    df.loc[test, "error"] = "[no_executable_policy] no generation produced an executable policy"
+    write_results(run_dir / "results.parquet", df)
+    return run_dir
+
+
+def test_no_code_runs_count_zero_in_tables_2_and_3(ablation_sweep: Path, transfer_sweep: Path,
+                                                   tmp_path: Path) -> None:
+    make_nocode_run(ablation_sweep / "80", task="OpenDrawer", obs="no_contact", experiment="table2_ablation",
+                    n=ABLATION_N)
+    make_nocode_run(ablation_sweep / "81", task="OpenDrawer", obs="full", experiment="table2_ablation",
+                    replicate=1, n=ABLATION_N)
+    make_nocode_run(transfer_sweep / "80", task="CloseDrawer", ref="best4", replicate=3, role="target",
+                    experiment="table3_transfer", n={"train": 5, "test": 10})
+    out = tmp_path / "o"
+    analyze([ablation_sweep, transfer_sweep], out, warn=None)
+    t2 = pd.read_csv(out / "table2_ablation.csv").set_index("obs")
+    assert (t2.loc["no_contact", "OpenDrawer_successes"], t2.loc["no_contact", "OpenDrawer_n"]) == (0, 10)
+    assert (t2.loc["full", "OpenDrawer_successes"], t2.loc["full", "OpenDrawer_n"]) == (9, 20)
+    rows = {r[1]: r for r in read_md(out / "table3_transfer.md")[1:] if r[1]}
+    assert rows["CloseDrawer"][3] == "37.5 \u00b1 47.9 (15/40)"      # replicates 100, 0, 50 and 0 (no code)
+    runs = pd.read_csv(out / "runs.csv").set_index("run_dir")
+    assert runs.loc[str(ablation_sweep / "80"), "outcome"] == "no_executable_policy"
+    assert runs.loc[str(ablation_sweep / "80"), "test_n"] == 10
+    fig = pd.read_csv(out / "fig3_train_validation.csv")   # Train rows of the no-code run are drawn too
+    assert not fig.empty
+    assert read_md(out / "runs_not_counted.md")[1][0] == "none"
+
+
+def test_runs_not_counted_table(source_sweep: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # a job Hydra started whose run never began (e.g. a missing API key): .hydra/ but no run.json
+    job = source_sweep / "7"
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "config.yaml").write_text(
+        "task:\n  name: TurnOnMicrowave\nobs:\n  option: full\nref:\n  name: none\nmodel:\n  name: openai\n")
+    # a run that failed before this fix because its agent wrote no executable code
+    make_run(source_sweep / "8", task="OpenDrawer", selected=None, status="failed", n=SOURCE_N,
+             successes=source_gens([0], [0], [0]))
+    meta = json.loads((source_sweep / "8" / "run.json").read_text())
+    meta["error"] = "RuntimeError: no generation produced an executable policy; see generations/*/x.json"
+    (source_sweep / "8" / "run.json").write_text(json.dumps(meta))
+    assert main([str(source_sweep), "--no-reported"]) == 0
+    printed = capsys.readouterr().out
+    out = source_sweep / "analysis"
+    rows = {r[0]: r[1:] for r in read_md(out / "runs_not_counted.md")[1:]}
+    assert set(rows) == {str(source_sweep / d) for d in ("3", "7", "8", "10")}
+    no_pid = "status running and run.json has no process id: interrupted, or still running"
+    assert rows[str(source_sweep / "3")][4:] == ["running", no_pid]
+    assert rows[str(source_sweep / "7")][:5] == ["TurnOnMicrowave", "full", "none", "openai", "not started"]
+    assert rows[str(source_sweep / "8")][4] == "failed"
+    assert "rerun the same command in this directory" in rows[str(source_sweep / "8")][5]
+    assert rows[str(source_sweep / "10")][4:] == ["done", "results.parquet missing"]
+    assert "4 of 6 run directories not counted" in (out / "runs_not_counted.md").read_text()
+    assert str(source_sweep / "7") in printed and "Runs not counted" in printed
+    csv = pd.read_csv(out / "runs_not_counted.csv")
+    assert list(csv.columns) == ["run_dir", "task", "obs", "ref", "model", "method", "experiment", "status",
+                                 "reason"] and len(csv) == 4
+    # Table I is unchanged by them
+    t1 = pd.read_csv(out / "table1_source.csv").set_index("method")
+    assert t1.loc["Iterative software (ours)", "OpenDrawer_successes"] == 17
+    assert t1.loc["Iterative software (ours)", "OpenDrawer_n"] == 30
+
+
+def test_runs_not_counted_says_none(ablation_sweep: Path, tmp_path: Path) -> None:
+    analyze([ablation_sweep], tmp_path / "o", warn=None)
+    md = (tmp_path / "o" / "runs_not_counted.md").read_text()
+    assert read_md(tmp_path / "o" / "runs_not_counted.md")[1][0] == "none"
+    assert "none: all 6 run directories found were counted." in md
+    csv = pd.read_csv(tmp_path / "o" / "runs_not_counted.csv")
+    assert csv.empty and "reason" in csv.columns

@@ -15,5 +15,5 @@ def run_evaluate(ctx: RunContext) -> dict:
     feedback.write_episodes(ctx.run_dir / split / "episodes.json", results)
     ctx.recorder.add(1, split, results, None, attempt=1, executable=any(r.executed for r in results))
     ctx.recorder.flush(selected=1, first_executable=1)
-    return {"policy": str(policy), "split": split, "successes": sum(r.success for r in results),
+    return {"outcome": "evaluated", "policy": str(policy), "split": split, "successes": sum(r.success for r in results),
             "episodes": len(results), "selected_generation": 1, "first_executable_generation": 1}

@@ -1,6 +1,12 @@
 """The paper's method: generate, evaluate on Train and Validation, improve from the best
 eligible candidate; select by Validation (ties: Train, then the earlier generation); freeze;
 evaluate on Test; export the first executable and the selected implementation to the archive.
+
+A run in which no generation became executable within its budget is a result, not a failure:
+run.json ``outcome: no_executable_policy`` and every Test case recorded as a failed episode
+(``error_kind: no_executable_policy``), so the tables count it as 0/N. Where the cause lies outside
+the agent (the policy process could not start at all, or every agent session ended on a provider
+error) the run raises and is marked ``failed`` instead.
 """
 from __future__ import annotations
 
@@ -15,9 +21,15 @@ from clo.agents.base import AgentTurn, make_agent
 from clo.method import feedback
 from clo.method.setup import RunContext
 from clo.method.workspace import Workspace
+from clo.runtime.episode import EpisodeResult
 
 log = logging.getLogger(__name__)
 MEMORY = "workspace_memory"  # per generation: the agent's own workspace files when it completed
+POLICY_SELECTED = "policy_selected"          # run.json outcome: a generation was selected and tested
+NO_EXECUTABLE = "no_executable_policy"       # run.json outcome and Test error_kind: nothing ever executed
+NO_EXECUTABLE_GENERATION = 0                 # the generation column of its Test rows (no generation)
+SANDBOX_START_FAILED = "could not start the policy process"  # clo.runtime.policy_process
+LLM_INFRASTRUCTURE_STOPS = {"provider_error"}  # agent sessions ended by the provider, not the model
 
 
 @dataclass
@@ -152,8 +164,7 @@ def run_iterative(ctx: RunContext) -> dict:
     selected = best_candidate(candidates, use_val=bool(ctx.cases["val"]))
     first = next((c for c in candidates if c.executable), None)
     if selected is None:
-        rec.flush()
-        raise RuntimeError("no generation produced an executable policy; see generations/*/train_episodes.json")
+        return no_executable_result(ctx, candidates)
     sel_dir = run_dir / "selected"
     shutil.rmtree(sel_dir, ignore_errors=True)
     shutil.copytree(run_dir / "generations" / f"g{selected.generation:02d}" / "policy", sel_dir / "policy")
@@ -178,9 +189,70 @@ def run_iterative(ctx: RunContext) -> dict:
 
     exported = export_to_archive(ctx, first, selected)
     sel_test = [r for r in rec.rows if r["split"] == "test" and r["generation"] == selected.generation]
-    return {"selected_generation": selected.generation, "first_executable_generation": first.generation,
+    return {"outcome": POLICY_SELECTED,
+            "selected_generation": selected.generation, "first_executable_generation": first.generation,
             "test_successes": sum(r["success"] for r in sel_test), "test_episodes": len(sel_test),
             "archive_exports": exported}
+
+
+def infrastructure_failure(run_dir: Path, candidates: list[Candidate]) -> str | None:
+    """Why a run without an executable generation failed outside the agent, or None when it is
+    the agent's result: the policy process never started (sandbox/launcher broken), or every agent
+    session ended on a provider error (the LLM server was down) rather than with the model's answer."""
+    starts, stops = [], []
+    for c in candidates:
+        gen_dir = run_dir / "generations" / f"g{c.generation:02d}"
+        try:
+            episodes = json.loads((gen_dir / "train_episodes.json").read_text())
+        except (OSError, ValueError):
+            episodes = []
+        starts += [str(e.get("error") or "") for e in episodes if not e.get("steps")]
+        try:
+            lines = (gen_dir / "transcript.jsonl").read_text().splitlines()
+        except OSError:
+            lines = []
+        for line in lines:
+            try:
+                entry = json.loads(line)
+            except ValueError:
+                continue
+            if entry.get("event") == "session_end":
+                stops.append(entry.get("stopped"))
+    if starts and all(SANDBOX_START_FAILED in e for e in starts):
+        return f"the policy process never started: {starts[-1]}"
+    if stops and all(s in LLM_INFRASTRUCTURE_STOPS for s in stops):
+        return f"every agent session ({len(stops)}) ended on an LLM provider error; see llm/calls.jsonl"
+    return None
+
+
+def no_executable_result(ctx: RunContext, candidates: list[Candidate]) -> dict:
+    """No generation executed within the budget: every Test case is recorded as a failure, so the
+    run counts as 0/N in the tables (a weak model is not averaged only over the runs it managed)."""
+    cfg, run_dir, rec = ctx.cfg, ctx.run_dir, ctx.recorder
+    infra = infrastructure_failure(run_dir, candidates)
+    if infra:
+        rec.flush()
+        raise RuntimeError(f"no generation produced an executable policy, and not because of the agent: {infra}")
+    attempts = sum(c.attempts for c in candidates)
+    reason = (f"no generation produced an executable policy ({len(candidates)} generation(s), {attempts} "
+              f"attempt(s)); see generations/*/train_episodes.json")
+    log.warning("%s: every Test case counts as a failure", reason)
+    test = [EpisodeResult(case=case, success=False, steps=0, horizon=int(cfg.task.horizon),
+                          error=f"[{NO_EXECUTABLE}] {reason}", error_kind=NO_EXECUTABLE)
+            for case in ctx.cases["test"]]
+    rec.rows = [r for r in rec.rows if not (r["split"] == "test" and r["generation"] == NO_EXECUTABLE_GENERATION)]
+    feedback.write_episodes(run_dir / "test" / f"{NO_EXECUTABLE}_episodes.json", test)
+    rec.add(NO_EXECUTABLE_GENERATION, "test", test, None, attempt=0, executable=False)
+    rec.flush()  # no generation is selected or first executable
+    sel_dir = run_dir / "selected"
+    shutil.rmtree(sel_dir, ignore_errors=True)
+    sel_dir.mkdir(parents=True)
+    (sel_dir / "selection.json").write_text(json.dumps({
+        "generation": None, "outcome": NO_EXECUTABLE, "reason": reason,
+        "rule": "no executable generation: nothing frozen; every Test case counts as a failure"}, indent=1))
+    return {"outcome": NO_EXECUTABLE, "outcome_reason": reason, "selected_generation": None,
+            "first_executable_generation": None, "test_successes": 0, "test_episodes": len(test),
+            "archive_exports": {}}
 
 
 def export_to_archive(ctx: RunContext, first: Candidate, selected: Candidate) -> dict:

@@ -292,7 +292,9 @@ def run_online(ctx: RunContext) -> dict:
     ctx.recorder.flush(selected=GENERATION, first_executable=GENERATION)
     rows = [r for r in ctx.recorder.rows if r["split"] == SPLIT]
     calls = [r["llm_calls"] for r in rows]
-    return {"test_successes": int(sum(bool(r["success"]) for r in rows)), "test_episodes": len(rows),
+    # an episode in which the model never gave a usable action is a failed episode, still a result
+    return {"outcome": "online_episodes",
+            "test_successes": int(sum(bool(r["success"]) for r in rows)), "test_episodes": len(rows),
             "selected_generation": GENERATION, "first_executable_generation": GENERATION,
             "llm_calls_per_episode": round(float(np.mean(calls)), 2) if calls else 0.0,
             "cost_usd": round(float(sum(r["cost_usd"] for r in rows)), 6)}
