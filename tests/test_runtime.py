@@ -19,6 +19,8 @@ from clo.runtime import sandbox as sb
 
 BACKENDS = sb.available_backends()
 ISOLATING = [b for b in BACKENDS if b != "none"]
+ISOLATING_PARAMS = ISOLATING or [pytest.param(
+    "none", marks=pytest.mark.skip(reason="neither bwrap nor unshare works here"))]
 DEFAULT = sb.resolve_backend("auto")
 
 STATE = {
@@ -670,8 +672,7 @@ def test_environment_is_cleared(tmp_path, backend, monkeypatch):
     assert env["OPENBLAS_NUM_THREADS"] == "1"
 
 
-@pytest.mark.parametrize("backend", ISOLATING or [pytest.param(
-    "none", marks=pytest.mark.skip(reason="neither bwrap nor unshare works here"))])
+@pytest.mark.parametrize("backend", ISOLATING_PARAMS)
 def test_no_network(tmp_path, backend):
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
@@ -701,8 +702,8 @@ def test_no_network(tmp_path, backend):
     assert a[0] == -1.0 and a[1] == -1.0
 
 
-@pytest.mark.skipif("bwrap" not in BACKENDS, reason="bwrap not available")
-def test_filesystem_is_read_only_outside_scratch(tmp_path):
+@pytest.mark.parametrize("backend", ISOLATING_PARAMS)
+def test_filesystem_is_read_only_outside_scratch(tmp_path, backend):
     outside = tmp_path / "outside.txt"
     src = f"""
     import os, numpy as np
@@ -731,7 +732,7 @@ def test_filesystem_is_read_only_outside_scratch(tmp_path):
         def reset(self, obs): pass
         def act(self, obs): return np.array(self.res + [0.0] * (12 - len(self.res)))
     """
-    with open_pp(tmp_path, src, "bwrap", tmpfs_mb=8) as pp:
+    with open_pp(tmp_path, src, backend, tmpfs_mb=8) as pp:
         a = pp.act(STATE)
     assert list(a[:7]) == [-1.0, -1.0, -1.0, -1.0, 1.0, 1.0, -1.0]
     assert not outside.exists() and not (tmp_path / "policy" / "evil.py").exists()
@@ -739,8 +740,8 @@ def test_filesystem_is_read_only_outside_scratch(tmp_path):
     assert not Path("/tmp/private_tmp_ok.txt").exists()   # the sandbox's /tmp is private
 
 
-@pytest.mark.skipif("bwrap" not in BACKENDS, reason="bwrap not available")
-def test_host_files_are_not_visible(tmp_path):
+@pytest.mark.parametrize("backend", ISOLATING_PARAMS)
+def test_host_files_are_not_visible(tmp_path, backend):
     secret = tmp_path / "secret_dir"
     secret.mkdir()
     (secret / "key.txt").write_text("s3cret")
@@ -754,7 +755,7 @@ def test_host_files_are_not_visible(tmp_path):
         def reset(self, obs): pass
         def act(self, obs): return np.array(self.v + [0.0] * 7)
     """
-    with open_pp(tmp_path, src, "bwrap") as pp:
+    with open_pp(tmp_path, src, backend) as pp:
         np.testing.assert_array_equal(pp.act(STATE)[:5], -1.0)
 
 
@@ -776,9 +777,11 @@ def test_memory_limit(tmp_path):
         assert pp.alive
 
 
-@pytest.mark.skipif(not (DEFAULT == "bwrap" and os.geteuid() == 0 and sb.setpriv_drop_works()),
-                    reason="NPROC is only enforced for the dropped sandbox uid (bwrap as root)")
-def test_nproc_limit_under_bwrap(tmp_path):
+@pytest.mark.parametrize("backend", [pytest.param(b, marks=pytest.mark.skipif(
+    not (os.geteuid() == 0 and sb.isolation(b)["uid"]),
+    reason="NPROC is only enforced for a dropped sandbox uid (bwrap/unshare as root)"))
+    for b in ISOLATING_PARAMS if isinstance(b, str)] or ISOLATING_PARAMS)
+def test_nproc_limit_under_a_sandbox_uid(tmp_path, backend):
     src = """
     import subprocess, numpy as np
     class Policy:
@@ -796,7 +799,7 @@ def test_nproc_limit_under_bwrap(tmp_path):
                 p.kill(); p.wait()
             return np.r_[n / 100.0, np.zeros(11)]
     """
-    with open_pp(tmp_path, src, "bwrap", nproc=8) as pp:
+    with open_pp(tmp_path, src, backend, nproc=8) as pp:
         assert pp.sandbox_uid is not None and pp.sandbox_uid != 0
         n = pp.act(STATE)[0] * 100
     assert 1 <= round(n) < 8

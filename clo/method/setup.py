@@ -17,6 +17,7 @@ from clo.obs.schema import interface_dict, interface_markdown
 from clo.results import RunRecorder
 from clo.runtime.episode_cache import EpisodeCache
 from clo.runtime.evaluator import Evaluator
+from clo.runtime.sandbox import sandbox_for_run
 from clo.sim.cases import SPLITS, Case, make_cases
 from clo.sim.registry import get_task, source_tasks
 
@@ -89,14 +90,23 @@ def identity(cfg, run_id: str) -> dict:
             "ref": cfg.ref.name, "model": cfg.model.name, "method": cfg.method.name, "replicate": cfg.replicate}
 
 
+def runs_trusted_code_only(cfg) -> bool:
+    """Only clo's own code runs in the sandbox: the embedded agent (model=synth) writes the
+    policies, or method=online (the model acts; no code of its runs). method=evaluate scores a
+    package from anywhere: untrusted."""
+    return cfg.method.name == "online" or (cfg.method.name == "iterative" and cfg.model.name == "synth")
+
+
 def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_cwd: Path) -> RunContext:
+    # before anything is simulated: refuses LLM-written code where nothing isolates the filesystem
+    sandbox = sandbox_for_run(cfg.runtime.sandbox, trusted_code=runs_trusted_code_only(cfg))
     task = get_task(cfg.task.name)
     root = Path(cfg.archive_root)
     archive_root = root if root.is_absolute() else original_cwd / root
     cases = {s: make_cases(task.name, s, getattr(cfg.split, s), seed_base=cfg.split.seed_base) for s in SPLITS}
     info = {"task_role": cfg.task.role, "generations": cfg.budget.generations, "config_digest": config_digest,
             "split": cfg.split.name, "budget": cfg.budget.name, "cases": {s: len(c) for s, c in cases.items()},
-            "sandbox": cfg.runtime.sandbox}
+            "sandbox": sandbox}
     recorder = RunRecorder(run_dir, identity(cfg, run_id), info, resume=cfg.resume)
     ws = Workspace(run_dir / "workspace")
     iface_args = (cfg.obs.option, task.name, "", cfg.task.horizon, cfg.obs.height, cfg.obs.width)
@@ -126,8 +136,8 @@ def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_c
         root = Path(cfg.runtime.episode_cache)
         ctx.episode_cache = EpisodeCache(root if root.is_absolute() else original_cwd / root, {
             "task": task.name, "horizon": cfg.task.horizon, "obs": OmegaConf.to_container(cfg.obs, resolve=True),
-            "sandbox": {k: cfg.runtime[k] for k in ("sandbox", "memory_mb", "step_timeout_s", "init_timeout_s",
-                                                    "episode_timeout_s")},
+            "sandbox": {**{k: cfg.runtime[k] for k in ("sandbox", "memory_mb", "step_timeout_s", "init_timeout_s",
+                                                       "episode_timeout_s")}, "backend": sandbox["backend"]},
             "interface": interface})
     return ctx
 

@@ -1,6 +1,8 @@
 """How the policy child is launched: sandbox backend, command line, environment, limits.
 
-Backends (``SandboxConfig.backend``; ``"auto"`` picks the first that works here):
+Backends (``SandboxConfig.backend``; ``"auto"`` picks the first that works here). ``bwrap`` and
+``unshare`` isolate the same things (network, filesystem, pids, and as root the uid); ``none``
+isolates nothing but the environment and the limits:
 
 ``bwrap``   bubblewrap. New network, pid, ipc, uts (and cgroup) namespaces; the filesystem
             is an empty tmpfs root with read-only binds of ``/usr`` (+ the ``/bin``, ``/lib*``
@@ -17,10 +19,30 @@ Backends (``SandboxConfig.backend``; ``"auto"`` picks the first that works here)
             capabilities and the bounding set dropped, ``no_new_privs``), so that rlimits
             cannot be raised again and RLIMIT_NPROC is enforced (the kernel ignores NPROC for
             uid 0). When the parent is not root, bwrap's own user namespace is used.
-``unshare`` util-linux ``unshare --net --pid --fork --kill-child --mount-proc``: no network,
-            private pid namespace (the whole tree dies with its pid 1). No filesystem
-            isolation, and as root the child could raise its rlimits again: a fallback only.
+``unshare`` the fallback where bubblewrap is not installed (util-linux only): ``unshare --mount
+            --net --pid --ipc --uts --fork --kill-child --mount-proc`` (plus ``--user
+            --map-root-user`` when the parent is not root), then the trusted step
+            ``fsroot.py`` builds the same allow-listed root as bwrap (tmpfs root; read-only
+            ``/usr``, loader files, Python prefixes, venv, ``clo/runtime``, policy dir; the
+            scratch dir read-write; private ``/tmp`` and ``/dev/shm``; the namespace's
+            ``/proc``; a ``/dev`` of null/zero/full/random/urandom/tty), detaches the host root
+            (``pivot_root``), makes the root read-only, and execs ``setpriv``: as root it drops
+            to a fresh unprivileged uid like bwrap (no capabilities, empty bounding set,
+            ``no_new_privs``; NPROC enforced); in a user namespace it drops every capability
+            and sets ``no_new_privs`` (the child keeps the parent's uid, which has no rights
+            beyond it). No home directories, ``/root``, ``/etc``, run directories, other
+            processes or network (not even loopback) are visible. The child is pid 1 of its
+            namespace (killing it kills them all). Start-up costs ~0.07 s more than bwrap.
 ``none``    a plain subprocess (new session, cleared environment, rlimits). Warns.
+
+Where neither ``bwrap`` nor ``unshare`` works, ``auto`` does not silently run code unsandboxed
+when its origin is known to be untrusted: ``resolve_backend(requested, trusted_code=False)``
+(LLM-written code, or a package scored by ``method=evaluate``) raises
+:class:`SandboxUnavailable`, naming the probes' failures and the fix (``apt-get install
+bubblewrap``); only an explicit ``none`` runs it. ``trusted_code=True`` (the embedded
+``model=synth`` agent) runs under ``none`` with a warning. ``sandbox_for_run`` makes that
+decision once per run, before anything is simulated, and gives run.json's
+``{"requested", "backend", "isolates": {network, filesystem, pids, uid}}``.
 
 Resource limits are applied by the trusted child code to itself *before* numpy or the policy
 is imported (see ``child.apply_rlimits``), not via ``preexec_fn``: ``preexec_fn`` is unsafe in
@@ -29,14 +51,14 @@ episode runner may use threads) and it would add nothing, because a process may 
 limits at any time and only a privileged process can raise them, which is exactly the case
 (root without bwrap) where preexec limits could be raised too.
 
-RLIMIT_NPROC counts all processes *and threads* of a uid, system-wide. Under bwrap as root
-each PolicyProcess gets its own uid (200000 + a per-process counter), so the limit is a
+RLIMIT_NPROC counts all processes *and threads* of a uid, system-wide. Under bwrap and unshare
+as root each PolicyProcess gets its own uid (200000 + a per-process counter), so the limit is a
 per-sandbox cap (default 64 tasks: the child itself, a few helper threads, and room for a
-small worker pool) and concurrent sandboxes do not eat each other's quota. Under ``unshare``
-and ``none`` as root the kernel does not enforce NPROC at all; what holds there is the pid
-namespace (``unshare``: killing its pid 1 kills every process in it, including ones that
-escaped the process group with setsid) and, for ``none``, killing the process group plus a
-best-effort kill of all descendants found in /proc.
+small worker pool) and concurrent sandboxes do not eat each other's quota. Under ``none`` as
+root the kernel does not enforce NPROC at all; what holds there is killing the process group
+plus a best-effort kill of all descendants found in /proc (bwrap and unshare: killing the
+namespace's pid 1 kills every process in it, including ones that escaped the process group
+with setsid).
 """
 from __future__ import annotations
 
@@ -65,6 +87,9 @@ __all__ = [
     "bwrap_works",
     "unshare_works",
     "resolve_backend",
+    "sandbox_for_run",
+    "isolation",
+    "SandboxUnavailable",
     "child_env",
     "build_command",
     "runtime_dir",
@@ -74,6 +99,8 @@ __all__ = [
 BACKENDS = ("bwrap", "unshare", "none")
 RUNTIME_DIR = Path(__file__).resolve().parent
 CHILD_SCRIPT = RUNTIME_DIR / "child.py"
+#: trusted first step inside ``unshare``: builds the private filesystem root
+FSROOT_SCRIPT = RUNTIME_DIR / "fsroot.py"
 
 #: Environment variables that cap the thread pools of numeric libraries.
 THREAD_CAPS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
@@ -102,18 +129,18 @@ class SandboxConfig:
     episode_timeout_s: float = 600.0  #: cumulative policy wall-clock per episode (reset..reset)
     init_timeout_s: float = 30.0    #: start-up: interpreter, imports, Policy(interface)
     backend: str = "auto"           #: "auto" | "bwrap" | "unshare" | "none"
-    #: bwrap as root: uid/gid the child runs as; "auto" = a fresh uid per process, None = stay
+    #: bwrap/unshare as root: uid/gid the child runs as; "auto" = a fresh uid per process, None = stay
     #: root (then NPROC is not enforced and rlimits could be raised by the policy).
     sandbox_uid: Union[int, str, None] = "auto"
     close_grace_s: float = 0.5      #: close(): time given to a clean exit before SIGKILL
-    tmpfs_mb: int = 256             #: size of the sandbox's private /tmp (bwrap)
+    tmpfs_mb: int = 256             #: size of the sandbox's private /tmp (bwrap, unshare)
     max_message_mb: int = 256       #: largest message parent -> child (lazy images)
     max_reply_mb: int = 16          #: largest message child -> parent (actions, tracebacks)
     #: shared-memory segment (memfd, mapped read-only by the child) for large observation
     #: arrays; the pipe then carries only their headers. 0 = everything through the pipe.
     #: Only the pages written are allocated; the mapping counts toward the child's RLIMIT_AS.
     shm_mb: int = 64
-    extra_ro_binds: tuple = ()      #: more host paths the policy may read (bwrap)
+    extra_ro_binds: tuple = ()      #: more host paths the policy may read (bwrap, unshare)
     extra_env: dict = field(default_factory=dict)  #: more environment variables for the child
 
     def __post_init__(self):
@@ -154,17 +181,26 @@ def _is_root() -> bool:
     return os.geteuid() == 0
 
 
-def _base_ro_args() -> list[str]:
-    args = ["--ro-bind", "/usr", "/usr"]
+def _base_ops() -> list[list[str]]:
+    """The system part of the sandbox root: ``/usr`` (+ the ``/bin``, ``/lib*`` links or dirs) and
+    the few ``/etc`` files the dynamic loader needs, as ``[op, src_or_target, dest]``."""
+    ops = [["ro", "/usr", "/usr"]]
     for top in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
         if os.path.islink(top):
-            args += ["--symlink", os.readlink(top), top]
+            ops.append(["symlink", os.readlink(top), top])
         elif os.path.isdir(top):
-            args += ["--ro-bind", top, top]
+            ops.append(["ro", top, top])
     for f in ("/etc/ld.so.cache", "/etc/ld.so.conf", "/etc/ld.so.conf.d", "/etc/alternatives",
               "/etc/localtime", "/etc/nsswitch.conf", "/etc/mime.types"):
         if os.path.exists(f):
-            args += ["--ro-bind", f, f]
+            ops.append(["ro", f, f])
+    return ops
+
+
+def _base_ro_args() -> list[str]:
+    args: list[str] = []
+    for op, a, b in _base_ops():
+        args += ["--symlink" if op == "symlink" else "--ro-bind", a, b]
     return args
 
 
@@ -174,6 +210,10 @@ def _ns_args() -> list[str]:
         return ["--unshare-net", "--unshare-pid", "--unshare-ipc", "--unshare-uts",
                 "--unshare-cgroup-try"]
     return ["--unshare-all"]
+
+
+#: why a backend's probe failed (for the error that refuses to run without isolation)
+_probe_errors: dict[str, str] = {}
 
 
 def _run_probe(argv: list[str]) -> tuple[bool, str]:
@@ -190,10 +230,12 @@ def bwrap_works() -> bool:
     """bwrap is installed and can create the namespaces we ask for (checked once)."""
     exe = shutil.which("bwrap")
     if not exe:
+        _probe_errors["bwrap"] = "not installed"
         return False
     ok, err = _run_probe([exe, *_ns_args(), "--die-with-parent", *_base_ro_args(),
                           "--proc", "/proc", "--dev", "/dev", "--", "/bin/true"])
     if not ok:
+        _probe_errors["bwrap"] = f"installed but cannot create namespaces here: {err[-300:]}"
         log.info("bwrap is installed but does not work here: %s", err)
     return ok
 
@@ -215,21 +257,53 @@ def setpriv_drop_works() -> bool:
 
 @functools.lru_cache(maxsize=None)
 def unshare_works() -> bool:
-    """``unshare --net --pid --fork`` works here (needs root or user namespaces)."""
-    exe = shutil.which("unshare")
-    if not exe:
+    """The ``unshare`` backend works here, filesystem isolation included (checked once):
+    ``unshare --mount --net --pid`` (needs root, or user namespaces), the ``fsroot.py`` step
+    builds a private root, and ``setpriv`` drops the child's uid (as root) / capabilities."""
+    exe, sp = shutil.which("unshare"), shutil.which("setpriv")
+    if not (exe and sp):
+        _probe_errors["unshare"] = "util-linux `unshare` or `setpriv` not installed"
         return False
-    ok, err = _run_probe([exe, *_unshare_flags(), "--", "/bin/true"])
+    ops = _unshare_ops(SandboxConfig())
+    uid = _UID_BASE + _UID_SPAN if _is_root() else None  # a uid never handed to a sandbox
+    ok, err = _run_probe(_unshare_argv(sys.executable, ops, "/", uid, ["/bin/true"]))
     if not ok:
+        _probe_errors["unshare"] = f"cannot build a private mount namespace here: {err[-300:]}"
         log.info("unshare does not work here: %s", err)
     return ok
 
 
 def _unshare_flags() -> list[str]:
-    flags = ["--net", "--pid", "--fork", "--kill-child", "--mount-proc"]
+    flags = ["--mount", "--net", "--pid", "--ipc", "--uts", "--fork", "--kill-child",
+             "--mount-proc"]
     if not _is_root():
-        flags.insert(0, "--map-root-user")
+        flags[:0] = ["--user", "--map-root-user"]
     return flags
+
+
+def _unshare_ops(config: "SandboxConfig") -> list[list]:
+    """The system part of the ``unshare`` root (sources resolved here: inside, the host root
+    is no longer the root, so absolute symlinks there would point nowhere): ``_base_ops``, the
+    namespace's ``/proc``, a minimal ``/dev``, private size-capped ``/tmp`` and ``/dev/shm``
+    (tmpfs pages are RAM outside RLIMIT_AS)."""
+    base = [[op, a if op == "symlink" else os.path.realpath(a), b] for op, a, b in _base_ops()]
+    return base + [["proc", "/proc"], ["dev", "/dev"],
+            ["tmpfs", "/tmp", config.tmpfs_mb * 1024 * 1024, "1777"],
+            ["tmpfs", "/dev/shm", 64 * 1024 * 1024, "1777"]]
+
+
+def _unshare_argv(python: str, ops: list, chdir: str, uid: Optional[int],
+                  tail: list[str]) -> list[str]:
+    """``unshare ... -- python fsroot.py SPEC -- setpriv ... -- tail``."""
+    sp = shutil.which("setpriv") or "/usr/bin/setpriv"
+    if uid is not None:
+        drop = _setpriv_args(sp, uid)[:-1]
+    else:  # stay the same uid (0 of a user namespace, or root with sandbox_uid=None)
+        drop = [sp, "--inh-caps=-all", "--bounding-set=-all"]
+    spec = json.dumps({"ops": ops, "chdir": chdir}, separators=(",", ":"))
+    return [shutil.which("unshare") or "unshare", *_unshare_flags(), "--",
+            python, "-I", "-S", "-B", str(FSROOT_SCRIPT), spec, "--",
+            *drop, "--no-new-privs", "--", *tail]
 
 
 def available_backends() -> list[str]:
@@ -243,29 +317,82 @@ def available_backends() -> list[str]:
     return out
 
 
-_warned_none = False
+class SandboxUnavailable(RuntimeError):
+    """No sandbox backend can isolate the filesystem here, and the code is not trusted."""
 
 
-def resolve_backend(requested: str = "auto") -> str:
-    """Map ``auto`` to the strongest working backend; error if a named one does not work."""
-    global _warned_none
+INSTALL_HINT = "apt-get install bubblewrap"
+_warned_none: set = set()
+
+
+def _warn_none(reason: str) -> None:
+    if reason not in _warned_none:
+        _warned_none.add(reason)
+        warnings.warn(f"{reason}: policy code runs in a plain subprocess (rlimits and a cleared "
+                      "environment only; network and filesystem NOT isolated: it can read and "
+                      f"write your files). To sandbox it: {INSTALL_HINT}", RuntimeWarning,
+                      stacklevel=3)
+
+
+def no_isolation_message() -> str:
+    why = "; ".join(f"{b}: {_probe_errors.get(b, 'does not work')}" for b in ("bwrap", "unshare"))
+    return (f"no sandbox backend can isolate the filesystem on this machine ({why}), so code "
+            "written by an LLM could read and write any of your files. Fix: install bubblewrap "
+            f"(`{INSTALL_HINT}`; or let `unshare --mount --net --pid` work: run as root or enable "
+            "unprivileged user namespaces). To run it without a sandbox anyway, at your own "
+            "risk, ask for that explicitly with runtime.sandbox=none.")
+
+
+def resolve_backend(requested: str = "auto", trusted_code: Optional[bool] = None) -> str:
+    """The backend that runs policy code for ``requested`` (``auto`` = the strongest that works).
+
+    Every backend but ``none`` isolates network, filesystem and pids. When neither works,
+    ``auto`` depends on where the code comes from: ``trusted_code=False`` (an LLM wrote it, or
+    it is a package from elsewhere) raises :class:`SandboxUnavailable` naming the problem and
+    the fix; ``trusted_code=True`` (clo's own embedded agent, ``model=synth``) runs it under
+    ``none`` with a warning; ``None`` (a library call that does not know) warns too.
+    An explicit ``none`` always runs, with a warning. A named backend that does not work raises.
+    """
     if requested == "auto":
-        backend = available_backends()[0]
-        if backend == "none" and not _warned_none:
-            _warned_none = True
-            warnings.warn("neither bwrap nor unshare works on this machine: policy code runs "
-                          "in a plain subprocess (rlimits and a cleared environment only, "
-                          "network and filesystem NOT isolated)", RuntimeWarning, stacklevel=3)
-        return backend
+        isolating = [b for b in available_backends() if b != "none"]
+        if isolating:
+            return isolating[0]
+        if trusted_code is False:
+            raise SandboxUnavailable(no_isolation_message())
+        _warn_none("no sandbox backend (bwrap, unshare) works on this machine")
+        return "none"
     if requested == "bwrap" and not bwrap_works():
-        raise RuntimeError("sandbox backend 'bwrap' requested but bwrap is not installed or "
-                           "cannot create namespaces here (apt-get install bubblewrap)")
+        raise RuntimeError("sandbox backend 'bwrap' requested but bwrap "
+                           f"{_probe_errors.get('bwrap', 'does not work here')} ({INSTALL_HINT})")
     if requested == "unshare" and not unshare_works():
-        raise RuntimeError("sandbox backend 'unshare' requested but `unshare --net --pid` "
-                           "does not work here")
+        raise RuntimeError("sandbox backend 'unshare' requested but it does not work here: "
+                           f"{_probe_errors.get('unshare', '')} (or use bwrap: {INSTALL_HINT})")
     if requested not in BACKENDS:
         raise ValueError(f"unknown sandbox backend {requested!r}")
+    if requested == "none":
+        _warn_none("sandbox backend 'none' requested (runtime.sandbox=none)")
     return requested
+
+
+def isolation(backend: str, config: Optional["SandboxConfig"] = None) -> dict:
+    """What ``backend`` isolates here: network, filesystem, pids (own namespace), uid (the
+    child runs under an unprivileged uid of its own, not the parent's)."""
+    config = config or SandboxConfig()
+    if backend == "none":
+        return {"network": False, "filesystem": False, "pids": False, "uid": False}
+    uid = (config.sandbox_uid is not None and _is_root()
+           and (setpriv_drop_works() if backend == "bwrap" else unshare_works()))
+    return {"network": True, "filesystem": True, "pids": True, "uid": bool(uid)}
+
+
+def sandbox_for_run(requested: str, trusted_code: bool,
+                    config: Optional["SandboxConfig"] = None) -> dict:
+    """Decide (once, before anything is simulated) the backend of a run; for run.json:
+    ``{"requested", "backend", "isolates": {network, filesystem, pids, uid}}``.
+    Raises :class:`SandboxUnavailable` for untrusted code on a machine that cannot isolate it."""
+    backend = resolve_backend(requested, trusted_code=trusted_code)
+    return {"requested": requested, "backend": backend,
+            "isolates": isolation(backend, config)}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -364,6 +491,34 @@ def _stage_copy(policy_dir: Path) -> Path:
     return dst
 
 
+def _bind_plan(python: str, policy_dir: Path, bind_policy: Path, scratch: Path,
+               config: SandboxConfig) -> list[tuple[str, str, str]]:
+    """Host paths bound into the sandbox root (bwrap and unshare): ``(dest, src, "ro"|"rw")``,
+    parents before children, without those already visible through ``/usr``, ``/etc`` or an
+    enclosing read-only bind."""
+    binds: list[tuple[str, str, str]] = []
+    for p in _python_ro_paths(python):
+        binds.append((p, p, "ro"))
+    binds.append((str(RUNTIME_DIR), str(RUNTIME_DIR), "ro"))
+    for p in config.extra_ro_binds:
+        p = os.path.abspath(str(p))
+        if os.path.exists(p):
+            binds.append((p, p, "ro"))
+    binds.append((str(policy_dir), str(bind_policy), "ro"))
+    binds.append((str(scratch), str(scratch), "rw"))
+    binds.sort(key=lambda b: (b[0].count("/"), b[0]))
+    system = ["/usr", "/etc", "/proc", "/dev"]
+    ro_same: list[str] = []
+    out = []
+    for dest, src, mode in binds:
+        if mode == "ro" and dest == src and (_covered(dest, system) or _covered(dest, ro_same)):
+            continue
+        out.append((dest, src, mode))
+        if mode == "ro" and dest == src:
+            ro_same.append(dest)
+    return out
+
+
 @dataclass
 class SandboxCommand:
     """A ready-to-spawn child: argv + env, and what must be undone afterwards."""
@@ -411,8 +566,10 @@ def child_rlimits(config: SandboxConfig, uid: Optional[int]) -> dict:
     return limits
 
 
-def _pick_uid(config: SandboxConfig) -> Optional[int]:
-    if config.sandbox_uid is None or not _is_root() or not setpriv_drop_works():
+def _pick_uid(config: SandboxConfig, backend: str = "bwrap") -> Optional[int]:
+    if config.sandbox_uid is None or not _is_root() or backend == "none":
+        return None
+    if not (setpriv_drop_works() if backend == "bwrap" else unshare_works()):
         return None
     if config.sandbox_uid == "auto":
         return _UID_BASE + ((os.getpid() << 6) + next(_uid_counter)) % _UID_SPAN
@@ -437,7 +594,7 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
     scratch = Path(scratch_dir)
     scratch.mkdir(parents=True, exist_ok=True)
     env = child_env(scratch, config, python)
-    uid = _pick_uid(config) if backend == "bwrap" else None
+    uid = _pick_uid(config, backend)
     limits = child_rlimits(config, uid)
     py_argv = [python, "-B", "-s"]
     if sys.version_info >= (3, 11):
@@ -448,9 +605,6 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
 
     if backend == "none":
         cmd.argv = py_argv
-        return cmd
-    if backend == "unshare":
-        cmd.argv = [shutil.which("unshare") or "unshare", *_unshare_flags(), "--", *py_argv]
         return cmd
 
     bind_policy = policy_dir
@@ -463,6 +617,12 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
             bind_policy = staged
             cmd.cleanup.append(functools.partial(shutil.rmtree, staged.parent,
                                                  ignore_errors=True))
+    binds = _bind_plan(python, policy_dir, bind_policy, scratch, config)
+
+    if backend == "unshare":
+        ops = _unshare_ops(config) + [[m, os.path.realpath(src), dest] for dest, src, m in binds]
+        cmd.argv = _unshare_argv(python, ops, str(scratch), uid, py_argv)
+        return cmd
 
     argv = [shutil.which("bwrap") or "bwrap", *_ns_args(), "--die-with-parent",
             "--as-pid-1", "--hostname", "clo-sandbox", *_base_ro_args(),
@@ -470,25 +630,9 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
             # private tmpfs; sized, because tmpfs pages are RAM outside RLIMIT_AS
             "--perms", "1777", "--size", str(config.tmpfs_mb * 1024 * 1024), "--tmpfs", "/tmp",
             "--perms", "1777", "--size", str(64 * 1024 * 1024), "--tmpfs", "/dev/shm"]
-    # (dest, src, mode) binds; parents before children
-    binds: list[tuple[str, str, str]] = []
-    for p in _python_ro_paths(python):
-        binds.append((p, p, "ro"))
-    binds.append((str(RUNTIME_DIR), str(RUNTIME_DIR), "ro"))
-    for p in config.extra_ro_binds:
-        p = os.path.abspath(str(p))
-        if os.path.exists(p):
-            binds.append((p, p, "ro"))
-    binds.append((str(policy_dir), str(bind_policy), "ro"))
-    binds.append((str(scratch), str(scratch), "rw"))
-    binds.sort(key=lambda b: (b[0].count("/"), b[0]))
-    system = ["/usr", "/etc", "/proc", "/dev"]
     mounted: list[str] = ["/usr", "/proc", "/dev"]
     made_dirs: set[str] = set()
-    ro_same: list[str] = []
     for dest, src, mode in binds:
-        if mode == "ro" and dest == src and (_covered(dest, system) or _covered(dest, ro_same)):
-            continue  # already visible through /usr or an enclosing read-only bind
         # bwrap creates missing mount points with mode 0700, which the unprivileged child
         # could not traverse: create every ancestor explicitly with 0755
         anc = []
@@ -503,8 +647,6 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
             made_dirs.add(a)
         argv += ["--ro-bind" if mode == "ro" else "--bind", src, dest]
         mounted.append(dest)
-        if mode == "ro" and dest == src:
-            ro_same.append(dest)
     argv += ["--chdir", str(scratch)]
     if uid is not None:
         argv += [*_cap_args(), "--", *_setpriv_args(shutil.which("setpriv"), uid), *py_argv]
@@ -517,8 +659,7 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
 def describe(config: SandboxConfig) -> dict:
     """What this machine gives for ``config`` (for run.json / logs)."""
     backend = resolve_backend(config.backend)
-    return {"backend": backend, "available": available_backends(),
-            "uid_drop": backend == "bwrap" and _is_root() and config.sandbox_uid is not None
-            and setpriv_drop_works(),
-            "limits": config.rlimits()}
+    iso = isolation(backend, config)
+    return {"backend": backend, "available": available_backends(), "isolates": iso,
+            "uid_drop": iso["uid"], "limits": config.rlimits()}
 
