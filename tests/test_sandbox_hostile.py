@@ -25,7 +25,6 @@ import uuid
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
 import pytest
 
 from clo.runtime import PolicyProcess, SandboxConfig
@@ -129,10 +128,6 @@ class Policy:
 
 # ------------------------------------------------------------------------------------------
 # backends
-
-
-def _real_which():
-    return shutil.which
 
 
 def _clear_probes():
