@@ -15,11 +15,9 @@ from __future__ import annotations
 
 import atexit
 import copy
-import errno
 import fcntl
 import json
 import logging
-import math
 import os
 import signal
 import subprocess
@@ -27,7 +25,7 @@ import threading
 import time
 import weakref
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Optional, Union
+from typing import Any, Callable, Iterable, Mapping, NoReturn, Optional, Union
 
 import numpy as np
 
@@ -524,7 +522,7 @@ class PolicyProcess:
             log.warning("policy process %d did not die after SIGKILL", pid)
 
     # -- errors ----------------------------------------------------------------------------
-    def _fail(self, kind: str, message: str, where: str, traceback: str = "") -> "NoReturn":
+    def _fail(self, kind: str, message: str, where: str, traceback: str = "") -> NoReturn:
         """Kill the child and raise PolicyError(kind) with its stderr tail."""
         self._dead_reason = f"{kind}: {message}"
         rc = None
