@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 
 from clo.sim.cases import make_case
-from clo.sim.kitchen_env import neutral_action
+from clo.sim.spec import neutral_action
 from clo.sim.registry import TASKS, make_env
 
 

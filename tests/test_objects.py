@@ -5,7 +5,7 @@ import pytest
 
 from clo.sim import objects as ob
 from clo.sim import scene as sc
-from clo.sim.kitchen_env import ObjectSpec
+from clo.sim.spec import ObjectSpec
 
 REQUIRED_KINDS = {"mug", "cup", "bowl", "fruit", "can", "box", "container", "cookware"}
 

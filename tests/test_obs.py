@@ -17,7 +17,7 @@ from clo.runtime import PolicyProcess, SandboxConfig
 from clo.runtime.episode import run_episode
 from clo.runtime.evaluator import Evaluator
 from clo.sim.cases import make_cases
-from clo.sim.kitchen_env import POLICY_CAMERAS
+from clo.sim.spec import POLICY_CAMERAS
 from clo.sim.registry import make_env
 
 TASK = "OpenDrawer"

@@ -10,7 +10,7 @@ from clo.demos.experts_microwave import MICROWAVE_EXPERTS
 from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import microwave as mw
 from clo.sim.cases import make_case, make_cases
-from clo.sim.kitchen_env import neutral_action
+from clo.sim.spec import neutral_action
 from clo.sim.tasks.microwave_tasks import (BUTTON_FAR_TH, OPEN_TH, OpenMicrowave, TurnOffMicrowave,
                                            TurnOnMicrowave, door_open_fraction, is_open, next_latch,
                                            open_success, turn_off_success, turn_on_success)

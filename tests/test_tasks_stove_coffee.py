@@ -110,7 +110,7 @@ def test_knob_stays_where_it_is_turned(envs):
     env = envs("TurnOnStove")
     env.reset_to_case(make_case("TurnOnStove", "val", 1))
     env.set_joint_qpos(env.stove.joint_name(env.knob), 0.8)
-    from clo.sim.kitchen_env import neutral_action
+    from clo.sim.spec import neutral_action
     for _ in range(20):
         env.step_action(neutral_action())
     assert env.knob_q() == pytest.approx(0.8, abs=0.02)

@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 
 from clo.demos.experts import base_xy, grasp_finger_axis, move_action, torso_action, world_to_base
-from clo.sim.kitchen_env import KitchenEnv, neutral_action
+from clo.sim.kitchen_env import KitchenEnv
+from clo.sim.spec import neutral_action
 
 ROT_SCALE = 0.5          # radians per unit of rotation action
 BASE_SPEED_GAIN = 2.0    # extra base velocity action per metre of position error

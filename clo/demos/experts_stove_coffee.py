@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from clo.demos.experts import base_xy, move_action, orient, rot_error, target_rot, torso_action, world_to_base
-from clo.sim.kitchen_env import KitchenEnv, neutral_action
+from clo.sim.kitchen_env import KitchenEnv
+from clo.sim.spec import neutral_action
 
 BASE_SPEED_GAIN = 3.0
 REACH = 0.70             # horizontal distance from the base origin the experts work at without driving

@@ -18,7 +18,8 @@ import mujoco
 import numpy as np
 
 from clo.obs.schema import absent_messages, present_fields
-from clo.sim.kitchen_env import POLICY_CAMERAS, KitchenEnv
+from clo.sim.kitchen_env import KitchenEnv
+from clo.sim.spec import POLICY_CAMERAS
 
 ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
 HISTORY = 10

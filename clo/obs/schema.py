@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from clo.sim.kitchen_env import POLICY_CAMERAS
+from clo.sim.spec import ACTION_DIM, ACTION_LAYOUT, CONTROL_FREQ, POLICY_CAMERAS
 
 GROUPS = {
     "always": "Instruction, step index, action history, camera intrinsics and camera-to-world transforms.",
@@ -100,22 +100,12 @@ def absent_messages(option: str) -> dict[str, str]:
     return out
 
 
-ACTION_LAYOUT = [
-    ("0:3", "end-effector position delta in the controller (arm base) frame; +-1 -> +-0.05 m per step"),
-    ("3:6", "end-effector axis-angle rotation delta in the controller frame; +-1 -> +-0.5 rad per step"),
-    ("6", "gripper: -1 open, +1 close"),
-    ("7:10", "mobile base forward / side / yaw velocity"),
-    ("10", "torso height delta"),
-    ("11", "base mode: > 0 moves the base, -1 (default) controls the arm"),
-]
-
-
 def interface_dict(option: str, task: str, instruction: str, horizon: int, height: int, width: int) -> dict:
     """The JSON-able interface handed to ``Policy.__init__``."""
     present = present_fields(option)
     return {
         "task": task, "instruction": instruction, "horizon": horizon, "obs_option": option,
-        "action_dim": 12, "action_layout": [list(x) for x in ACTION_LAYOUT], "control_freq": 20,
+        "action_dim": ACTION_DIM, "action_layout": [list(x) for x in ACTION_LAYOUT], "control_freq": CONTROL_FREQ,
         "cameras": list(POLICY_CAMERAS), "image_height": height, "image_width": width,
         "groups": sorted({f.group for f in present}),
         "fields": {f.name: {"group": f.group, "shape": f.shape, "dtype": f.dtype} for f in present},

@@ -12,7 +12,7 @@ from clo.obs.builder import ObservationBuilder
 from clo.runtime.policy_process import PolicyError, PolicyProcess
 from clo.runtime.sandbox import SandboxConfig
 from clo.sim.cases import Case
-from clo.sim.kitchen_env import POLICY_CAMERAS
+from clo.sim.spec import POLICY_CAMERAS
 
 log = logging.getLogger(__name__)
 VIDEO_CAMERA = POLICY_CAMERAS[0]  # robot0_agentview_left

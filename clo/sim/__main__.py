@@ -13,7 +13,7 @@ import numpy as np
 from PIL import Image
 
 from clo.sim.cases import make_case
-from clo.sim.kitchen_env import POLICY_CAMERAS
+from clo.sim.spec import POLICY_CAMERAS
 from clo.sim.registry import get_task, make_env
 
 

@@ -9,82 +9,24 @@ from __future__ import annotations
 import copy
 import os
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np
+import numpy as np  # noqa: E402
 
-from clo.sim.cases import Case
+import clo.sim.quiet_robosuite  # noqa: E402,F401  (before any robosuite import)
+from clo.sim.cases import Case  # noqa: E402
+from clo.sim.objects import build_object  # noqa: E402
+from clo.sim.spec import CONTROL_FREQ, ROBOT_CAMERAS, Layout, neutral_action  # noqa: E402
+from robosuite.controllers import load_composite_controller_config  # noqa: E402
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
+from robosuite.models.arenas import EmptyArena  # noqa: E402
+from robosuite.models.tasks import ManipulationTask  # noqa: E402
 
 ARM_START_QPOS = np.array([-0.01613, -1.03447, -0.02398, -2.27551, 0.03932, 1.51639, 0.69616])
 ARM_INIT_NOISE = 0.02
 BODY_PART_ORDERING = ["right", "right_gripper", "base", "torso"]
 SETTLE_STEPS = 10
-CONTROL_FREQ = 20
-ACTION_DIM = 12
-# Cameras the policy may read, placed as in RoboCasa (relative to the mobile-base support body).
-ROBOT_CAMERAS = {
-    "robot0_agentview_left": dict(pos=[-0.5, 0.35, 1.05], quat=[0.556, 0.299, -0.377, -0.678], fovy=60),
-    "robot0_agentview_right": dict(pos=[-0.5, -0.35, 1.05], quat=[0.678, 0.377, -0.299, -0.556], fovy=60),
-}
-POLICY_CAMERAS = ("robot0_agentview_left", "robot0_agentview_right", "robot0_eye_in_hand")
-DEFAULT_FRICTION = (1.0, 0.005, 0.0001)   # sliding, torsional, rolling (MuJoCo's defaults)
-
-
-def neutral_action() -> np.ndarray:
-    """The do-nothing action: no motion, gripper open, arm mode (not base mode)."""
-    a = np.zeros(ACTION_DIM)
-    a[6] = -1.0
-    a[11] = -1.0
-    return a
-
-
-@dataclass
-class ObjectSpec:
-    """A free object built from one primitive (a mug: a cylinder plus a box handle).
-
-    Specs come from :func:`clo.sim.objects.sample_object`; :func:`clo.sim.objects.build_object`
-    turns one into a robosuite object.
-    """
-
-    name: str
-    category: str
-    shape: str  # box | cylinder | ball
-    size: list[float]
-    rgba: list[float]
-    pos: list[float]
-    yaw: float = 0.0
-    density: float = 500.0
-    friction: list[float] = field(default_factory=lambda: list(DEFAULT_FRICTION))
-    handle: float | None = None   # a mug's box handle: its angle in the object frame (rad)
-
-    @property
-    def half_height(self) -> float:
-        if self.shape == "box":
-            return self.size[2]
-        if self.shape == "cylinder":
-            return self.size[1]
-        return self.size[0]
-
-
-@dataclass
-class Layout:
-    """Everything the case seed decides about a scene, recorded in ep_meta."""
-
-    fixtures: list[ET.Element]
-    fixture_classes: dict[str, str]
-    robot_pos: list[float]
-    robot_yaw: float
-    objects: list[ObjectSpec] = field(default_factory=list)
-    meta: dict = field(default_factory=dict)
-
-
-import clo.sim.quiet_robosuite  # noqa: E402,F401  (before any robosuite import)
-from robosuite.controllers import load_composite_controller_config  # noqa: E402
-from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
-from robosuite.models.arenas import EmptyArena  # noqa: E402
-from robosuite.models.tasks import ManipulationTask  # noqa: E402
 
 
 class KitchenEnv(ManipulationEnv):
@@ -203,7 +145,6 @@ class KitchenEnv(ManipulationEnv):
         arena = EmptyArena()
         for fixture in lay.fixtures:
             arena.worldbody.append(copy.deepcopy(fixture))
-        from clo.sim.objects import build_object
         self.objects = [build_object(o) for o in lay.objects]
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot],
                                       mujoco_objects=self.objects or None)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from clo.sim.kitchen_env import DEFAULT_FRICTION, ObjectSpec
+from clo.sim.spec import DEFAULT_FRICTION, ObjectSpec
 
 MUG_HANDLE_ANGLE = -np.pi / 2      # default handle direction in the mug frame (about z, from +x):
                                     # towards the robot at yaw 0, so U(-pi/4, pi/4) keeps it +-45 deg

@@ -13,7 +13,7 @@ Every task family builds its scene with one :class:`KitchenScene`:
    task object is carried through), ``add`` the task's own objects (their footprints count), then
    ``add_distractors``: 1-3 objects from :mod:`clo.sim.objects` on free worktop, every footprint
    clear of every keep-out box and at least ``MIN_GAP`` from every other footprint;
-5. ``layout(meta)`` -> :class:`~clo.sim.kitchen_env.Layout` (``meta["counter_keep_out"]`` records
+5. ``layout(meta)`` -> :class:`~clo.sim.spec.Layout` (``meta["counter_keep_out"]`` records
    the keep-out boxes).
 
 Everything random is drawn from the ``rng`` handed in (the case seed).
@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import fixtures as fx
-from clo.sim.kitchen_env import Layout, ObjectSpec
+from clo.sim.spec import Layout, ObjectSpec
 
 BASE_CLEARANCE = 0.20        # base front 0.20 m out from the fixture front face
 BASE_FRONT_EXTENT = 0.15     # the Omron footprint reaches 0.15 m in front of its origin

@@ -18,9 +18,10 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import cabinet as cb
-from clo.sim.kitchen_env import KitchenEnv, Layout
+from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import footprint_radius, half_extents, sample_object
 from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
+from clo.sim.spec import Layout
 from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
 
 CLOSE_SUCCESS = 0.05        # CloseDrawer: open fraction <= 0.05

@@ -21,9 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import microwave as mw
-from clo.sim.kitchen_env import KitchenEnv, Layout
+from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import sample_object
 from clo.sim.scene import COUNTER_TOP, KitchenScene
+from clo.sim.spec import Layout
 
 OPEN_TH = 0.90             # is_open threshold (door open fraction)
 BUTTON_FAR_TH = 0.15       # gripper_button_far threshold (m)

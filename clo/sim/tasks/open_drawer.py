@@ -9,9 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import fixtures as fx
-from clo.sim.kitchen_env import KitchenEnv, Layout
+from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import sample_object
 from clo.sim.scene import KitchenScene, fixture_rgba
+from clo.sim.spec import Layout
 
 OPEN_SUCCESS = 0.95
 ROBOT_DEPTH_OFFSET = 0.10   # RoboCasa: robot at (+-(width/2 + 0.20), -0.10) from the drawer

@@ -16,9 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import sink as sk
-from clo.sim.kitchen_env import KitchenEnv, Layout
+from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import footprint_radius, sample_object
 from clo.sim.scene import COUNTER_DEPTH, KitchenScene, fixture_rgba
+from clo.sim.spec import Layout
 
 WATER_ON_MIN = 0.40
 GRIPPER_FAR = 0.25

@@ -16,9 +16,10 @@ import numpy as np
 
 from clo.sim import coffee as cf
 from clo.sim import stove as st
-from clo.sim.kitchen_env import KitchenEnv, Layout, ObjectSpec
+from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import sample_object
 from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
+from clo.sim.spec import Layout, ObjectSpec
 
 KNOB_ON_MIN = st.ON_MIN     # 0.35 rad
 MUG_XY_TH = 0.04

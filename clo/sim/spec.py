@@ -1,0 +1,80 @@
+"""What other parts need to know about the simulated kitchen, without loading the simulator.
+
+The robot's action layout and control rate, the cameras a policy may read, and the plain data
+types a task's scene is described with (:class:`ObjectSpec`, :class:`Layout`). Nothing here
+imports robosuite or MuJoCo, so the observation schema, config validation and the analysis can
+use these names cheaply; :mod:`clo.sim.kitchen_env` builds the simulation from them.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import numpy as np
+
+CONTROL_FREQ = 20   # control steps per second
+ACTION_DIM = 12     # PandaOmron composite controller: arm, gripper, base, torso, mode
+ACTION_LAYOUT = [
+    ("0:3", "end-effector position delta in the controller (arm base) frame; +-1 -> +-0.05 m per step"),
+    ("3:6", "end-effector axis-angle rotation delta in the controller frame; +-1 -> +-0.5 rad per step"),
+    ("6", "gripper: -1 open, +1 close"),
+    ("7:10", "mobile base forward / side / yaw velocity"),
+    ("10", "torso height delta"),
+    ("11", "base mode: > 0 moves the base, -1 (default) controls the arm"),
+]
+# Cameras the policy may read; the two agent views are placed as in RoboCasa (relative to the
+# mobile-base support body), the eye-in-hand camera comes with the robot model.
+ROBOT_CAMERAS = {
+    "robot0_agentview_left": dict(pos=[-0.5, 0.35, 1.05], quat=[0.556, 0.299, -0.377, -0.678], fovy=60),
+    "robot0_agentview_right": dict(pos=[-0.5, -0.35, 1.05], quat=[0.678, 0.377, -0.299, -0.556], fovy=60),
+}
+POLICY_CAMERAS = ("robot0_agentview_left", "robot0_agentview_right", "robot0_eye_in_hand")
+DEFAULT_FRICTION = (1.0, 0.005, 0.0001)   # sliding, torsional, rolling (MuJoCo's defaults)
+
+
+def neutral_action() -> np.ndarray:
+    """The do-nothing action: no motion, gripper open, arm mode (not base mode)."""
+    a = np.zeros(ACTION_DIM)
+    a[6] = -1.0
+    a[11] = -1.0
+    return a
+
+
+@dataclass
+class ObjectSpec:
+    """A free object built from one primitive (a mug: a cylinder plus a box handle).
+
+    Specs come from :func:`clo.sim.objects.sample_object`; :func:`clo.sim.objects.build_object`
+    turns one into a robosuite object.
+    """
+
+    name: str
+    category: str
+    shape: str  # box | cylinder | ball
+    size: list[float]
+    rgba: list[float]
+    pos: list[float]
+    yaw: float = 0.0
+    density: float = 500.0
+    friction: list[float] = field(default_factory=lambda: list(DEFAULT_FRICTION))
+    handle: float | None = None   # a mug's box handle: its angle in the object frame (rad)
+
+    @property
+    def half_height(self) -> float:
+        if self.shape == "box":
+            return self.size[2]
+        if self.shape == "cylinder":
+            return self.size[1]
+        return self.size[0]
+
+
+@dataclass
+class Layout:
+    """Everything the case seed decides about a scene, recorded in ep_meta."""
+
+    fixtures: list[ET.Element]
+    fixture_classes: dict[str, str]
+    robot_pos: list[float]
+    robot_yaw: float
+    objects: list[ObjectSpec] = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
