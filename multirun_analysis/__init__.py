@@ -13,7 +13,8 @@ Library use::
 from .branches import BranchCount, branch_table, count_archive, count_implementation, count_source
 from .load import NoRunsError, SkippedRun, discover, format_skipped, load_runs
 from .report import analyze, default_out
-from .tables import per_run_counts, table1, table2, table3, transfer_replicates
+from .selection import per_run_counts
+from .tables import table1, table2, table3, transfer_replicates
 
 __all__ = [
     "BranchCount", "NoRunsError", "SkippedRun", "analyze", "branch_table", "count_archive",

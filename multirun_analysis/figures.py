@@ -10,7 +10,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .catalog import source_first
-from .tables import source_candidates
+from .selection import source_candidates
 
 SPLITS: dict[str, str] = {"train": "Train", "val": "Validation"}
 

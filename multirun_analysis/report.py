@@ -12,7 +12,8 @@ import pandas as pd
 from .branches import branch_table
 from .load import NoRunsError, SkippedRun, format_skipped, load_runs
 from .render import Table, to_markdown, write_table
-from .tables import per_run_counts, table1, table2, table3
+from .selection import per_run_counts
+from .tables import table1, table2, table3
 from .usage import usage_table
 
 Log = Callable[[str], None]
@@ -81,6 +82,74 @@ def found_archives(dirs: Sequence[str | os.PathLike[str]]) -> list[Path]:
     return list(dict.fromkeys(out))
 
 
+# Why a table is not written when its builder finds no data.
+NO_DATA_REASONS: dict[str, str] = {
+    "table1_source": "no iterative/online runs with obs=full, ref=none outside table3_transfer",
+    "table2_ablation": "fewer than two obs options among iterative ref=none runs",
+    "table3_transfer": "no iterative target-task runs with obs=full",
+    "llm_usage": "no run made LLM calls",
+}
+
+
+def _load(dirs: Sequence[str | os.PathLike[str]], warn: Log | None) -> tuple[pd.DataFrame, list[SkippedRun]]:
+    if not dirs:
+        raise NoRunsError("no directories given")
+    df, skipped = load_runs(dirs)
+    if skipped and warn is not None:
+        warn(format_skipped(skipped))
+    if df.empty:
+        raise NoRunsError("no usable runs (status done with a readable results.parquet) below "
+                          + ", ".join(str(d) for d in dirs))
+    return df, skipped
+
+
+def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[str],
+                  say: Log) -> dict[str, Path]:
+    """Tables I-III and LLM usage; a table without data is reported through ``say``."""
+    builders: dict[str, Callable[[], Table | None]] = {
+        "table1_source": lambda: table1(df, reported=reported, notes=notes),
+        "table2_ablation": lambda: table2(df, notes=notes),
+        "table3_transfer": lambda: table3(df, notes=notes),
+        "llm_usage": lambda: usage_table(df),
+    }
+    written: dict[str, Path] = {}
+    for name, build in builders.items():
+        table = build()
+        if table is None:
+            say(f"{name}: no data ({NO_DATA_REASONS[name]}), not written")
+        else:
+            written.update(write_table(table, out_dir))
+    return written
+
+
+def _write_figure(df: pd.DataFrame, out_dir: Path, say: Log) -> dict[str, Path]:
+    from .figures import fig3  # matplotlib only when a figure is drawn
+
+    figs = fig3(df, out_dir)
+    if not figs:
+        say("fig3_train_validation: no Train/Validation rows of source runs, not written")
+    return figs
+
+
+def _write_branch_counts(archives: list[Path], out_dir: Path, notes: list[str], say: Log) -> dict[str, Path]:
+    if not archives:
+        return {}
+    table = branch_table(archives, notes=notes)
+    if table is None:
+        say("branch_counts: no archived implementations found, not written")
+        return {}
+    return write_table(table, out_dir)
+
+
+def _write_not_counted(skipped: list[SkippedRun], counted: int, out_dir: Path, say: Log) -> dict[str, Path]:
+    table = not_counted_table(skipped, counted)
+    md, csv = out_dir / f"{table.name}.md", out_dir / f"{table.name}.csv"
+    md.write_text(to_markdown(table), encoding="utf-8")
+    table.data.to_csv(csv, index=False)
+    say(to_markdown(table).rstrip())
+    return {md.name: md, csv.name: csv}
+
+
 def analyze(
     dirs: Sequence[str | os.PathLike[str]],
     out: str | os.PathLike[str] | None = None,
@@ -98,61 +167,18 @@ def analyze(
     skipped-runs line.
     Raises NoRunsError when no usable run is found.
     """
-    if not dirs:
-        raise NoRunsError("no directories given")
-    df, skipped = load_runs(dirs)
-    if skipped and warn is not None:
-        warn(format_skipped(skipped))
-    if df.empty:
-        raise NoRunsError("no usable runs (status done with a readable results.parquet) below "
-                          + ", ".join(str(d) for d in dirs))
+    df, skipped = _load(dirs, warn)
     say: Log = log or (lambda _msg: None)
     out_dir = Path(out) if out is not None else default_out(dirs)
     out_dir.mkdir(parents=True, exist_ok=True)
     say(f"loaded {df['run_dir'].nunique()} runs, {len(df)} episodes")
 
-    written: dict[str, Path] = {}
     notes: list[str] = []
-    builders = {
-        "table1_source": lambda: table1(df, reported=reported, notes=notes),
-        "table2_ablation": lambda: table2(df, notes=notes),
-        "table3_transfer": lambda: table3(df, notes=notes),
-        "llm_usage": lambda: usage_table(df),
-    }
-    reasons = {
-        "table1_source": "no iterative/online runs with obs=full, ref=none outside table3_transfer",
-        "table2_ablation": "fewer than two obs options among iterative ref=none runs",
-        "table3_transfer": "no iterative target-task runs with obs=full",
-        "llm_usage": "no run made LLM calls",
-    }
-    for name, build in builders.items():
-        table = build()
-        if table is None:
-            say(f"{name}: no data ({reasons[name]}), not written")
-        else:
-            written.update(write_table(table, out_dir))
-    from .figures import fig3  # matplotlib only when a figure is drawn
-
-    figs = fig3(df, out_dir)
-    if not figs:
-        say("fig3_train_validation: no Train/Validation rows of source runs, not written")
-    written.update(figs)
-
+    written = _write_tables(df, out_dir, reported, notes, say)
+    written.update(_write_figure(df, out_dir, say))
     archive_list = [Path(a) for a in archives] or found_archives(dirs)
-    if archive_list:
-        bt = branch_table(archive_list, notes=notes)
-        if bt is None:
-            say("branch_counts: no archived implementations found, not written")
-        else:
-            written.update(write_table(bt, out_dir))
-
-    nc = not_counted_table(skipped, int(df["run_dir"].nunique()))
-    md, csv = out_dir / f"{nc.name}.md", out_dir / f"{nc.name}.csv"
-    md.write_text(to_markdown(nc), encoding="utf-8")
-    nc.data.to_csv(csv, index=False)
-    written.update({md.name: md, csv.name: csv})
-    say(to_markdown(nc).rstrip())
-
+    written.update(_write_branch_counts(archive_list, out_dir, notes, say))
+    written.update(_write_not_counted(skipped, int(df["run_dir"].nunique()), out_dir, say))
     summary = out_dir / "runs.csv"
     run_summary(df).to_csv(summary, index=False)
     written[summary.name] = summary

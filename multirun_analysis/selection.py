@@ -1,0 +1,103 @@
+"""Which rows a table uses, and Test successes counted per run and pooled per task."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from .catalog import TABLE_EXPERIMENTS
+from .render import pct
+
+Counts = dict[str, tuple[int, int]]  # task -> (successes, n)
+NO_EXECUTABLE = "no_executable_policy"  # run.json outcome of a run that never wrote executable code
+
+RUN_META: list[str] = [
+    "run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",
+    "replicate",
+]
+
+
+def prefer_experiment(df: pd.DataFrame, experiment: str) -> pd.DataFrame:
+    """Only the rows of ``experiment`` when there are any, else all rows."""
+    mask = df["experiment"] == experiment
+    return df[mask] if mask.any() else df
+
+
+def prefer_source(df: pd.DataFrame) -> pd.DataFrame:
+    """Only the source tasks' rows when there are any (a sweep that also ran target tasks without
+    references keeps those out of Tables I and II), else all rows."""
+    mask = df["task_role"] == "source"
+    return df[mask] if mask.any() else df
+
+
+def source_candidates(df: pd.DataFrame, method: str = "iterative") -> pd.DataFrame:
+    """Rows behind Table I and Fig. 3: ``method``, obs full, ref none, source tasks where present
+    (table1_source preferred). The transfer experiment's runs are left out: its ref=none runs
+    are Table III's "No reference" column on target tasks, not source policies."""
+    base = df[(df["method"] == method) & (df["obs"] == "full") & (df["ref"] == "none")
+              & (df["experiment"] != TABLE_EXPERIMENTS["table3"])]
+    return prefer_source(prefer_experiment(base, TABLE_EXPERIMENTS["table1"]))
+
+
+def _unflagged_note(run_dir: str, g: pd.DataFrame, flag: str | None, n: int) -> str:
+    outcome = str(g["outcome"].iloc[0]) if "outcome" in g.columns else ""
+    if outcome == NO_EXECUTABLE:
+        return f"{run_dir}: no executable policy (outcome {outcome}); counted as 0/{n}"
+    return f"{run_dir}: no Test rows with {flag}; counted as 0/{n}"
+
+
+def per_run_counts(df: pd.DataFrame, flag: str | None,
+                   notes: list[str] | None = None) -> pd.DataFrame:
+    """One row per run: Test ``successes`` and ``n`` over the rows where ``flag`` holds.
+
+    ``flag=None`` takes every Test row. A run with Test rows but none flagged (no selected or
+    no executable generation: run.json outcome ``no_executable_policy``, whose Test rows are all
+    failures) counts as 0 successes out of its distinct Test cases.
+    Runs without Test rows are left out (and noted).
+    """
+    test = df[df["split"] == "test"]
+    rows: list[dict[str, object]] = []
+    for run_dir, g in test.groupby("run_dir", sort=False):
+        chosen = g if flag is None else g[g[flag]]
+        if chosen.empty:
+            successes, n = 0, int(g["case_id"].nunique())
+            if notes is not None:
+                notes.append(_unflagged_note(str(run_dir), g, flag, n))
+        else:
+            successes, n = int(chosen["success"].sum()), len(chosen)
+        first = g.iloc[0]
+        rows.append({**{c: first[c] for c in RUN_META}, "successes": successes, "n": n})
+    if notes is not None:
+        for run_dir in sorted(set(df["run_dir"]) - set(test["run_dir"])):
+            notes.append(f"{run_dir}: no Test rows; not counted")
+    return pd.DataFrame(rows, columns=[*RUN_META, "successes", "n"])
+
+
+def pooled(runs: pd.DataFrame, by: str = "task") -> Counts:
+    """Successes and n summed over runs, per value of ``by``."""
+    if runs.empty:
+        return {}
+    g = runs.groupby(by)[["successes", "n"]].sum()
+    return {str(k): (int(r["successes"]), int(r["n"])) for k, r in g.iterrows()}
+
+
+def macro(counts: Counts) -> float:
+    """Mean over tasks of the success percentage (each task weighs the same)."""
+    values = [pct(s, n) for s, n in counts.values() if n]
+    return sum(values) / len(values) if values else math.nan
+
+
+def count_columns(record: dict[str, object], prefix: str, c: tuple[int, int] | None) -> None:
+    """``PREFIX_successes``, ``PREFIX_n`` and ``PREFIX_pct`` of a CSV record (NA when absent)."""
+    record[f"{prefix}_successes"] = c[0] if c else pd.NA
+    record[f"{prefix}_n"] = c[1] if c else pd.NA
+    record[f"{prefix}_pct"] = pct(*c) if c else math.nan
+
+
+def int_columns(frame: pd.DataFrame) -> pd.DataFrame:
+    """Count columns as nullable integers (so the CSV writes 17, not 17.0)."""
+    for col in frame.columns:
+        if col.endswith(("_successes", "_n", "_replicates")):
+            frame[col] = frame[col].astype("Int64")
+    return frame
