@@ -1,9 +1,13 @@
-"""Names and orders taken from the paper: tasks, observation options, references."""
+"""Names and orders taken from the paper: tasks, observation options, references. Task roles
+are clo's (``clo.sim.registry``); the paper's task lists here only order and group the tables."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
+from clo.sim.registry import source_tasks
+
+# Table I's columns in paper order (the tasks the paper reports numbers for).
 SOURCE_TASKS: tuple[str, ...] = (
     "TurnOffSinkFaucet",
     "OpenDrawer",
@@ -73,4 +77,6 @@ def source_first(tasks: Iterable[str]) -> list[str]:
 
 
 def default_role(task: str) -> str:
-    return "source" if task in SOURCE_TASKS else "target"
+    """``task_role`` of a run whose run.json lacks it: "source" where clo's task registry says so,
+    "target" for every other task (targets, excluded and unknown tasks)."""
+    return "source" if task in source_tasks() else "target"

@@ -13,24 +13,23 @@ from typing import Any
 
 import pandas as pd
 
-from clo.results import read_results
+from clo.job.records import RESULT_COLUMNS, read_results
 
 from .catalog import default_role
 
 RUN_JSON = "run.json"
 RESULTS = "results.parquet"
 
-# run.json keys joined onto every episode row (all other keys are ignored).
-RUN_FIELDS: tuple[str, ...] = (
-    "run_id", "status", "outcome", "experiment", "task", "task_role", "obs", "ref", "model", "method",
-    "replicate", "generations", "first_executable_generation", "selected_generation",
-)
 HYDRA_DIR = ".hydra"
 NO_EXECUTABLE_ERROR = "no generation produced an executable policy"
-# Columns that exist in both files: results.parquet wins, run.json fills gaps.
-IDENTITY: tuple[str, ...] = (
-    "run_id", "experiment", "task", "obs", "ref", "model", "method", "replicate",
-)
+# The run's identity: results.parquet's leading columns (clo's RESULT_COLUMNS up to "generation"),
+# which run.json holds as well. results.parquet wins, run.json fills gaps.
+IDENTITY: tuple[str, ...] = tuple(RESULT_COLUMNS[:RESULT_COLUMNS.index("generation")])
+TEXT_COLUMNS: tuple[str, ...] = (*(c for c in IDENTITY if c != "replicate"), "case_id")
+# run.json's generation numbers, joined onto every row as nullable integers.
+RUN_GENERATIONS: tuple[str, ...] = ("generations", "first_executable_generation", "selected_generation")
+# run.json keys joined onto every episode row (all other keys are ignored).
+RUN_FIELDS: tuple[str, ...] = (*IDENTITY, "status", "outcome", "task_role", *RUN_GENERATIONS)
 REQUIRED_COLUMNS: tuple[str, ...] = ("generation", "split", "case_id", "success")
 # Used when neither file has the value (a contract violation, but keep going).
 DEFAULTS: dict[str, Any] = {
@@ -240,7 +239,7 @@ def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame
     df["status"] = meta.get("status")
     df["outcome"] = str(meta.get("outcome") or "")  # policy_selected, no_executable_policy, ...
     df["task_role"] = meta.get("task_role") or default_role(task)
-    for col in ("generations", "first_executable_generation", "selected_generation"):
+    for col in RUN_GENERATIONS:
         df[col] = pd.array([meta.get(col)] * len(df), dtype="Int64")
     df["run_dir"] = str(run_dir)
 
@@ -255,7 +254,7 @@ def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame
         else:
             gen = meta.get(gen_key)
             df[flag] = (df["generation"] == int(gen)) if gen is not None else False
-    for col in ("run_id", "experiment", "task", "obs", "ref", "model", "method", "case_id"):
+    for col in TEXT_COLUMNS:
         df[col] = df[col].astype(str)
     return df
 

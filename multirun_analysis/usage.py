@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import pandas as pd
 
+from clo.job.records import RESULT_COLUMNS
+
 from .render import Table
 
-USAGE = ["llm_calls", "prompt_tokens", "completion_tokens", "cost_usd"]
+# results.parquet's LLM usage columns: the last of clo's RESULT_COLUMNS, from "llm_calls" on.
+USAGE: list[str] = RESULT_COLUMNS[RESULT_COLUMNS.index("llm_calls"):]
 
 
 def per_run_usage(df: pd.DataFrame) -> pd.DataFrame:

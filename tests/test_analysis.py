@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from clo.results import read_results
+from clo.job.records import read_results
+from clo.sim.registry import TASKS
 
 import multirun_analysis
 from multirun_analysis import analyze, count_source, load_runs
+from multirun_analysis import catalog
 from multirun_analysis.__main__ import main
 
 def write_results(path: Path, df: pd.DataFrame) -> None:
@@ -533,3 +537,30 @@ def test_runs_not_counted_says_none(ablation_sweep: Path, tmp_path: Path) -> Non
     assert "none: all 6 run directories found were counted." in md
     csv = pd.read_csv(tmp_path / "o" / "runs_not_counted.csv")
     assert csv.empty and "reason" in csv.columns
+
+
+# ------------------------------------------------------------------ what the analysis takes from clo
+def test_paper_task_lists_name_clo_source_and_target_tasks() -> None:
+    """catalog's paper lists only order and group the tables; the roles are the registry's."""
+    roles = {t.name: t.role for t in TASKS.values()}
+    assert set(catalog.SOURCE_TASKS) == {t for t, r in roles.items() if r == "source"}
+    assert set(catalog.TARGET_TASKS) == {t for t, r in roles.items() if r == "target"}
+
+
+def test_role_from_the_registry_when_run_json_lacks_it(tmp_path: Path) -> None:
+    for task in ("TurnOnMicrowave", "CloseDrawer", "StartCoffeeMachine", "NotATask"):
+        run = make_run(tmp_path / task, task=task, selected=1, n=SOURCE_N, successes=source_gens([1], [1], [1]))
+        meta = json.loads((run / "run.json").read_text())
+        del meta["task_role"]
+        (run / "run.json").write_text(json.dumps(meta))
+    df, _ = load_runs([tmp_path])
+    roles = df.groupby("task")["task_role"].first().to_dict()
+    assert roles == {"TurnOnMicrowave": "source", "CloseDrawer": "target", "StartCoffeeMachine": "target",
+                     "NotATask": "target"}
+
+
+def test_analysis_does_not_load_the_simulator() -> None:
+    code = ("import sys, multirun_analysis, multirun_analysis.figures; "
+            "print(sorted(m for m in ('robosuite', 'mujoco') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
