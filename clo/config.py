@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -102,6 +102,36 @@ class RuntimeConfig:
 
 
 @dataclass
+class AgentConfig:
+    """The coding agent (``conf/agent/``): ``_target_`` names its class; the subclasses add its
+    typed options. ``clo.agents.build_agent`` instantiates it with the runtime pieces it takes."""
+    _target_: str = MISSING
+    #: the conf/agent option and the model backend it works with (model=synth implies agent=synth)
+    option: ClassVar[str] = ""
+    model_backend: ClassVar[str] = ""
+
+
+@dataclass
+class SynthAgentConfig(AgentConfig):
+    """agent=synth: the embedded offline synthesizer (needs model=synth; no options)."""
+    _target_: str = "clo.agents.synth.agent.SynthAgent"
+    option: ClassVar[str] = "synth"
+    model_backend: ClassVar[str] = "synth"
+
+
+@dataclass
+class ToolLoopAgentConfig(AgentConfig):
+    """agent=tools: the tool-using loop over the workspace, driven by an LLM ``model=``."""
+    _target_: str = "clo.agents.tools.agent.ToolLoopAgent"
+    tool_calling: bool = True          # offer tools (False: the text protocol, a ```python answer)
+    max_turns: int = 40                # model turns per session (budget.api_calls caps it too)
+    python_timeout_s: float = 60.0     # run_python wall-clock limit
+    max_tool_output_chars: int = 12000 # longest tool result shown to the model
+    option: ClassVar[str] = "tools"
+    model_backend: ClassVar[str] = "litellm"
+
+
+@dataclass
 class CloConfig:
     task: TaskConfig = field(default_factory=TaskConfig)
     obs: ObsConfig = field(default_factory=ObsConfig)
@@ -109,6 +139,7 @@ class CloConfig:
     budget: BudgetConfig = field(default_factory=BudgetConfig)
     ref: RefConfig = field(default_factory=RefConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
     method: MethodConfig = field(default_factory=MethodConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     experiment: str = "default"
@@ -125,3 +156,5 @@ class CloConfig:
 def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="clo_schema", node=CloConfig)
+    cs.store(group="agent", name="synth_schema", node=SynthAgentConfig)
+    cs.store(group="agent", name="tools_schema", node=ToolLoopAgentConfig)

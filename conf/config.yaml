@@ -6,6 +6,7 @@ defaults:
   - split: quick
   - budget: quick
   - ref: none
+  - agent: synth    # the model option selects its agent (conf/model/*.yaml)
   - model: synth
   - method: iterative
   - _self_

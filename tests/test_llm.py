@@ -17,11 +17,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from llm_server import KEY_ENV, SECRET, FakeLLMServer, error, hang, reply, tool_call  # noqa: E402
 
-from clo.agents.llm import LLMCodingAgent  # noqa: E402
-from clo.agents.llm.tools import WorkspaceTools, extract_policy  # noqa: E402
+from clo.agents.tools.agent import ToolLoopAgent  # noqa: E402
+from clo.agents.tools.workspace_tools import WorkspaceTools, extract_policy  # noqa: E402
 from clo.config import BudgetConfig, ModelConfig  # noqa: E402
 from clo.llm import LLMClient, SessionStopped, check_credentials  # noqa: E402
-from clo.method.workspace import Workspace  # noqa: E402
+from clo.protocols import Workspace  # noqa: E402
 from clo.obs.schema import interface_dict, interface_markdown  # noqa: E402
 
 pytest.importorskip("litellm")
@@ -117,7 +117,7 @@ def load_policy(path: Path):
 def test_initial_generation_with_tool_calls(tmp_path, server, key):
     ws = make_ws(tmp_path / "ws")
     server.add(*tool_script())
-    turn = LLMCodingAgent(model_cfg(server), seed=0, budget=budget()).initial(ws)
+    turn = ToolLoopAgent(model_cfg(server), seed=0, budget=budget()).initial(ws)
 
     assert (ws.policy_dir / "policy.py").read_text() == POLICY
     pol = load_policy(ws.policy_dir / "policy.py").Policy(ws.interface())
@@ -160,7 +160,7 @@ def test_text_protocol_fenced_code_is_the_submission(tmp_path, server, key):
              "    def reset(self, obs): pass\n    def act(self, obs): return None\n```"
     server.add(reply("Here is a first try:\n" + broken),
                reply(f"Fixed.\n\n```python\n{POLICY}```\nThat is the whole file."))
-    turn = LLMCodingAgent(model_cfg(server, tool_calling=False), budget=budget()).initial(ws)
+    turn = ToolLoopAgent(model_cfg(server), budget=budget(), tool_calling=False).initial(ws)
 
     assert (ws.policy_dir / "policy.py").read_text() == POLICY
     reqs = server.chat_requests
@@ -188,7 +188,7 @@ def test_improve_prompt_has_train_feedback_and_validation_aggregate_only(tmp_pat
                        "val_successes": 2, "val_episodes": 5}])
     ws.set_current(generation=2, revise_from=1)
     server.add(reply(f"```python\n{POLICY}```"))
-    LLMCodingAgent(model_cfg(server), budget=budget()).improve(ws)
+    ToolLoopAgent(model_cfg(server), budget=budget()).improve(ws)
     user = server.chat_requests[0]["body"]["messages"][1]["content"]
     assert "generation 2" in user and "ZeroDivisionError" in user and "approach -> grasp" in user
     assert "2/5 Validation episodes succeeded (aggregate only)" in user
@@ -244,7 +244,7 @@ def test_wrong_key_stops_cleanly_with_a_clear_message(tmp_path, server, key):
     ws = make_ws(tmp_path / "ws")
     server.add(error(401, f"Incorrect API key provided: {SECRET}.", code="invalid_api_key",
                      type_="invalid_request_error"))
-    agent = LLMCodingAgent(model_cfg(server), budget=budget())
+    agent = ToolLoopAgent(model_cfg(server), budget=budget())
     with pytest.raises(SessionStopped) as ei:
         agent.initial(ws)
     assert ei.value.kind == "auth" and ei.value.fatal
@@ -258,7 +258,7 @@ def test_context_window_error_ends_the_session_not_the_run(tmp_path, server, key
     ws = make_ws(tmp_path / "ws")
     server.add(error(400, "This model's maximum context length is 8192 tokens. However, your messages "
                           "resulted in 9000 tokens.", code="context_length_exceeded", type_="invalid_request_error"))
-    turn = LLMCodingAgent(model_cfg(server), budget=budget()).initial(ws)
+    turn = ToolLoopAgent(model_cfg(server), budget=budget()).initial(ws)
     assert turn.transcript[-1]["stopped"] == "context_window" and turn.llm_calls == 1
 
 
@@ -283,7 +283,7 @@ def _endless_list_files(body):
 def test_call_limit_stops_the_session_at_exactly_the_limit(tmp_path, server, key):
     ws = make_ws(tmp_path / "ws")
     server.add(*[_endless_list_files] * 50)
-    turn = LLMCodingAgent(model_cfg(server), budget=budget(api_calls=3)).initial(ws)
+    turn = ToolLoopAgent(model_cfg(server), budget=budget(api_calls=3)).initial(ws)
     assert len(server.chat_requests) == 3 == turn.llm_calls
     assert turn.transcript[-1]["stopped"] == "api_calls"
     stops = [r for r in records(calls_file(ws)) if r["event"] == "session_stopped"]
@@ -304,7 +304,7 @@ def test_cost_cap_is_never_exceeded(tmp_path, server, key):
     cap = 0.05
     server.add(*[_endless_list_files] * 200)
     cfg = model_cfg(server, input_cost_per_token=price, output_cost_per_token=price, max_tokens=200)
-    turn = LLMCodingAgent(cfg, budget=budget(cost_usd=cap, api_calls=200)).initial(ws)
+    turn = ToolLoopAgent(cfg, budget=budget(cost_usd=cap, api_calls=200)).initial(ws)
     calls = [r for r in records(calls_file(ws)) if r["event"] == "llm_call"]
     assert turn.transcript[-1]["stopped"] == "cost_cap"
     assert 2 <= len(server.chat_requests) == len(calls) < 200
@@ -332,12 +332,12 @@ def test_replay_reproduces_a_session_without_network(tmp_path, server, key):
     cache = tmp_path / "cache"
     ws1 = make_ws(tmp_path / "run1" / "ws")
     server.add(*tool_script())
-    t1 = LLMCodingAgent(model_cfg(server), seed=7, budget=budget(), cache_dir=cache).initial(ws1)
+    t1 = ToolLoopAgent(model_cfg(server), seed=7, budget=budget(), cache_dir=cache).initial(ws1)
     assert len(server.chat_requests) == 4
 
     ws2 = make_ws(tmp_path / "run2" / "ws")
     with FakeLLMServer() as silent:      # replay against a server that would fail every request
-        t2 = LLMCodingAgent(model_cfg(silent), seed=7, budget=budget(), cache_dir=cache, replay=True).initial(ws2)
+        t2 = ToolLoopAgent(model_cfg(silent), seed=7, budget=budget(), cache_dir=cache, replay=True).initial(ws2)
         assert silent.requests == []
     assert (ws2.policy_dir / "policy.py").read_text() == POLICY
     assert (t2.llm_calls, t2.prompt_tokens, t2.completion_tokens, t2.cost_usd) == \
@@ -350,7 +350,7 @@ def test_replay_reproduces_a_session_without_network(tmp_path, server, key):
     ws3 = make_ws(tmp_path / "run3" / "ws")
     with FakeLLMServer() as silent:
         with pytest.raises(SessionStopped) as ei:
-            LLMCodingAgent(model_cfg(silent), seed=8, budget=budget(), cache_dir=cache, replay=True).initial(ws3)
+            ToolLoopAgent(model_cfg(silent), seed=8, budget=budget(), cache_dir=cache, replay=True).initial(ws3)
         assert silent.requests == []
     assert ei.value.kind == "replay_miss" and "not in the cache" in ei.value.reason
 
@@ -359,7 +359,7 @@ def test_keys_never_appear_in_transcripts_or_cache(tmp_path, server, key):
     ws = make_ws(tmp_path / "ws")
     server.add(reply(None, [tool_call("run_python", code="import os; print(dict(os.environ))")]),
                reply(f"The key is {SECRET}, echoed by a misbehaving model.\n```python\n{POLICY}```"))
-    agent = LLMCodingAgent(model_cfg(server), budget=budget())
+    agent = ToolLoopAgent(model_cfg(server), budget=budget())
     turn = agent.initial(ws)
     server.add(error(401, f"Incorrect API key provided: {SECRET}"))
     with pytest.raises(SessionStopped):
@@ -440,7 +440,7 @@ def test_model_configs_compose_with_the_schema(compose, option, monkeypatch):
 
 def test_cli_does_not_import_litellm():
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
-    code = ("import sys, clo.cli, clo.llm, clo.agents.llm; from clo.agents.base import make_agent; "
+    code = ("import sys, clo.cli, clo.llm, clo.agents.tools; from clo.agents import build_agent; "
             "print('litellm' in sys.modules)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 0, r.stderr

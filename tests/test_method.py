@@ -135,7 +135,7 @@ def test_failing_policy_fails_episodes_and_the_run_goes_on(compose, tmp_path, co
 
 def test_same_seed_gives_byte_identical_code(tiny_run, tmp_path):
     from clo.agents.synth.agent import SynthAgent
-    from clo.method.workspace import Workspace
+    from clo.protocols import Workspace
 
     run, _, _ = tiny_run
     outputs = []

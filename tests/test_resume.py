@@ -112,7 +112,7 @@ def test_sigkill_in_the_middle_of_a_sweep_then_rerun_gives_the_same_tables(tmp_p
 
 
 def test_agent_memory_is_restored_to_the_last_completed_generation(tmp_path):
-    from clo.method.workspace import Workspace
+    from clo.protocols import Workspace
 
     ws = Workspace(tmp_path / "ws")
     ws.init({"task": "T"}, "# interface\n")

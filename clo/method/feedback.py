@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clo.method.workspace import Workspace
+from clo.protocols import Workspace
 from clo.runtime.episode import EpisodeResult
 
 

@@ -17,10 +17,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from clo import archive
-from clo.agents.base import AgentTurn, make_agent
+from clo.agents import build_agent
 from clo.method import feedback
 from clo.method.setup import RunContext
-from clo.method.workspace import Workspace
+from clo.protocols import AgentTurn, Workspace
 from clo.runtime.episode import EpisodeResult
 
 log = logging.getLogger(__name__)
@@ -92,7 +92,8 @@ def write_history(ws: Workspace, candidates: list[Candidate]) -> None:
 def run_iterative(ctx: RunContext) -> dict:
     cfg, run_dir, rec = ctx.cfg, ctx.run_dir, ctx.recorder
     ws: Workspace = ctx.workspace
-    agent = make_agent(cfg.model, cfg.seed + cfg.replicate, budget=cfg.budget, sandbox=cfg.runtime.sandbox)
+    agent = build_agent(cfg.agent, model=cfg.model, seed=cfg.seed + cfg.replicate, budget=cfg.budget,
+                        sandbox=cfg.runtime.sandbox)
     K = cfg.budget.generations
     candidates = completed_generations(run_dir, K) if cfg.resume else []
     rec.keep_generations({c.generation for c in candidates})
@@ -118,7 +119,7 @@ def run_iterative(ctx: RunContext) -> dict:
         if turn.references_used:  # which archived implementations this generation drew on
             refs = {**(rec.info.get("references_used") or {}), str(g): list(turn.references_used)}
             rec.write_run_json(references_used=refs)
-        usage = AgentTurn(turn.llm_calls, turn.prompt_tokens, turn.completion_tokens, turn.cost_usd)
+        usage = turn.usage
 
         attempts, repairs = 1, 0
         while True:
@@ -140,10 +141,7 @@ def run_iterative(ctx: RunContext) -> dict:
             attempts += 1
             turn = agent.repair(ws)
             write_transcript(gen_dir / "transcript.jsonl", turn)
-            usage.llm_calls += turn.llm_calls
-            usage.prompt_tokens += turn.prompt_tokens
-            usage.completion_tokens += turn.completion_tokens
-            usage.cost_usd += turn.cost_usd
+            usage = usage + turn.usage
 
         val = ctx.evaluate(snapshot, "val", f"g{g} val", gen_dir / "videos") if executable else []
         feedback.write_episodes(gen_dir / "train_episodes.json", train)

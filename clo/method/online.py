@@ -26,13 +26,13 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from clo.agents.base import AgentTurn
-from clo.agents.llm.agent import render
-from clo.agents.llm.context import demo_summary
+from clo.agents.tools.agent import render
+from clo.agents.tools.context import demo_summary
 from clo.llm.client import LLMClient, SessionStopped
 from clo.method.setup import RunContext
 from clo.obs.builder import ObservationBuilder
 from clo.obs.schema import interface_markdown
+from clo.protocols import Usage
 from clo.runtime.episode import EpisodeResult, Trace
 from clo.sim.cases import Case
 from clo.sim.kitchen_env import POLICY_CAMERAS
@@ -256,7 +256,7 @@ def system_prompt(ctx: RunContext) -> str:
                   max_actions=int(cfg.method.max_actions_per_call), horizon=int(cfg.task.horizon))
 
 
-def episode_record(r: EpisodeResult, usage: AgentTurn, instruction: str) -> dict:
+def episode_record(r: EpisodeResult, usage: Usage, instruction: str) -> dict:
     return dict(r.summary(), instruction=instruction, latches=r.latches, render_passes=dict(r.render_passes),
                 llm_calls=usage.llm_calls, prompt_tokens=usage.prompt_tokens,
                 completion_tokens=usage.completion_tokens, cost_usd=usage.cost_usd)
@@ -281,7 +281,7 @@ def run_online(ctx: RunContext) -> dict:
                            session=f"{SPLIT}/{case.case_id}")
         result = run_online_episode(env, case, client, base_system, cfg)
         t = client.totals()
-        usage = AgentTurn(t["calls"], t["prompt_tokens"], t["completion_tokens"], float(t["cost_usd"]))
+        usage = Usage(t["calls"], t["prompt_tokens"], t["completion_tokens"], float(t["cost_usd"]))
         client.log_event({"event": "session_end", "case_id": case.case_id, "success": result.success,
                           "steps": result.steps, "totals": t})
         with records_path.open("a") as f:

@@ -12,7 +12,7 @@ from rich.progress import Progress
 
 from clo import archive
 from clo.demos.hdf5 import export_demos, record_demos
-from clo.method.workspace import Workspace
+from clo.protocols import Workspace
 from clo.obs.schema import interface_dict, interface_markdown
 from clo.results import RunRecorder
 from clo.runtime.episode_cache import EpisodeCache

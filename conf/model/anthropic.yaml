@@ -1,4 +1,6 @@
 # Anthropic through litellm. Needs ANTHROPIC_API_KEY.
+defaults:
+  - override /agent@_global_.agent: tools
 name: anthropic
 backend: litellm
 model: anthropic/claude-sonnet-4-5-20250929

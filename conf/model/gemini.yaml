@@ -1,4 +1,6 @@
 # Google Gemini (AI Studio) through litellm. Needs GEMINI_API_KEY.
+defaults:
+  - override /agent@_global_.agent: tools
 name: gemini
 backend: litellm
 model: gemini/gemini-2.5-pro

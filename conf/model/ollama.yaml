@@ -1,5 +1,7 @@
 # A local Ollama server (`ollama serve`; `ollama pull qwen2.5-coder:32b`). No key, no cost.
 # Set tool_calling: false for models without tool support (they answer with a ```python block).
+defaults:
+  - override /agent@_global_.agent: tools
 name: ollama
 backend: litellm
 model: ollama_chat/qwen2.5-coder:32b

@@ -1,5 +1,7 @@
 # OpenAI through litellm. Needs OPENAI_API_KEY. The paper used a reasoning model at high effort.
 # Other models: model=openai model.model=openai/gpt-4.1 (any litellm model string).
+defaults:
+  - override /agent@_global_.agent: tools
 name: openai
 backend: litellm
 model: openai/gpt-5

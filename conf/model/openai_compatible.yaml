@@ -3,6 +3,8 @@
 # name the served model after `openai/`. No key by default (api_key_env: null); for a server
 # that wants one: model.api_key_env=MY_KEY_VAR. Prices unknown to litellm are 0 unless given
 # (input_cost_per_token / output_cost_per_token, USD per token).
+defaults:
+  - override /agent@_global_.agent: tools
 name: openai_compatible
 backend: litellm
 model: openai/Qwen/Qwen2.5-Coder-32B-Instruct

@@ -16,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from clo.agents.base import AgentTurn
 from clo.agents.synth import analysis, transfer
 from clo.agents.synth.demos import load_demos
 from clo.agents.synth.revise import revise
-from clo.method.workspace import Workspace
+from clo.protocols import AgentTurn, Workspace
 
 TEMPLATES = Path(__file__).parent / "templates"
 GO_BASE = re.compile(r"\[go ([0-9.]+) base ([0-9.]+)\]")  # the generated policy's phase label
@@ -55,84 +54,58 @@ class SynthAgent:
         log({"step": "anchors", "demos_used": len(demos), "how": reasons,
              "anchors": [f"{a.role}:{a.slot}" + (f":{a.event}" if a.event else "") for a in anchors[0]]})
         groups = set(iface["groups"])
-        instructions = " ".join(d.instruction for d in demos)
         n_slots = max(a.slot for a in anchors[0]) + 1
         targets, offsets = [], {}
         for slot in range(n_slots):
-            idx = [j for j, a in enumerate(anchors[0]) if a.slot == slot]
-            ref = next(k for k, j in enumerate(idx) if anchors[0][j].role == "at")
-            pos = [np.array([d.eef[anchors[i][j].t] for j in idx]) for i, d in enumerate(demos)]
-            if "gt_geom" in groups:
-                candidates = analysis.label_candidates(demos)
-            else:
-                candidates = analysis.colour_candidates(demos, [p[ref] for p in pos], k=4, seed=self.seed + slot)
-            for radius in analysis.SEARCH_RADII:  # a wide place region (a sink basin): look further
-                scored = analysis.rank_targets(
-                    [(*analysis.score_target(c, demos, pos, ref, radius=radius), c) for c in candidates], instructions)
-                if scored and np.isfinite(scored[0][0]):
-                    break
-            log({"step": "choose_target", "slot": slot, "candidates": len(candidates),
-                 "best": [{"spec": c, "spread_m": round(v, 4)} for v, _, c in scored[:5]]})
-            # the robot base is the fallback target: it wins when no perceived one explains the
-            # demonstrated waypoints better (a place region where demos released at varying spots)
-            base_spread = analysis.spread_of(pos, [d.base_pos for d in demos], ref)
-            if scored and np.isfinite(scored[0][0]) and scored[0][0] <= base_spread:
-                spread, located, spec = scored[0]
-            else:
-                spread, located, spec = float("nan"), [d.base_pos for d in demos], {"mode": "none"}
-                log({"step": "choose_target", "slot": slot, "decision": "relative to the robot base",
-                     "base_spread_m": round(base_spread, 4)})
-            from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
-            err = max(np.linalg.norm(p - d.base_pos - from_base) for p, d in zip(located, demos))
-            part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else "colour")
-            label_name = f"named{spec['named']}" if "named" in spec else f"{spec.get('class')}_{part}"
-            targets.append({"name": label_name if spec["mode"] == "label" else part,
-                            "spec": spec, "from_base": [round(float(x), 4) for x in from_base],
-                            "search_radius": round(float(np.clip(err + 0.12, 0.15, 0.8)), 3),
-                            "demo_spread_m": None if not np.isfinite(spread) else round(spread, 4)})
-            mean = np.mean([p - loc for p, loc in zip(pos, located)], axis=0)
-            offsets.update({j: mean[k] for k, j in enumerate(idx)})
-        phases = []
-        has_events = any(a.event for a in anchors[0])
+            target, slot_offsets = self.locate_target(slot, demos, anchors, groups, log)
+            targets.append(target)
+            offsets.update(slot_offsets)
         by_contact = "contact" in groups and all("contact" in r for r in reasons)
-        # Control orientation only when the demos turn the gripper (> 0.1 rad from its start).
-        turns = max(np.degrees(2 * np.arccos(np.clip(np.abs(d.eef_quat @ d.eef_quat[0]), 0, 1))).max()
-                    for d in demos) > np.degrees(0.1)
-        role_names = {"pre": "approach", "at": "reach", "via": "carry", "final": "retreat" if has_events else "move"}
-        for j, a in enumerate(anchors[0]):
-            prev = [anchors[i][j - 1].t if j else 0 for i in range(len(demos))]
-            dur = np.mean([anchors[i][j].t - prev[i] for i in range(len(demos))])
-            speed = np.mean([analysis.segment_speed(d, prev[i], anchors[i][j].t) for i, d in enumerate(demos)]) / POS_SCALE
-            tname = targets[a.slot]["name"]
-            phases.append({
-                "name": f"{role_names[a.role]}_{tname}", "target": a.slot,
-                "offset": [round(float(x), 4) for x in offsets[j]], "gripper": a.gripper,
-                "tol": {"pre": 0.02, "at": 0.01 if a.event else (0.004 if by_contact else 0.012), "via": 0.03,
-                        "final": 0.02 if has_events else 0.01}[a.role],
-                "until_contact": bool(a.role == "at" and not a.event and by_contact),
-                "gain": 1.5 if a.role in ("pre", "via") else 1.0,
-                "max_speed": round(float(np.clip(speed * 1.3, 0.3, 1.0)), 3),
-                "max_steps": int(2 * dur + 40), "hold": False,
-                # push on through a touch-triggered interaction; and demos stop at the first step of
-                # success, so their last waypoint sits on the threshold: go a little beyond it
-                "extend": 0.03 if (a.role == "at" and not a.event and by_contact) else 0.02 if a.role == "final" else 0.0,
-                "quat": [round(float(x), 4) for x in analysis.mean_quat(
-                    [d.eef_quat[anchors[i][j].t] for i, d in enumerate(demos)])] if turns else None,
-            })
-            if a.event:
-                phases.append({
-                    "name": f"{'grasp' if a.event == 'close' else 'release'}_{tname}", "target": a.slot,
-                    "offset": phases[-1]["offset"], "gripper": 1.0 if a.event == "close" else -1.0,
-                    "tol": 0.0, "gain": 1.0, "max_speed": 0.3,
-                    "max_steps": int(max(8, np.median([anchors[i][j].dwell for i in range(len(demos))]))),
-                    "extend": 0.0, "hold": True, "quat": phases[-1]["quat"],
-                })
+        phases = waypoint_phases(demos, anchors, targets, offsets, by_contact)
         # What the demos show about the base (facts for later revisions; generation 1 keeps the
         # base still: base motion is not part of the demos' common phase structure)
         demo_base = analysis.base_motion(demos)
         log({"step": "base_motion", **demo_base})
         return {"task": iface["task"], "targets": targets, "stall_window": 15, "stall_tol": 0.002,
                 "rot_gain": 1.0, "phases": phases, "demo_base": demo_base}
+
+    def locate_target(self, slot: int, demos, anchors, groups: set, log) -> tuple[dict, dict]:
+        """The scene element (or the robot base) that anchor slot ``slot`` moves relative to, and
+        the demonstrated offset of each of the slot's anchors from it."""
+        instructions = " ".join(d.instruction for d in demos)
+        idx = [j for j, a in enumerate(anchors[0]) if a.slot == slot]
+        ref = next(k for k, j in enumerate(idx) if anchors[0][j].role == "at")
+        pos = [np.array([d.eef[anchors[i][j].t] for j in idx]) for i, d in enumerate(demos)]
+        if "gt_geom" in groups:
+            candidates = analysis.label_candidates(demos)
+        else:
+            candidates = analysis.colour_candidates(demos, [p[ref] for p in pos], k=4, seed=self.seed + slot)
+        for radius in analysis.SEARCH_RADII:  # a wide place region (a sink basin): look further
+            scored = analysis.rank_targets(
+                [(*analysis.score_target(c, demos, pos, ref, radius=radius), c) for c in candidates], instructions)
+            if scored and np.isfinite(scored[0][0]):
+                break
+        log({"step": "choose_target", "slot": slot, "candidates": len(candidates),
+             "best": [{"spec": c, "spread_m": round(v, 4)} for v, _, c in scored[:5]]})
+        # the robot base is the fallback target: it wins when no perceived one explains the
+        # demonstrated waypoints better (a place region where demos released at varying spots)
+        base_spread = analysis.spread_of(pos, [d.base_pos for d in demos], ref)
+        if scored and np.isfinite(scored[0][0]) and scored[0][0] <= base_spread:
+            spread, located, spec = scored[0]
+        else:
+            spread, located, spec = float("nan"), [d.base_pos for d in demos], {"mode": "none"}
+            log({"step": "choose_target", "slot": slot, "decision": "relative to the robot base",
+                 "base_spread_m": round(base_spread, 4)})
+        from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
+        err = max(np.linalg.norm(p - d.base_pos - from_base) for p, d in zip(located, demos))
+        part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else "colour")
+        label_name = f"named{spec['named']}" if "named" in spec else f"{spec.get('class')}_{part}"
+        target = {"name": label_name if spec["mode"] == "label" else part,
+                  "spec": spec, "from_base": [round(float(x), 4) for x in from_base],
+                  "search_radius": round(float(np.clip(err + 0.12, 0.15, 0.8)), 3),
+                  "demo_spread_m": None if not np.isfinite(spread) else round(spread, 4)}
+        mean = np.mean([p - loc for p, loc in zip(pos, located)], axis=0)
+        return target, {j: mean[k] for k, j in enumerate(idx)}
 
     # ------------------------------------------------------------ later generations
     def improve(self, ws: Workspace) -> AgentTurn:
@@ -257,3 +230,43 @@ class SynthAgent:
         shutil.copy(TEMPLATES / "perception.py", out / "perception.py")
         (out / "params.json").write_text(json.dumps(params, indent=1))
         (out / "changelog.json").write_text(json.dumps(changelog, indent=1))
+
+
+def waypoint_phases(demos, anchors, targets: list[dict], offsets: dict, by_contact: bool) -> list[dict]:
+    """One phase per anchor (plus a grasp or release phase at each gripper event), timed and
+    paced like the demos."""
+    phases = []
+    has_events = any(a.event for a in anchors[0])
+    # Control orientation only when the demos turn the gripper (> 0.1 rad from its start).
+    turns = max(np.degrees(2 * np.arccos(np.clip(np.abs(d.eef_quat @ d.eef_quat[0]), 0, 1))).max()
+                for d in demos) > np.degrees(0.1)
+    role_names = {"pre": "approach", "at": "reach", "via": "carry", "final": "retreat" if has_events else "move"}
+    for j, a in enumerate(anchors[0]):
+        prev = [anchors[i][j - 1].t if j else 0 for i in range(len(demos))]
+        dur = np.mean([anchors[i][j].t - prev[i] for i in range(len(demos))])
+        speed = np.mean([analysis.segment_speed(d, prev[i], anchors[i][j].t) for i, d in enumerate(demos)]) / POS_SCALE
+        tname = targets[a.slot]["name"]
+        phases.append({
+            "name": f"{role_names[a.role]}_{tname}", "target": a.slot,
+            "offset": [round(float(x), 4) for x in offsets[j]], "gripper": a.gripper,
+            "tol": {"pre": 0.02, "at": 0.01 if a.event else (0.004 if by_contact else 0.012), "via": 0.03,
+                    "final": 0.02 if has_events else 0.01}[a.role],
+            "until_contact": bool(a.role == "at" and not a.event and by_contact),
+            "gain": 1.5 if a.role in ("pre", "via") else 1.0,
+            "max_speed": round(float(np.clip(speed * 1.3, 0.3, 1.0)), 3),
+            "max_steps": int(2 * dur + 40), "hold": False,
+            # push on through a touch-triggered interaction; and demos stop at the first step of
+            # success, so their last waypoint sits on the threshold: go a little beyond it
+            "extend": 0.03 if (a.role == "at" and not a.event and by_contact) else 0.02 if a.role == "final" else 0.0,
+            "quat": [round(float(x), 4) for x in analysis.mean_quat(
+                [d.eef_quat[anchors[i][j].t] for i, d in enumerate(demos)])] if turns else None,
+        })
+        if a.event:
+            phases.append({
+                "name": f"{'grasp' if a.event == 'close' else 'release'}_{tname}", "target": a.slot,
+                "offset": phases[-1]["offset"], "gripper": 1.0 if a.event == "close" else -1.0,
+                "tol": 0.0, "gain": 1.0, "max_speed": 0.3,
+                "max_steps": int(max(8, np.median([anchors[i][j].dwell for i in range(len(demos))]))),
+                "extend": 0.0, "hold": True, "quat": phases[-1]["quat"],
+            })
+    return phases

@@ -21,11 +21,11 @@ import re
 from pathlib import Path
 from typing import Any, Optional
 
-from clo.agents.base import AgentTurn
-from clo.agents.llm import context
-from clo.agents.llm.tools import SPECS, WorkspaceTools, extract_policy
-from clo.llm.client import LLMClient, SessionStopped, client_option
-from clo.method.workspace import Workspace
+from clo.agents.tools import context
+from clo.agents.tools.workspace_tools import SPECS, WorkspaceTools, extract_policy
+from clo.config import ToolLoopAgentConfig
+from clo.llm.client import LLMClient, SessionStopped
+from clo.protocols import AgentTurn, Usage, Workspace
 
 PROMPTS = Path(__file__).resolve().parent / "prompts"
 NUDGE_TOOLS = ("Continue with the tools: write the policy with write_file('policy/policy.py', ...) and call "
@@ -50,17 +50,25 @@ class _DefaultBudget:
     wall_clock_s, api_calls, cost_usd = 1800.0, 80, 20.0
 
 
-class LLMCodingAgent:
-    name = "llm"
+_OPTIONS = ToolLoopAgentConfig  # the defaults of the agent=tools options have their home there
 
-    def __init__(self, model_cfg: Any, seed: int = 0, budget: Any = None, *, sandbox: str = "auto",
+
+class ToolLoopAgent:
+    """agent=tools (``conf/agent/tools.yaml``): an LLM ``model=`` drives the tool loop."""
+
+    name = "tools"
+
+    def __init__(self, model: Any, seed: int = 0, budget: Any = None, *, sandbox: str = "auto",
+                 tool_calling: bool = _OPTIONS.tool_calling, max_turns: int = _OPTIONS.max_turns,
+                 python_timeout_s: float = _OPTIONS.python_timeout_s,
+                 max_tool_output_chars: int = _OPTIONS.max_tool_output_chars,
                  transcript_path: Optional[Path] = None, cache_dir: Optional[Path] = None,
                  replay: Optional[bool] = None):
-        self.cfg, self.seed, self.budget = model_cfg, seed, budget or _DefaultBudget()
+        self.cfg, self.seed, self.budget = model, seed, budget or _DefaultBudget()
         self.sandbox = sandbox
         self.transcript_path, self.cache_dir, self.replay = transcript_path, cache_dir, replay
-        self.tool_calling = str(client_option(model_cfg, "tool_calling")).lower() not in ("false", "0", "no")
-        self.max_turns = int(client_option(model_cfg, "max_turns"))
+        self.tool_calling, self.max_turns = bool(tool_calling), int(max_turns)
+        self.python_timeout_s, self.max_tool_output_chars = float(python_timeout_s), int(max_tool_output_chars)
         self.sessions = 0
 
     # ------------------------------------------------------------------ CodingAgent
@@ -108,16 +116,11 @@ class LLMCodingAgent:
     # ------------------------------------------------------------------ the loop
     def _session(self, ws: Workspace, kind: str) -> AgentTurn:
         self.sessions += 1
-        run_dir = Path(ws.root).resolve().parent
         session = f"{self.sessions:02d}-{kind}"
-        client = LLMClient(self.cfg, self.budget,
-                           transcript_path=self.transcript_path or run_dir / "llm" / "calls.jsonl",
-                           cache_dir=self.cache_dir or client_option(self.cfg, "cache_dir") or run_dir / "llm" / "cache",
-                           replay=self.replay, seed=self.seed, session=session)
-        tools = WorkspaceTools(ws, python_timeout_s=float(client_option(self.cfg, "python_timeout_s")),
-                               sandbox=self.sandbox, max_output_chars=int(client_option(self.cfg, "max_tool_output_chars")))
+        client = self._client(ws, session)
+        tools = WorkspaceTools(ws, python_timeout_s=self.python_timeout_s, sandbox=self.sandbox,
+                               max_output_chars=self.max_tool_output_chars)
         system, user = self.prompts(ws, kind)
-        messages = [{"role": "system", "content": system}, {"role": "user", "content": user}]
         turn = AgentTurn()
         ev = turn.transcript.append
         ev({"event": "session_start", "session": session, "kind": kind, "model": client.model,
@@ -126,32 +129,8 @@ class LLMCodingAgent:
         client.log_event({"event": "session_start", "kind": kind, "model": client.model, "replay": client.replay})
         stop: Optional[SessionStopped] = None
         try:
-            for _ in range(self.max_turns):
-                comp = client.complete(messages, tools=SPECS if self.tool_calling else None)
-                msg = {k: v for k, v in comp.message.items() if k in ("role", "content", "tool_calls")}
-                messages.append(msg)
-                ev({"event": "assistant", "content": comp.content, "tool_calls": comp.tool_calls,
-                    "finish_reason": comp.finish_reason, "prompt_tokens": comp.prompt_tokens,
-                    "completion_tokens": comp.completion_tokens, "cost_usd": comp.cost_usd, "cached": comp.cached})
-                if comp.tool_calls:
-                    for tc in comp.tool_calls:
-                        name, args = tc["function"]["name"], tc["function"].get("arguments")
-                        result = tools.call(name, args)
-                        messages.append({"role": "tool", "tool_call_id": tc["id"], "content": result})
-                        ev({"event": "tool", "name": name, "arguments": _short(args, 4000), "result": _short(result, 4000)})
-                    if tools.submitted:
-                        break
-                    continue
-                code = extract_policy(comp.content)
-                if code is not None:
-                    result = tools.submit_code(code)
-                    ev({"event": "text_submission", "result": result})
-                    if tools.submitted:
-                        break
-                    messages.append({"role": "user", "content": result + "\nFix it and answer again."})
-                    continue
-                nudge = NUDGE_CUT if comp.finish_reason == "length" else (NUDGE_TOOLS if self.tool_calling else NUDGE_TEXT)
-                messages.append({"role": "user", "content": nudge})
+            self._converse(client, tools, [{"role": "system", "content": system},
+                                           {"role": "user", "content": user}], ev)
         except SessionStopped as exc:
             stop = exc
             ev({"event": "session_stopped", "kind": exc.kind, "reason": exc.reason, "fatal": exc.fatal})
@@ -159,8 +138,7 @@ class LLMCodingAgent:
                 raise
         finally:
             u = client.usage
-            turn.llm_calls, turn.prompt_tokens, turn.completion_tokens, turn.cost_usd = \
-                u.calls, u.prompt_tokens, u.completion_tokens, u.cost_usd
+            turn.usage = Usage(u.calls, u.prompt_tokens, u.completion_tokens, u.cost_usd)
             turn.references_used = list(tools.references)
             end = {"event": "session_end", "session": session, "kind": kind, "submitted": tools.submitted,
                    "notes": tools.notes, "files_written": sorted(set(tools.written)),
@@ -169,6 +147,42 @@ class LLMCodingAgent:
             ev(end)
             client.log_event(end)
         return turn
+
+    def _client(self, ws: Workspace, session: str) -> LLMClient:
+        """One session's client; its call log and response cache sit beside the workspace."""
+        run_dir = Path(ws.root).resolve().parent
+        return LLMClient(self.cfg, self.budget,
+                         transcript_path=self.transcript_path or run_dir / "llm" / "calls.jsonl",
+                         cache_dir=self.cache_dir or self.cfg.cache_dir or run_dir / "llm" / "cache",
+                         replay=self.replay, seed=self.seed, session=session)
+
+    def _converse(self, client: LLMClient, tools: WorkspaceTools, messages: list[dict], ev) -> None:
+        """Model turns until a successful submit or ``max_turns``; a limit raises SessionStopped."""
+        for _ in range(self.max_turns):
+            comp = client.complete(messages, tools=SPECS if self.tool_calling else None)
+            messages.append({k: v for k, v in comp.message.items() if k in ("role", "content", "tool_calls")})
+            ev({"event": "assistant", "content": comp.content, "tool_calls": comp.tool_calls,
+                "finish_reason": comp.finish_reason, "prompt_tokens": comp.prompt_tokens,
+                "completion_tokens": comp.completion_tokens, "cost_usd": comp.cost_usd, "cached": comp.cached})
+            if comp.tool_calls:
+                for tc in comp.tool_calls:
+                    name, args = tc["function"]["name"], tc["function"].get("arguments")
+                    result = tools.call(name, args)
+                    messages.append({"role": "tool", "tool_call_id": tc["id"], "content": result})
+                    ev({"event": "tool", "name": name, "arguments": _short(args, 4000), "result": _short(result, 4000)})
+                if tools.submitted:
+                    return
+                continue
+            code = extract_policy(comp.content)
+            if code is not None:
+                result = tools.submit_code(code)
+                ev({"event": "text_submission", "result": result})
+                if tools.submitted:
+                    return
+                messages.append({"role": "user", "content": result + "\nFix it and answer again."})
+                continue
+            nudge = NUDGE_CUT if comp.finish_reason == "length" else (NUDGE_TOOLS if self.tool_calling else NUDGE_TEXT)
+            messages.append({"role": "user", "content": nudge})
 
 
 def _short(value: Any, n: int) -> Any:

@@ -15,7 +15,7 @@ import json
 
 import numpy as np
 
-from clo.method.workspace import Workspace
+from clo.protocols import Workspace
 
 
 def _fmt(v, nd: int = 3) -> str:
@@ -39,66 +39,77 @@ def demo_summary(ws: Workspace, samples: int = 8, max_demos: int = 10, tools: bo
     path = ws.demos
     if not path.exists():
         return "(no demonstrations in this workspace)"
-    lines: list[str] = []
     with h5py.File(path, "r") as f:
         data = f["data"]
         names = sorted(data.keys(), key=lambda k: int(k.split("_")[-1]) if k.split("_")[-1].isdigit() else 0)
-        lines.append(f"File `demos/demos.hdf5` (robomimic layout): {len(names)} successful demonstrations "
-                     f"`data/demo_0` ... `data/demo_{len(names) - 1}`.")
+        lines = [f"File `demos/demos.hdf5` (robomimic layout): {len(names)} successful demonstrations "
+                 f"`data/demo_0` ... `data/demo_{len(names) - 1}`."]
         if not names:
             return "\n".join(lines)
-        d0 = data[names[0]]
-        lines.append(f"Datasets of `{names[0]}` (per step unless the first dimension is 1 = step 0 only):")
-        for k in sorted(d0.keys()):
-            if isinstance(d0[k], h5py.Dataset):
-                lines.append(f"- `{k}` {d0[k].shape} {d0[k].dtype}")
-        if "obs" in d0:
-            lines.append("- `obs/<field>`: " + ", ".join(f"`{k}` {d0['obs'][k].shape}" for k in sorted(d0["obs"].keys())))
-        attrs = [k for k in d0.attrs.keys()]
-        if attrs:
-            lines.append("Attributes per demo: " + ", ".join(f"`{k}`" for k in attrs)
-                         + (" (`ep_meta` and `geom_table` are JSON; read them with run_python)." if tools else "."))
-        if "geom_table" in d0.attrs:
-            try:
-                table = json.loads(d0.attrs["geom_table"])
-                inst = sorted({f"{r.get('instance')} ({r.get('class')})" for r in table if isinstance(r, dict)})
-                lines.append(_cut(f"Scene instances in `{names[0]}` geom_table ({len(table)} geoms): " + ", ".join(inst), 1500))
-            except (ValueError, TypeError):
-                pass
+        lines += _demo_layout(names[0], data[names[0]], tools)
         lines.append("")
         for name in names[:max_demos]:
-            d = data[name]
-            acts = np.asarray(d["actions"]) if "actions" in d else np.zeros((0, 12))
-            T = len(acts)
-            obs = d["obs"] if "obs" in d else {}
-            meta = {}
-            try:
-                meta = json.loads(d.attrs.get("ep_meta", "{}"))
-            except (ValueError, TypeError):
-                pass
-            head = f"### {name}: {T} steps"
-            if meta.get("instruction"):
-                head += f", instruction: {meta['instruction']!r}"
-            lines.append(head)
-            if T == 0:
-                continue
-            sw = _switches(acts[:, 6]) if acts.shape[1] > 6 else []
-            if sw:
-                lines.append("gripper command switches: " + ", ".join(f"{w} at step {i}" for i, w in sw))
-            if "contact_gripper" in obs:
-                c = np.flatnonzero(np.asarray(obs["contact_gripper"]))
-                lines.append(f"gripper contact: {'first at step ' + str(int(c[0])) + f', {len(c)} steps in total' if len(c) else 'never'}")
-            eef = np.asarray(obs["robot0_eef_pos"]) if "robot0_eef_pos" in obs else None
-            rel = np.asarray(obs["robot0_base_to_eef_pos"]) if "robot0_base_to_eef_pos" in obs else None
-            idx = sorted(set(np.linspace(0, T - 1, samples).round().astype(int).tolist()) | {i for i, _ in sw})
-            lines.append("step | eef_pos (world) | base_to_eef_pos | action[0:3] | action[6]")
-            for i in idx:
-                lines.append(f"{i} | {_fmt(eef[i]) if eef is not None and i < len(eef) else '-'} | "
-                             f"{_fmt(rel[i]) if rel is not None and i < len(rel) else '-'} | "
-                             f"{_fmt(acts[i, :3], 2)} | {acts[i, 6]:+.0f}")
+            lines += _demo_trace(name, data[name], samples)
         if len(names) > max_demos:
             lines.append(f"(... {len(names) - max_demos} more demos, same layout)")
     return "\n".join(lines)
+
+
+def _demo_layout(name: str, d0, tools: bool) -> list[str]:
+    """The datasets and attributes of the first demo, and the scene instances it labels."""
+    import h5py
+
+    lines = [f"Datasets of `{name}` (per step unless the first dimension is 1 = step 0 only):"]
+    for k in sorted(d0.keys()):
+        if isinstance(d0[k], h5py.Dataset):
+            lines.append(f"- `{k}` {d0[k].shape} {d0[k].dtype}")
+    if "obs" in d0:
+        lines.append("- `obs/<field>`: " + ", ".join(f"`{k}` {d0['obs'][k].shape}" for k in sorted(d0["obs"].keys())))
+    attrs = [k for k in d0.attrs.keys()]
+    if attrs:
+        lines.append("Attributes per demo: " + ", ".join(f"`{k}`" for k in attrs)
+                     + (" (`ep_meta` and `geom_table` are JSON; read them with run_python)." if tools else "."))
+    if "geom_table" in d0.attrs:
+        try:
+            table = json.loads(d0.attrs["geom_table"])
+            inst = sorted({f"{r.get('instance')} ({r.get('class')})" for r in table if isinstance(r, dict)})
+            lines.append(_cut(f"Scene instances in `{name}` geom_table ({len(table)} geoms): " + ", ".join(inst), 1500))
+        except (ValueError, TypeError):
+            pass
+    return lines
+
+
+def _demo_trace(name: str, d, samples: int) -> list[str]:
+    """One demo: length, instruction, gripper switches, first contact, a subsampled trace."""
+    acts = np.asarray(d["actions"]) if "actions" in d else np.zeros((0, 12))
+    T = len(acts)
+    obs = d["obs"] if "obs" in d else {}
+    meta = {}
+    try:
+        meta = json.loads(d.attrs.get("ep_meta", "{}"))
+    except (ValueError, TypeError):
+        pass
+    head = f"### {name}: {T} steps"
+    if meta.get("instruction"):
+        head += f", instruction: {meta['instruction']!r}"
+    lines = [head]
+    if T == 0:
+        return lines
+    sw = _switches(acts[:, 6]) if acts.shape[1] > 6 else []
+    if sw:
+        lines.append("gripper command switches: " + ", ".join(f"{w} at step {i}" for i, w in sw))
+    if "contact_gripper" in obs:
+        c = np.flatnonzero(np.asarray(obs["contact_gripper"]))
+        lines.append(f"gripper contact: {'first at step ' + str(int(c[0])) + f', {len(c)} steps in total' if len(c) else 'never'}")
+    eef = np.asarray(obs["robot0_eef_pos"]) if "robot0_eef_pos" in obs else None
+    rel = np.asarray(obs["robot0_base_to_eef_pos"]) if "robot0_base_to_eef_pos" in obs else None
+    idx = sorted(set(np.linspace(0, T - 1, samples).round().astype(int).tolist()) | {i for i, _ in sw})
+    lines.append("step | eef_pos (world) | base_to_eef_pos | action[0:3] | action[6]")
+    for i in idx:
+        lines.append(f"{i} | {_fmt(eef[i]) if eef is not None and i < len(eef) else '-'} | "
+                     f"{_fmt(rel[i]) if rel is not None and i < len(rel) else '-'} | "
+                     f"{_fmt(acts[i, :3], 2)} | {acts[i, 6]:+.0f}")
+    return lines
 
 
 def policy_code(ws: Workspace, max_chars: int = 40000) -> str:

@@ -13,8 +13,8 @@ import os
 import re
 from pathlib import Path
 
-from clo.agents.llm.pysandbox import run_python
-from clo.method.workspace import Workspace
+from clo.agents.tools.pysandbox import run_python
+from clo.protocols import Workspace
 
 MAX_WRITE_CHARS = 256 * 1024
 
