@@ -19,6 +19,9 @@ CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 @dataclass
 class TaskConfig:
+    """A task option (conf/task/<option>.yaml; :mod:`clo.sim.registry` reads the same files)."""
+
+    _target_: str = MISSING      # the env class, e.g. clo.sim.tasks.open_drawer.OpenDrawer
     name: str = MISSING          # RoboCasa class name, e.g. OpenDrawer
     role: str = MISSING          # source | target | excluded
     horizon: int = MISSING       # control steps at 20 Hz
