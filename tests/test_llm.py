@@ -126,7 +126,7 @@ def test_initial_generation_with_tool_calls(tmp_path, server, key):
     assert a.shape == (12,) and np.all(np.abs(a) <= 1)
 
     reqs = server.chat_requests
-    assert len(reqs) == 4 == turn.llm_calls
+    assert len(reqs) == 4 == turn.usage.llm_calls
     first = reqs[0]["body"]
     assert first["model"] == "clo-fake-model" and first["max_tokens"] == 256
     assert {t["function"]["name"] for t in first["tools"]} == {"list_files", "read_file", "write_file",
@@ -143,10 +143,10 @@ def test_initial_generation_with_tool_calls(tmp_path, server, key):
     assert reqs[0]["headers"]["Authorization"] == f"Bearer {SECRET}"  # the key did reach the server
 
     # usage: what the server reported
-    assert turn.prompt_tokens > 0 and turn.completion_tokens > 0
+    assert turn.usage.prompt_tokens > 0 and turn.usage.completion_tokens > 0
     calls = [r for r in records(calls_file(ws)) if r["event"] == "llm_call"]
     assert len(calls) == 4
-    assert sum(r["usage"]["prompt_tokens"] for r in calls) == turn.prompt_tokens
+    assert sum(r["usage"]["prompt_tokens"] for r in calls) == turn.usage.prompt_tokens
     assert calls[0]["messages_offset"] == 0 and calls[1]["messages_offset"] == 2
     assert all(r["latency_s"] >= 0 and "response" in r for r in calls)
     events = [e["event"] for e in turn.transcript]
@@ -164,7 +164,7 @@ def test_text_protocol_fenced_code_is_the_submission(tmp_path, server, key):
 
     assert (ws.policy_dir / "policy.py").read_text() == POLICY
     reqs = server.chat_requests
-    assert len(reqs) == 2 and turn.llm_calls == 2
+    assert len(reqs) == 2 and turn.usage.llm_calls == 2
     assert "tools" not in reqs[0]["body"]
     feedback = reqs[1]["body"]["messages"][-1]
     assert feedback["role"] == "user" and "boom" in feedback["content"]  # the check's error went back
@@ -259,7 +259,7 @@ def test_context_window_error_ends_the_session_not_the_run(tmp_path, server, key
     server.add(error(400, "This model's maximum context length is 8192 tokens. However, your messages "
                           "resulted in 9000 tokens.", code="context_length_exceeded", type_="invalid_request_error"))
     turn = ToolLoopAgent(model_cfg(server), budget=budget()).initial(ws)
-    assert turn.transcript[-1]["stopped"] == "context_window" and turn.llm_calls == 1
+    assert turn.transcript[-1]["stopped"] == "context_window" and turn.usage.llm_calls == 1
 
 
 def test_missing_key_fails_before_anything_runs(monkeypatch):
@@ -284,7 +284,7 @@ def test_call_limit_stops_the_session_at_exactly_the_limit(tmp_path, server, key
     ws = make_ws(tmp_path / "ws")
     server.add(*[_endless_list_files] * 50)
     turn = ToolLoopAgent(model_cfg(server), budget=budget(api_calls=3)).initial(ws)
-    assert len(server.chat_requests) == 3 == turn.llm_calls
+    assert len(server.chat_requests) == 3 == turn.usage.llm_calls
     assert turn.transcript[-1]["stopped"] == "api_calls"
     stops = [r for r in records(calls_file(ws)) if r["event"] == "session_stopped"]
     assert stops and "API-call limit reached: 3 of 3" in stops[0]["reason"]
@@ -311,11 +311,11 @@ def test_cost_cap_is_never_exceeded(tmp_path, server, key):
     # the recorded cost is the server's usage times the registered prices
     for r in calls:
         assert r["cost_usd"] == pytest.approx((r["usage"]["prompt_tokens"] + r["usage"]["completion_tokens"]) * price)
-    assert turn.cost_usd == pytest.approx(sum(r["cost_usd"] for r in calls))
-    assert turn.cost_usd <= cap
+    assert turn.usage.cost_usd == pytest.approx(sum(r["cost_usd"] for r in calls))
+    assert turn.usage.cost_usd <= cap
     # the pre-call bound held for every call, and the session did not stop absurdly early
     assert all(r["cost_usd"] <= r["estimate_usd"] for r in calls)
-    assert turn.cost_usd + 2 * max(r["estimate_usd"] for r in calls) > cap
+    assert turn.usage.cost_usd + 2 * max(r["estimate_usd"] for r in calls) > cap
 
 
 def test_wall_clock_limit_is_checked_before_the_call(tmp_path, server, key):
@@ -340,8 +340,7 @@ def test_replay_reproduces_a_session_without_network(tmp_path, server, key):
         t2 = ToolLoopAgent(model_cfg(silent), seed=7, budget=budget(), cache_dir=cache, replay=True).initial(ws2)
         assert silent.requests == []
     assert (ws2.policy_dir / "policy.py").read_text() == POLICY
-    assert (t2.llm_calls, t2.prompt_tokens, t2.completion_tokens, t2.cost_usd) == \
-           (t1.llm_calls, t1.prompt_tokens, t1.completion_tokens, t1.cost_usd)
+    assert t2.usage == t1.usage
     assert [e.get("tool_calls") for e in t2.transcript if e["event"] == "assistant"] == \
            [e.get("tool_calls") for e in t1.transcript if e["event"] == "assistant"]
     assert all(r["cached"] for r in records(calls_file(ws2)) if r["event"] == "llm_call")

@@ -16,7 +16,7 @@ from clo.protocols import CodingAgent
 
 def build_agent(agent_cfg: Any, **runtime: Any) -> CodingAgent:
     """``hydra.utils.instantiate(agent_cfg)`` plus those of ``runtime`` (``model``, ``seed``,
-    ``budget``, ``sandbox``) that the agent's constructor takes."""
+    ``budget``, ``sandbox``) that the agent's constructor takes, passed as they are."""
     accepted = inspect.signature(get_class(agent_cfg._target_)).parameters
-    pieces = {name: value for name, value in runtime.items() if name in accepted}
-    return instantiate(agent_cfg, _recursive_=False, **pieces)
+    make = instantiate(agent_cfg, _partial_=True)
+    return make(**{name: value for name, value in runtime.items() if name in accepted})
