@@ -1,10 +1,12 @@
 """Names and orders taken from the paper: tasks, observation options, references. Task roles
-are clo's (``clo.sim.registry``); the paper's task lists here only order and group the tables."""
+are clo's (``clo.sim.registry``), and so are the groups each observation option removes
+(``clo.obs.schema``); the paper's lists here only order, label and group the tables."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
+from clo.obs.schema import ABLATIONS
 from clo.sim.registry import source_tasks
 
 # Table I's columns in paper order (the tasks the paper reports numbers for).
@@ -38,13 +40,17 @@ OBS_LABELS: dict[str, str] = {
     "no_contact": "Without contact",
     "full": "Full",
 }
-OBS_GROUPS: tuple[str, ...] = ("RGB", "3D", "GT-Geom", "Contact")
-OBS_CHECKS: dict[str, tuple[bool, bool, bool, bool]] = {
-    "rgb_only": (True, False, False, False),
-    "no_3d": (True, False, True, True),
-    "no_geom": (True, True, False, True),
-    "no_contact": (True, True, True, False),
-    "full": (True, True, True, True),
+# Table II's observation-group columns: (header, CSV column, clo's observation group).
+OBS_GROUP_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("RGB", "rgb", "rgb"), ("3D", "3d", "metric_3d"), ("GT-Geom", "gt_geom", "gt_geom"),
+    ("Contact", "contact", "contact"),
+)
+OBS_GROUPS: tuple[str, ...] = tuple(header for header, _, _ in OBS_GROUP_COLUMNS)
+OBS_CHECK_KEYS: tuple[str, ...] = tuple(key for _, key, _ in OBS_GROUP_COLUMNS)
+# obs option -> whether each of OBS_GROUPS is present, from the groups clo's option removes.
+OBS_CHECKS: dict[str, tuple[bool, ...]] = {
+    option: tuple(group not in removed for _, _, group in OBS_GROUP_COLUMNS)
+    for option, removed in ABLATIONS.items()
 }
 
 REF_ORDER: tuple[str, ...] = ("none", "initial4", "best4")

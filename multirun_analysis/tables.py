@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import pandas as pd
 
 from .catalog import (
-    OBS_CHECKS, OBS_GROUPS, OBS_LABELS, OBS_ORDER, OTHER_GROUP, REF_LABELS, REF_ORDER,
+    OBS_CHECK_KEYS, OBS_CHECKS, OBS_GROUPS, OBS_LABELS, OBS_ORDER, OTHER_GROUP, REF_LABELS, REF_ORDER,
     SOURCE_TASKS, TABLE_EXPERIMENTS, TARGET_GROUPS, ordered, source_first, task_order,
 )
 from .render import CHECK, Table, fmt_count, fmt_delta, fmt_pct, fmt_pct_count, pct
@@ -120,7 +120,6 @@ def table1(df: pd.DataFrame, reported: bool = True,
 
 
 # ---------------------------------------------------------------- Table II
-OBS_CHECK_KEYS: tuple[str, ...] = ("rgb", "3d", "gt_geom", "contact")  # CSV names of OBS_GROUPS
 TABLE2_NOTE = ("Task cells: successes/Test cases of the selected generation, pooled over runs; "
                "Mean: macro-average success rate over tasks; "
                "\u0394 Full: mean over the tasks both conditions ran of condition minus Full "

@@ -540,11 +540,12 @@ def test_runs_not_counted_says_none(ablation_sweep: Path, tmp_path: Path) -> Non
 
 
 # ------------------------------------------------------------------ what the analysis takes from clo
-def test_paper_task_lists_name_clo_source_and_target_tasks() -> None:
-    """catalog's paper lists only order and group the tables; the roles are the registry's."""
+def test_paper_lists_name_clo_tasks_and_obs_options() -> None:
+    """catalog's paper lists only order, label and group the tables; roles and obs groups are clo's."""
     roles = {t.name: t.role for t in TASKS.values()}
     assert set(catalog.SOURCE_TASKS) == {t for t, r in roles.items() if r == "source"}
     assert set(catalog.TARGET_TASKS) == {t for t, r in roles.items() if r == "target"}
+    assert set(catalog.OBS_ORDER) == set(catalog.OBS_LABELS) == set(catalog.OBS_CHECKS)  # clo's obs options
 
 
 def test_role_from_the_registry_when_run_json_lacks_it(tmp_path: Path) -> None:
