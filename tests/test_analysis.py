@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from clo.job.records import read_results
+from clo.config import CONF_DIR
 from clo.sim.registry import TASKS
 
 import multirun_analysis
@@ -546,6 +547,8 @@ def test_paper_lists_name_clo_tasks_and_obs_options() -> None:
     assert set(catalog.SOURCE_TASKS) == {t for t, r in roles.items() if r == "source"}
     assert set(catalog.TARGET_TASKS) == {t for t, r in roles.items() if r == "target"}
     assert set(catalog.OBS_ORDER) == set(catalog.OBS_LABELS) == set(catalog.OBS_CHECKS)  # clo's obs options
+    experiments = {p.stem for p in (CONF_DIR / "experiment").glob("*.yaml")}
+    assert set(catalog.TABLE_EXPERIMENTS.values()) <= experiments  # clo's experiment= presets
 
 
 def test_role_from_the_registry_when_run_json_lacks_it(tmp_path: Path) -> None:
