@@ -5,16 +5,25 @@ of the wrong type fails at start with OmegaConf's message naming the key and its
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar, Optional
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, DictConfig, OmegaConf
 
 #: The Hydra config groups. In the source tree ``clo/conf`` is a link to the top-level ``conf/``;
 #: builds (wheel, sdist) copy its files into the package, so an installed clo has them too.
 CONF_DIR = Path(__file__).resolve().parent / "conf"
+
+
+class ConfigError(ValueError):
+    """A config value that cannot run, with a message that says how to fix it."""
+
+
+def _given(value: Any) -> bool:
+    """False for MISSING: a schema's own defaults hold it until an option fills the field in."""
+    return value != MISSING
 
 
 @dataclass
@@ -35,6 +44,12 @@ class ObsConfig:
     shadows: bool = False        # software rendering: shadows and reflections cost ~2x
     reflections: bool = False
 
+    def __post_init__(self) -> None:
+        from clo.obs.schema import ABLATIONS
+
+        if self.option not in ABLATIONS:
+            raise ConfigError(f"obs.option={self.option!r} is unknown; choose obs= one of {', '.join(ABLATIONS)}")
+
 
 @dataclass
 class SplitConfig:
@@ -43,6 +58,11 @@ class SplitConfig:
     val: int = MISSING
     test: int = MISSING
     seed_base: int = 0           # changes every case of every split at once
+
+    def __post_init__(self) -> None:
+        for name in ("train", "val", "test"):
+            if _given(getattr(self, name)) and getattr(self, name) < 0:
+                raise ConfigError(f"split.{name} must be >= 0")
 
 
 @dataclass
@@ -55,11 +75,25 @@ class BudgetConfig:
     api_calls: int = 80          # per agent session (the paper: 80)
     cost_usd: float = 20.0       # per agent session
 
+    def __post_init__(self) -> None:
+        if _given(self.generations) and self.generations < 1:
+            raise ConfigError("budget.generations must be >= 1")
+
 
 @dataclass
 class RefConfig:
     name: str = "none"           # none | initial4 | best4
     archive: Optional[str] = None  # archive directory; null for ref=none
+
+    def __post_init__(self) -> None:
+        if self.name not in ("none", "initial4", "best4"):
+            raise ConfigError(f"ref.name={self.name!r} is unknown; choose ref=none|initial4|best4")
+        if self.name != "none" and not self.archive:
+            raise ConfigError(f"ref={self.name} needs ref.archive (a directory)")
+
+    @property
+    def reads_archive(self) -> bool:
+        return self.name != "none"
 
 
 @dataclass
@@ -76,15 +110,84 @@ class ModelConfig:
 
 @dataclass
 class MethodConfig:
-    name: str = "iterative"      # iterative | online | evaluate
+    """A method option (``conf/method/``): ``_target_`` names the function that runs it,
+    ``run(ctx: RunContext) -> summary``; the subclasses add the method's own typed options. The
+    class variables say what a method needs before it starts (they are not options)."""
+    _target_: str = MISSING
+    name: str = MISSING
+    #: a model writes the code or acts: credentials are checked and demonstrations recorded
+    uses_model: ClassVar[bool] = False
+    #: ref=initial4|best4 gives the agent the archive (missing archives are built first)
+    reads_references: ClassVar[bool] = False
+
+    def runs_trusted_code_only(self, model_name: str) -> bool:
+        """Only clo's own code runs in the policy sandbox (no model-written or foreign package)."""
+        return False
+
+    def check(self, job: CloConfig) -> None:
+        """Cross-field requirements of this method on the rest of the job's config."""
+        if self.uses_model and job.split.train < 1:
+            raise ConfigError("split.train must be >= 1: the Train cases are also the demonstrations")
+
+
+@dataclass
+class IterativeMethodConfig(MethodConfig):
+    """method=iterative: the paper's method (generations, Validation selection, Test, archive)."""
+    _target_: str = "clo.method.iterative.run_iterative"
+    name: str = "iterative"
     evaluate_all_generations_on_test: bool = True  # gives Table I's "first executable" row
-    # method=online only (clo/method/online.py): the model acts during each Test episode
+    uses_model: ClassVar[bool] = True
+    reads_references: ClassVar[bool] = True
+
+    def runs_trusted_code_only(self, model_name: str) -> bool:
+        return model_name == "synth"  # the embedded agent writes the policies
+
+
+@dataclass
+class OnlineMethodConfig(MethodConfig):
+    """method=online: the model acts during each Test episode (clo/method/online.py)."""
+    _target_: str = "clo.method.online.run_online"
+    name: str = "online"
     max_actions_per_call: int = 20   # longest action sequence one answer may hold
     calls_per_episode: int = 200     # API-call limit of one episode's session
     history_turns: int = 2           # earlier observation/answer pairs kept in each request
     max_bad_answers: int = 3         # unparsable answers in a row that end the episode
     max_parts: int = 30              # labelled parts listed per observation (largest first)
     images: bool = False             # also send the three RGB camera images (vision models)
+    uses_model: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        if self.max_actions_per_call < 1 or self.calls_per_episode < 1:
+            raise ConfigError("method.max_actions_per_call and method.calls_per_episode must be >= 1")
+
+    def runs_trusted_code_only(self, model_name: str) -> bool:
+        return True  # the model acts; no code of its runs
+
+    def check(self, job: CloConfig) -> None:
+        if job.model.backend != "litellm":
+            raise ConfigError("method=online needs a language model that acts during the episode; choose an LLM "
+                              "with model=openai|anthropic|gemini|ollama|openai_compatible (model=synth writes "
+                              "policy code and cannot act online)")
+        if job.ref.reads_archive:
+            raise ConfigError("method=online acts without references; use ref=none (archives are for method=iterative)")
+        if job.split.test < 1:
+            raise ConfigError("method=online runs the Test cases: split.test must be >= 1")
+        super().check(job)
+
+
+@dataclass
+class EvaluateMethodConfig(MethodConfig):
+    """method=evaluate: score the package ``policy=DIR`` on ``split_name`` (from anywhere: untrusted)."""
+    _target_: str = "clo.method.evaluate.run_evaluate"
+    name: str = "evaluate"
+
+    def check(self, job: CloConfig) -> None:
+        if not job.policy:
+            raise ConfigError("method=evaluate needs policy=DIR, a folder with policy.py defining class Policy")
+        if not (Path(job.policy) / "policy.py").is_file():
+            raise ConfigError(f"policy={job.policy}: no policy.py in that folder")
+        if job.split_name not in ("train", "val", "test"):
+            raise ConfigError(f"split_name={job.split_name!r}; choose train, val or test")
 
 
 @dataclass
@@ -161,3 +264,14 @@ def register_configs() -> None:
     cs.store(name="clo_schema", node=CloConfig)
     cs.store(group="agent", name="synth_schema", node=SynthAgentConfig)
     cs.store(group="agent", name="tools_schema", node=ToolLoopAgentConfig)
+    for name, node in (("iterative", IterativeMethodConfig), ("online", OnlineMethodConfig),
+                       ("evaluate", EvaluateMethodConfig)):
+        cs.store(group="method", name=f"{name}_schema", node=node)
+
+
+def job_config(cfg: DictConfig) -> CloConfig:
+    """A composed config as its dataclasses, each running its own field checks (interpolations
+    resolved; Hydra's own ``hydra`` node, present in a sweep-level config, left out)."""
+    def typed(value: Any) -> Any:
+        return OmegaConf.to_object(value) if isinstance(value, DictConfig) else value
+    return CloConfig(**{f.name: typed(cfg[f.name]) for f in fields(CloConfig)})

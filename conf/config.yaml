@@ -19,7 +19,7 @@ seed: 0
 hydra:
   callbacks:
     archive:
-      _target_: clo.hydra_callbacks.ArchiveCallback
+      _target_: clo.archive.sweep_callback.ArchiveCallback
   job:
     chdir: false
   run:

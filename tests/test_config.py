@@ -55,18 +55,20 @@ def test_wrong_type_names_the_key(compose):
 
 
 def test_validate_rejects_unknown_task(compose):
-    from clo.validate import ConfigError, validate
+    from clo.config import ConfigError, job_config
+    from clo.job.validate import validate
     cfg = compose(["task.name=OpenTheFridge"])
     with pytest.raises(ConfigError, match=r"known: .*OpenDrawer \(task=open_drawer\)"):
-        validate(cfg)
+        validate(job_config(cfg))
 
 
 def test_evaluate_needs_a_policy(compose, tmp_path):
-    from clo.validate import ConfigError, validate
+    from clo.config import ConfigError, job_config
+    from clo.job.validate import validate
     with pytest.raises(ConfigError, match="policy=DIR"):
-        validate(compose(["method=evaluate"]))
+        validate(job_config(compose(["method=evaluate"])))
     with pytest.raises(ConfigError, match="no policy.py"):
-        validate(compose(["method=evaluate", f"policy={tmp_path}"]))
+        validate(job_config(compose(["method=evaluate", f"policy={tmp_path}"])))
 
 
 def test_the_users_sweep_line_composes(compose):
@@ -82,7 +84,7 @@ def test_the_users_sweep_line_composes(compose):
 def test_sweep_callback_reads_swept_refs():
     from omegaconf import OmegaConf
 
-    from clo.hydra_callbacks import swept_values
+    from clo.archive.sweep_callback import swept_values
     cfg = OmegaConf.create({"hydra": {"overrides": {"task": ["obs=rgb_only,full", "ref=none,initial4,best4"]},
                                       "sweeper": {"params": {"ref": "choice(none,best4)"}}}})
     assert swept_values(cfg, "ref") == {"none", "initial4", "best4"}

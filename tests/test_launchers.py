@@ -8,7 +8,7 @@ import importlib.util
 
 import pytest
 
-from clo.results import read_results
+from clo.job.records import read_results
 
 #: the optional extra `pip install -e '.[ray]'` (in its own environment: it pins cloudpickle 2)
 HAS_RAY = importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is not None

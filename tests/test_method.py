@@ -7,8 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from clo.cli import run_job
-from clo.results import RESULT_COLUMNS, read_results
+from clo.config import job_config
+from clo.job.runner import run_job
+from clo.job.records import RESULT_COLUMNS, read_results
 
 TINY = ["split.train=1", "split.val=1", "split.test=2", "budget.generations=2", "runtime.progress=false"]
 
@@ -171,7 +172,7 @@ class InfoRecorder:
 def test_an_unchanged_generation_reuses_its_parents_episodes(compose, tmp_path, reuse):
     from clo.method.setup import RunContext
 
-    cfg = compose([f"runtime.reuse_identical_evaluations={reuse}"])
+    cfg = job_config(compose([f"runtime.reuse_identical_evaluations={reuse}"]))
     evaluator, recorder = CountingEvaluator(), InfoRecorder()
     ctx = RunContext(cfg, tmp_path, "r", tmp_path, recorder, None, evaluator, {},
                      {"train": [0, 1], "val": [2]})
@@ -195,14 +196,14 @@ def test_an_unchanged_generation_reuses_its_parents_episodes(compose, tmp_path, 
 def test_a_run_whose_set_up_fails_is_marked_failed(compose, tmp_path, monkeypatch):
     """An error before the loop (no demo could be recorded) leaves run.json 'failed' with the
     error, not 'running'."""
-    import clo.method.setup
-    from clo.results import RunRecorder
+    import clo.job.runner
+    from clo.job.records import RunRecorder
 
-    def broken_context(cfg, run_dir, run_id, digest, cwd):
+    def broken_context(job, run_dir, run_id, digest, cwd):
         RunRecorder(run_dir, {"run_id": run_id}, {"config_digest": digest}, resume=False)
         raise RuntimeError("the scripted expert failed on OpenCabinet case 4 (split train)")
 
-    monkeypatch.setattr(clo.method.setup, "make_context", broken_context)
+    monkeypatch.setattr(clo.job.runner, "make_context", broken_context)
     with pytest.raises(RuntimeError, match="scripted expert failed"):
         run_job(compose(TINY), tmp_path / "run", tmp_path)
     info = json.loads((tmp_path / "run" / "run.json").read_text())
@@ -233,7 +234,7 @@ def test_a_sweep_shares_episodes_of_byte_identical_packages(compose, tmp_path):
     from clo.runtime.episode_cache import EpisodeCache
     from clo.sim.cases import make_cases
 
-    cfg = compose([])
+    cfg = job_config(compose([]))
     cases = {"train": make_cases("OpenDrawer", "train", 3)}
     context = {"task": "OpenDrawer", "obs": "full"}
 

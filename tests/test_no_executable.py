@@ -14,7 +14,7 @@ import sys
 import pandas as pd
 import pytest
 
-from clo.cli import run_job
+from clo.job.runner import run_job
 from clo.sim.cases import make_cases
 from llm_server import KEY_ENV, SECRET, FakeLLMServer, reply
 from multirun_analysis import analyze

@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from clo.results import read_results
-from clo.cli import run_job
+from clo.job.records import read_results
+from clo.job.runner import run_job
 from clo.method.online import AnswerError, parse_actions
-from clo.validate import ConfigError
+from clo.config import ConfigError
 from llm_server import KEY_ENV, SECRET, reply
 from multirun_analysis import analyze
 

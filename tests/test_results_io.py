@@ -7,9 +7,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pandas as pd
 
-from clo.results import read_results, write_results
+from clo.job.records import read_results, write_results
 
-READER = "import sys; from clo.results import read_results; df = read_results(sys.argv[1]); print(len(df))"
+READER = "import sys; from clo.job.records import read_results; df = read_results(sys.argv[1]); print(len(df))"
 
 
 def _frame(n: int = 200) -> pd.DataFrame:

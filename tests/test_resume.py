@@ -9,7 +9,7 @@ import time
 import pandas as pd
 import pytest
 
-from clo.results import read_results
+from clo.job.records import read_results
 
 ARGS = ["split.train=1", "split.val=1", "split.test=1", "budget.generations=3", "runtime.progress=false"]
 

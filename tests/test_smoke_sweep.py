@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from clo.results import read_results
+from clo.job.records import read_results
 
 from multirun_analysis import analyze
 

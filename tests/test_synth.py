@@ -66,7 +66,7 @@ def test_generated_policy_succeeds_where_no_demo_had_the_drawer(compose, tmp_pat
     gripper is farthest from every demo's (chosen by distance alone, before any episode runs)."""
     import numpy as np
 
-    from clo.cli import run_job
+    from clo.job.runner import run_job
     from clo.obs.schema import interface_dict
     from clo.runtime.evaluator import Evaluator
     from clo.sim.cases import make_cases

@@ -20,7 +20,7 @@ from clo import archive
 from clo.agents import build_agent
 from clo.method import feedback
 from clo.method.setup import RunContext
-from clo.protocols import AgentTurn, Workspace
+from clo.protocols import AgentTurn, CodingAgent, Usage, Workspace
 from clo.runtime.episode import EpisodeResult
 
 log = logging.getLogger(__name__)
@@ -89,102 +89,31 @@ def write_history(ws: Workspace, candidates: list[Candidate]) -> None:
     ws.write_history([{**asdict(c), "train_rate": c.train_rate, "val_rate": c.val_rate} for c in candidates])
 
 
+def generation_dir(run_dir: Path, g: int) -> Path:
+    return run_dir / "generations" / f"g{g:02d}"
+
+
 def run_iterative(ctx: RunContext) -> dict:
-    cfg, run_dir, rec = ctx.cfg, ctx.run_dir, ctx.recorder
-    ws: Workspace = ctx.workspace
+    """The method's entry point (``method=iterative``): K generations, selection, Test, export."""
+    cfg, rec = ctx.cfg, ctx.recorder
     agent = build_agent(cfg.agent, model=cfg.model, seed=cfg.seed + cfg.replicate, budget=cfg.budget,
                         sandbox=cfg.runtime.sandbox)
-    K = cfg.budget.generations
-    candidates = completed_generations(run_dir, K) if cfg.resume else []
-    rec.keep_generations({c.generation for c in candidates})
-    if candidates:
-        log.info("resuming after generation %d", candidates[-1].generation)
-    last = run_dir / "generations" / f"g{candidates[-1].generation:02d}" if candidates else None
-    ws.restore_memory(last / MEMORY if last else None)  # forget what an interrupted attempt wrote
-    write_history(ws, candidates)
-
-    for g in range(len(candidates) + 1, K + 1):
-        gen_dir = run_dir / "generations" / f"g{g:02d}"
-        if g == 1:
-            turn = agent.initial(ws)
-        else:
-            parent = improvement_parent(candidates)
-            if parent is None:  # nothing ever executed: start over from the scaffold's inputs
-                turn = agent.initial(ws)
-            else:
-                ws.load_policy(run_dir / "generations" / f"g{parent.generation:02d}" / "policy")
-                ws.set_current(generation=g, revise_from=parent.generation)
-                turn = agent.improve(ws)
-        write_transcript(gen_dir / "transcript.jsonl", turn)
-        if turn.references_used:  # which archived implementations this generation drew on
-            refs = {**(rec.info.get("references_used") or {}), str(g): list(turn.references_used)}
-            rec.write_run_json(references_used=refs)
-        usage = turn.usage
-
-        attempts, repairs = 1, 0
-        while True:
-            snapshot = gen_dir / "policy"
-            shutil.rmtree(snapshot, ignore_errors=True)
-            shutil.copytree(ws.policy_dir, snapshot, ignore=shutil.ignore_patterns("__pycache__"))
-            train = ctx.evaluate(snapshot, "train", f"g{g} train", gen_dir / "videos")
-            executable = any(r.executed for r in train)
-            raised = any(r.error_kind == "exception" for r in train)
-            feedback.write_train(ws, g, train)
-            retry = (not executable and attempts < cfg.budget.max_attempts_per_generation) or \
-                    (executable and raised and repairs < cfg.budget.error_repairs)
-            if not retry:
-                break
-            log.info("generation %d: %s; asking the agent to repair", g,
-                     "not executable" if not executable else "Train execution raised")
-            ws.set_current(generation=g, revise_from=g, reason="repair")
-            repairs += int(executable)
-            attempts += 1
-            turn = agent.repair(ws)
-            write_transcript(gen_dir / "transcript.jsonl", turn)
-            usage = usage + turn.usage
-
-        val = ctx.evaluate(snapshot, "val", f"g{g} val", gen_dir / "videos") if executable else []
-        feedback.write_episodes(gen_dir / "train_episodes.json", train)
-        feedback.write_episodes(gen_dir / "val_episodes.json", val)
-        val_summary = feedback.write_val(ws, g, val)
-        (gen_dir / "validation_summary.json").write_text(json.dumps(val_summary, indent=1))
-        rec.add(g, "train", train, usage, attempt=attempts, executable=executable)
-        rec.add(g, "val", val, usage, attempt=attempts, executable=executable)
-        cand = Candidate(g, executable, sum(r.success for r in train), len(train),
-                         val_summary["successes"], val_summary["episodes"], attempts)
-        candidates.append(cand)
-        ws.save_memory(gen_dir / MEMORY)
-        (gen_dir / "candidate.json").write_text(json.dumps(asdict(cand), indent=1))  # marks g complete
-        write_history(ws, candidates)
-        log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,
-                 cand.val_successes, cand.val_episodes)
-
+    candidates = resume_generations(ctx)
+    for g in range(len(candidates) + 1, cfg.budget.generations + 1):
+        candidates.append(run_generation(ctx, agent, g, candidates))
+        write_history(ctx.workspace, candidates)
     selected = best_candidate(candidates, use_val=bool(ctx.cases["val"]))
-    first = next((c for c in candidates if c.executable), None)
     if selected is None:
         return no_executable_result(ctx, candidates)
-    sel_dir = run_dir / "selected"
-    shutil.rmtree(sel_dir, ignore_errors=True)
-    shutil.copytree(run_dir / "generations" / f"g{selected.generation:02d}" / "policy", sel_dir / "policy")
-    (sel_dir / "selection.json").write_text(json.dumps({
-        "generation": selected.generation, "val_successes": selected.val_successes,
-        "val_episodes": selected.val_episodes, "train_successes": selected.train_successes,
-        "train_episodes": selected.train_episodes,
-        "rule": "max Validation success, then Train success, then the earlier generation"
-                if ctx.cases["val"] else "no Validation cases: the latest executable generation"}, indent=1))
-
+    first = next(c for c in candidates if c.executable)
+    freeze(ctx.run_dir, selected, use_val=bool(ctx.cases["val"]))
     # Test: never written into the workspace, never read by the agent.
     to_test = [c for c in candidates if c.executable] if cfg.method.evaluate_all_generations_on_test \
         else sorted({selected.generation: selected, first.generation: first}.values(), key=lambda c: c.generation)
     for c in to_test:
-        if rec.has(c.generation, "test"):  # already evaluated before an interruption
-            continue
-        policy = run_dir / "generations" / f"g{c.generation:02d}" / "policy"
-        test = ctx.evaluate(policy, "test", f"g{c.generation} test", run_dir / "test" / "videos")
-        feedback.write_episodes(run_dir / "test" / f"g{c.generation:02d}_episodes.json", test)
-        rec.add(c.generation, "test", test, None, attempt=c.attempts, executable=True)
+        if not rec.has(c.generation, "test"):  # else already evaluated before an interruption
+            run_test(ctx, c)
     rec.flush(selected=selected.generation, first_executable=first.generation)
-
     exported = export_to_archive(ctx, first, selected)
     sel_test = [r for r in rec.rows if r["split"] == "test" and r["generation"] == selected.generation]
     return {"outcome": POLICY_SELECTED,
@@ -193,13 +122,108 @@ def run_iterative(ctx: RunContext) -> dict:
             "archive_exports": exported}
 
 
+def resume_generations(ctx: RunContext) -> list[Candidate]:
+    """The generations an interrupted attempt completed (none without ``resume``); the agent's
+    memory goes back to what it was when the last of them completed."""
+    candidates = completed_generations(ctx.run_dir, ctx.cfg.budget.generations) if ctx.cfg.resume else []
+    ctx.recorder.keep_generations({c.generation for c in candidates})
+    if candidates:
+        log.info("resuming after generation %d", candidates[-1].generation)
+    last = generation_dir(ctx.run_dir, candidates[-1].generation) if candidates else None
+    ctx.workspace.restore_memory(last / MEMORY if last else None)  # forget what an interrupted attempt wrote
+    write_history(ctx.workspace, candidates)
+    return candidates
+
+
+def run_generation(ctx: RunContext, agent: CodingAgent, g: int, candidates: list[Candidate]) -> Candidate:
+    """Generation ``g``: the agent writes (or revises the best candidate), Train until the code
+    executes, then Validation; its rows, feedback and ``candidate.json`` (marks it complete)."""
+    ws, rec, gen_dir = ctx.workspace, ctx.recorder, generation_dir(ctx.run_dir, g)
+    parent = improvement_parent(candidates) if g > 1 else None
+    if parent is None:  # the first generation, or nothing ever executed: start from the scaffold's inputs
+        turn = agent.initial(ws)
+    else:
+        ws.load_policy(generation_dir(ctx.run_dir, parent.generation) / "policy")
+        ws.set_current(generation=g, revise_from=parent.generation)
+        turn = agent.improve(ws)
+    write_transcript(gen_dir / "transcript.jsonl", turn)
+    if turn.references_used:  # which archived implementations this generation drew on
+        refs = {**(rec.info.get("references_used") or {}), str(g): list(turn.references_used)}
+        rec.write_run_json(references_used=refs)
+    train, usage, attempts = train_until_executable(ctx, agent, g, turn.usage)
+    executable = any(r.executed for r in train)
+    snapshot = gen_dir / "policy"
+    val = ctx.evaluate(snapshot, "val", f"g{g} val", gen_dir / "videos") if executable else []
+    feedback.write_episodes(gen_dir / "train_episodes.json", train)
+    feedback.write_episodes(gen_dir / "val_episodes.json", val)
+    val_summary = feedback.write_val(ws, g, val)
+    (gen_dir / "validation_summary.json").write_text(json.dumps(val_summary, indent=1))
+    rec.add(g, "train", train, usage, attempt=attempts, executable=executable)
+    rec.add(g, "val", val, usage, attempt=attempts, executable=executable)
+    cand = Candidate(g, executable, sum(r.success for r in train), len(train),
+                     val_summary["successes"], val_summary["episodes"], attempts)
+    ws.save_memory(gen_dir / MEMORY)
+    (gen_dir / "candidate.json").write_text(json.dumps(asdict(cand), indent=1))  # marks g complete
+    log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,
+             cand.val_successes, cand.val_episodes)
+    return cand
+
+
+def train_until_executable(ctx: RunContext, agent: CodingAgent, g: int, usage: Usage):
+    """Snapshot the workspace's policy and run it on Train; a candidate that does not execute is
+    tried again (``max_attempts_per_generation``), one that executes but raised is repaired
+    (``error_repairs``). Returns the last Train results, the generation's usage and its attempts."""
+    budget, ws, gen_dir = ctx.cfg.budget, ctx.workspace, generation_dir(ctx.run_dir, g)
+    attempts, repairs = 1, 0
+    while True:
+        snapshot = gen_dir / "policy"
+        shutil.rmtree(snapshot, ignore_errors=True)
+        shutil.copytree(ws.policy_dir, snapshot, ignore=shutil.ignore_patterns("__pycache__"))
+        train = ctx.evaluate(snapshot, "train", f"g{g} train", gen_dir / "videos")
+        executable = any(r.executed for r in train)
+        raised = any(r.error_kind == "exception" for r in train)
+        feedback.write_train(ws, g, train)
+        retry = (not executable and attempts < budget.max_attempts_per_generation) or \
+                (executable and raised and repairs < budget.error_repairs)
+        if not retry:
+            return train, usage, attempts
+        log.info("generation %d: %s; asking the agent to repair", g,
+                 "not executable" if not executable else "Train execution raised")
+        ws.set_current(generation=g, revise_from=g, reason="repair")
+        repairs += int(executable)
+        attempts += 1
+        turn = agent.repair(ws)
+        write_transcript(gen_dir / "transcript.jsonl", turn)
+        usage = usage + turn.usage
+
+
+def freeze(run_dir: Path, selected: Candidate, use_val: bool) -> None:
+    """Copy the selected generation's package to ``selected/`` with its selection record."""
+    sel_dir = run_dir / "selected"
+    shutil.rmtree(sel_dir, ignore_errors=True)
+    shutil.copytree(generation_dir(run_dir, selected.generation) / "policy", sel_dir / "policy")
+    (sel_dir / "selection.json").write_text(json.dumps({
+        "generation": selected.generation, "val_successes": selected.val_successes,
+        "val_episodes": selected.val_episodes, "train_successes": selected.train_successes,
+        "train_episodes": selected.train_episodes,
+        "rule": "max Validation success, then Train success, then the earlier generation"
+                if use_val else "no Validation cases: the latest executable generation"}, indent=1))
+
+
+def run_test(ctx: RunContext, c: Candidate) -> None:
+    policy = generation_dir(ctx.run_dir, c.generation) / "policy"
+    test = ctx.evaluate(policy, "test", f"g{c.generation} test", ctx.run_dir / "test" / "videos")
+    feedback.write_episodes(ctx.run_dir / "test" / f"g{c.generation:02d}_episodes.json", test)
+    ctx.recorder.add(c.generation, "test", test, None, attempt=c.attempts, executable=True)
+
+
 def infrastructure_failure(run_dir: Path, candidates: list[Candidate]) -> str | None:
     """Why a run without an executable generation failed outside the agent, or None when it is
     the agent's result: the policy process never started (sandbox/launcher broken), or every agent
     session ended on a provider error (the LLM server was down) rather than with the model's answer."""
     starts, stops = [], []
     for c in candidates:
-        gen_dir = run_dir / "generations" / f"g{c.generation:02d}"
+        gen_dir = generation_dir(run_dir, c.generation)
         try:
             episodes = json.loads((gen_dir / "train_episodes.json").read_text())
         except (OSError, ValueError):
@@ -256,7 +280,7 @@ def no_executable_result(ctx: RunContext, candidates: list[Candidate]) -> dict:
 def export_to_archive(ctx: RunContext, first: Candidate, selected: Candidate) -> dict:
     """Source runs under the paper's reference conditions (Full, no reference) feed initial4/best4."""
     cfg = ctx.cfg
-    if not (cfg.export_archive and cfg.task.role == "source" and cfg.obs.option == "full" and cfg.ref.name == "none"):
+    if not (cfg.export_archive and cfg.task.role == "source" and cfg.obs.option == "full" and not cfg.ref.reads_archive):
         return {}
     out = {}
     for kind, cand in (("initial4", first), ("best4", selected)):
@@ -265,6 +289,6 @@ def export_to_archive(ctx: RunContext, first: Candidate, selected: Candidate) ->
                   "train_successes": cand.train_successes, "train_episodes": cand.train_episodes,
                   "model": cfg.model.name}
         manifest = archive.export(ctx.archive_root / kind, cfg.task.name,
-                                  ctx.run_dir / "generations" / f"g{cand.generation:02d}" / "policy", record)
+                                  generation_dir(ctx.run_dir, cand.generation) / "policy", record)
         out[kind] = {"path": str(ctx.archive_root / kind), "version": manifest["version"]}
     return out

@@ -4,20 +4,21 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from omegaconf import OmegaConf
 from rich.progress import Progress
 
 from clo import archive
+from clo.config import CloConfig, ObsConfig, RefConfig, TaskConfig
 from clo.demos.hdf5 import export_demos, record_demos
+from clo.job import absolute
 from clo.protocols import Workspace
 from clo.obs.schema import interface_dict, interface_markdown
-from clo.results import RunRecorder
+from clo.job.records import RunRecorder
 from clo.runtime.episode_cache import EpisodeCache
 from clo.runtime.evaluator import Evaluator
-from clo.runtime.sandbox import sandbox_for_run
+from clo.runtime.backends import sandbox_for_run
 from clo.sim.cases import SPLITS, Case, make_cases
 from clo.sim.registry import get_task, source_tasks
 
@@ -26,7 +27,9 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class RunContext:
-    cfg: object
+    """What a method runs with: its run directory, records, workspace, evaluator and cases, and
+    the job's typed config (``cfg``, a :class:`~clo.config.CloConfig`) it reads its options from."""
+    cfg: CloConfig
     run_dir: Path
     run_id: str
     archive_root: Path
@@ -85,61 +88,67 @@ def policy_digest(policy_dir: Path) -> str:
     return h.hexdigest()
 
 
-def identity(cfg, run_id: str) -> dict:
-    return {"run_id": run_id, "experiment": cfg.experiment, "task": cfg.task.name, "obs": cfg.obs.option,
-            "ref": cfg.ref.name, "model": cfg.model.name, "method": cfg.method.name, "replicate": cfg.replicate}
+def identity(job: CloConfig, run_id: str) -> dict:
+    """The columns that name a run in every results row (and in run.json)."""
+    return {"run_id": run_id, "experiment": job.experiment, "task": job.task.name, "obs": job.obs.option,
+            "ref": job.ref.name, "model": job.model.name, "method": job.method.name, "replicate": job.replicate}
 
 
-def runs_trusted_code_only(cfg) -> bool:
-    """Only clo's own code runs in the sandbox: the embedded agent (model=synth) writes the
-    policies, or method=online (the model acts; no code of its runs). method=evaluate scores a
-    package from anywhere: untrusted."""
-    return cfg.method.name == "online" or (cfg.method.name == "iterative" and cfg.model.name == "synth")
-
-
-def make_context(cfg, run_dir: Path, run_id: str, config_digest: str, original_cwd: Path) -> RunContext:
+def make_context(job: CloConfig, run_dir: Path, run_id: str, config_digest: str, original_cwd: Path) -> RunContext:
+    """Build what the job's method runs with; each part gets its own piece of the typed config."""
     # before anything is simulated: refuses LLM-written code where nothing isolates the filesystem
-    sandbox = sandbox_for_run(cfg.runtime.sandbox, trusted_code=runs_trusted_code_only(cfg))
-    task = get_task(cfg.task.name)
-    root = Path(cfg.archive_root)
-    archive_root = root if root.is_absolute() else original_cwd / root
-    cases = {s: make_cases(task.name, s, getattr(cfg.split, s), seed_base=cfg.split.seed_base) for s in SPLITS}
-    info = {"task_role": cfg.task.role, "generations": cfg.budget.generations, "config_digest": config_digest,
-            "split": cfg.split.name, "budget": cfg.budget.name, "cases": {s: len(c) for s, c in cases.items()},
+    sandbox = sandbox_for_run(job.runtime.sandbox, trusted_code=job.method.runs_trusted_code_only(job.model.name))
+    task = get_task(job.task.name)
+    cases = {s: make_cases(task.name, s, getattr(job.split, s), seed_base=job.split.seed_base) for s in SPLITS}
+    info = {"task_role": job.task.role, "generations": job.budget.generations, "config_digest": config_digest,
+            "split": job.split.name, "budget": job.budget.name, "cases": {s: len(c) for s, c in cases.items()},
             "sandbox": sandbox}
-    recorder = RunRecorder(run_dir, identity(cfg, run_id), info, resume=cfg.resume)
-    ws = Workspace(run_dir / "workspace")
-    iface_args = (cfg.obs.option, task.name, "", cfg.task.horizon, cfg.obs.height, cfg.obs.width)
-    interface = interface_dict(*iface_args)
-    evaluator = Evaluator(task.name, cfg.task.horizon, cfg.obs, cfg.runtime, run_dir / "scratch")
-    ctx = RunContext(cfg, run_dir, run_id, archive_root, recorder, ws, evaluator, interface, cases)
-    if cfg.method.name in ("iterative", "online"):  # both get the demonstrations
-        demos_full = run_dir / "demos" / "demos_full.hdf5"
-        with Progress(disable=not cfg.runtime.progress) as bar:
-            tid = bar.add_task("demos (scripted expert)", total=len(cases["train"]))
-            record_demos(evaluator.env(cases["train"][0]), cases["train"], demos_full,
-                         builder_kw={"height": cfg.obs.height, "width": cfg.obs.width},
-                         progress=lambda: bar.advance(tid))
-        instruction = evaluator.env(cases["train"][0]).instruction()
-        interface["instruction_example"] = instruction
-        ws.init(interface, interface_markdown(*iface_args).replace("Instruction: ", f"Instruction (per case; e.g.): {instruction}", 1))
-        ws.demos.parent.mkdir(parents=True, exist_ok=True)
-        export_demos(demos_full, ws.demos, cfg.obs.option)
-        if cfg.ref.name != "none":
-            ref_dir = Path(cfg.ref.archive)
-            ref_dir = ref_dir if ref_dir.is_absolute() else original_cwd / ref_dir
-            manifest = archive.require(ref_dir, cfg.ref.name, source_tasks())
-            link_archive(ws, ref_dir)
-            recorder.write_run_json(archive_read={"path": str(ref_dir), "version": manifest.get("version"),
-                                                  "tasks": sorted(manifest["tasks"])})
-    if cfg.runtime.episode_cache:
-        root = Path(cfg.runtime.episode_cache)
-        ctx.episode_cache = EpisodeCache(root if root.is_absolute() else original_cwd / root, {
-            "task": task.name, "horizon": cfg.task.horizon, "obs": OmegaConf.to_container(cfg.obs, resolve=True),
-            "sandbox": {**{k: cfg.runtime[k] for k in ("sandbox", "memory_mb", "step_timeout_s", "init_timeout_s",
-                                                       "episode_timeout_s")}, "backend": sandbox["backend"]},
+    recorder = RunRecorder(run_dir, identity(job, run_id), info, resume=job.resume)
+    interface = interface_dict(*interface_args(job.task, job.obs))
+    evaluator = Evaluator(task.name, job.task.horizon, job.obs, job.runtime, run_dir / "scratch")
+    ctx = RunContext(job, run_dir, run_id, absolute(job.archive_root, original_cwd), recorder,
+                     Workspace(run_dir / "workspace"), evaluator, interface, cases)
+    if job.method.uses_model:  # the model gets the demonstrations (and the references it may read)
+        prepare_workspace(ctx, job.task, job.obs, job.runtime.progress)
+        if job.method.reads_references and job.ref.reads_archive:
+            give_references(ctx, job.ref, absolute(job.ref.archive, original_cwd))
+    if job.runtime.episode_cache:
+        ctx.episode_cache = EpisodeCache(absolute(job.runtime.episode_cache, original_cwd), {
+            "task": task.name, "horizon": job.task.horizon, "obs": asdict(job.obs),
+            "sandbox": {**{k: getattr(job.runtime, k) for k in ("sandbox", "memory_mb", "step_timeout_s",
+                                                                 "init_timeout_s", "episode_timeout_s")},
+                        "backend": sandbox["backend"]},
             "interface": interface})
     return ctx
+
+
+def interface_args(task: TaskConfig, obs: ObsConfig) -> tuple:
+    """The arguments of ``interface_dict`` / ``interface_markdown`` for this task and obs option."""
+    return (obs.option, task.name, "", task.horizon, obs.height, obs.width)
+
+
+def prepare_workspace(ctx: RunContext, task: TaskConfig, obs: ObsConfig, progress: bool) -> None:
+    """Record the scripted expert's demos on the Train cases and lay out the agent's workspace."""
+    train, ws = ctx.cases["train"], ctx.workspace
+    demos_full = ctx.run_dir / "demos" / "demos_full.hdf5"
+    with Progress(disable=not progress) as bar:
+        tid = bar.add_task("demos (scripted expert)", total=len(train))
+        record_demos(ctx.evaluator.env(train[0]), train, demos_full,
+                     builder_kw={"height": obs.height, "width": obs.width}, progress=lambda: bar.advance(tid))
+    instruction = ctx.evaluator.env(train[0]).instruction()
+    ctx.interface["instruction_example"] = instruction
+    ws.init(ctx.interface, interface_markdown(*interface_args(task, obs)).replace(
+        "Instruction: ", f"Instruction (per case; e.g.): {instruction}", 1))
+    ws.demos.parent.mkdir(parents=True, exist_ok=True)
+    export_demos(demos_full, ws.demos, obs.option)
+
+
+def give_references(ctx: RunContext, ref: RefConfig, ref_dir: Path) -> None:
+    """Link the archive ``ref`` reads into the workspace; run.json records which version it read."""
+    manifest = archive.require(ref_dir, ref.name, source_tasks())
+    link_archive(ctx.workspace, ref_dir)
+    ctx.recorder.write_run_json(archive_read={"path": str(ref_dir), "version": manifest.get("version"),
+                                              "tasks": sorted(manifest["tasks"])})
 
 
 def link_archive(ws: Workspace, archive_dir: Path) -> None:

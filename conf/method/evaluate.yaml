@@ -1,3 +1,5 @@
 # Score a given policy package: clo method=evaluate policy=DIR [split_name=train|val|test]
-name: evaluate
-evaluate_all_generations_on_test: false
+# Schema and implementation: clo.config.EvaluateMethodConfig (its _target_ runs it).
+defaults:
+  - evaluate_schema
+  - _self_

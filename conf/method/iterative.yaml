@@ -1,3 +1,7 @@
 # The paper's method: generate, evaluate on Train/Validation, improve; select by Validation; Test.
-name: iterative
+# Schema and implementation: clo.config.IterativeMethodConfig (its _target_ runs it).
+defaults:
+  - iterative_schema
+  - _self_
+
 evaluate_all_generations_on_test: true

@@ -1,7 +1,10 @@
 # The paper's online baseline: the LLM acts during each Test episode (needs an LLM model=).
 # clo method=online model=openai   -> Table I's "Online (ours)" row with calls per episode
-name: online
-evaluate_all_generations_on_test: false
+# Schema and implementation: clo.config.OnlineMethodConfig (its _target_ runs it).
+defaults:
+  - online_schema
+  - _self_
+
 max_actions_per_call: 20
 calls_per_episode: 200
 history_turns: 2

@@ -11,18 +11,24 @@ import logging
 import time
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import DictConfig
 
 from clo import archive
-from clo.config import CONF_DIR
+from clo.config import CONF_DIR, CloConfig, register_configs
+from clo.job import absolute
+from clo.job.runner import run_job
 from clo.sim.registry import config_name, source_tasks
 
 log = logging.getLogger(__name__)
+#: the groups a source run chooses itself; every other key comes from the config that needs it
+SOURCE_CONDITIONS = ("task", "obs", "ref", "method")
 
 
-def archive_root(cfg, original_cwd: Path) -> Path:
-    root = Path(cfg.archive_root)
-    return root if root.is_absolute() else Path(original_cwd) / root
+def reads_archive(job: CloConfig) -> bool:
+    """Whether this job gives its agent an archive (then it must exist before the job starts)."""
+    return job.method.reads_references and job.ref.reads_archive
 
 
 def missing_tasks(root: Path) -> list[str]:
@@ -33,23 +39,29 @@ def missing_tasks(root: Path) -> list[str]:
     return [t for t in source_tasks() if t not in have]
 
 
-def source_config(cfg, task: str):
-    """The run config of one archive-building source run, derived from ``cfg``."""
-    src = cfg.copy()
-    OmegaConf.set_struct(src, False)
-    src.pop("hydra", None)  # the sweep-level config of a callback carries Hydra's own node
-    OmegaConf.set_struct(src, True)
-    return OmegaConf.merge(src, {
-        "task": OmegaConf.load(CONF_DIR / "task" / f"{config_name(task)}.yaml"),
-        "obs": OmegaConf.load(CONF_DIR / "obs" / "full.yaml"),
-        "ref": OmegaConf.load(CONF_DIR / "ref" / "none.yaml"),
-        "method": OmegaConf.load(CONF_DIR / "method" / "iterative.yaml"),
-        "experiment": "archive_build", "replicate": 0, "export_archive": True,
-    })
+def compose_root(overrides: list[str]) -> DictConfig:
+    """``hydra.compose`` of the root config, inside a running Hydra app or outside one."""
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name="config", overrides=overrides)
+    register_configs()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
 
 
-def ensure_archive(cfg, original_cwd: Path) -> None:
-    root = archive_root(cfg, original_cwd)
+def source_config(cfg: DictConfig, task: str) -> DictConfig:
+    """The config of one archive-building source run: the root config composed with the source
+    conditions (task, obs=full, ref=none, method=iterative), every other key taken from ``cfg``."""
+    src = compose_root([f"task={config_name(task)}", "obs=full", "ref=none", "method=iterative"])
+    for key in cfg:
+        if key not in (*SOURCE_CONDITIONS, "hydra"):  # a sweep callback's config carries Hydra's node
+            src[key] = cfg[key]
+    src.merge_with({"experiment": "archive_build", "replicate": 0, "export_archive": True})
+    return src
+
+
+def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
+    """Run the source tasks the archives under ``archive_root`` lack (or say how, without autobuild)."""
+    root = absolute(cfg.archive_root, original_cwd)
     todo = missing_tasks(root)
     if not todo:
         return
@@ -58,8 +70,6 @@ def ensure_archive(cfg, original_cwd: Path) -> None:
         raise archive.ArchiveMissing(
             f"ref={cfg.ref.name} reads {root}/{{initial4,best4}}, which lack {', '.join(todo)}. "
             f"Build them first with: {hint}  (or set archive_autobuild=true)")
-    from clo.cli import run_job  # late: cli imports this module
-
     for task in todo:
         run_dir = root / "builds" / f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{task}"
         log.info("archive %s lacks %s: building it first in %s", root, task, run_dir)

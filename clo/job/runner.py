@@ -1,0 +1,92 @@
+"""``run_job``: one job in its run directory, from a composed config, with no Hydra app needed.
+
+The CLI (``clo/cli.py``, the only Hydra entry point) and the archive builder (``clo.archive.build``)
+both call it. The job's method is the function its config names (``method._target_``).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+from hydra.utils import get_method
+from omegaconf import DictConfig
+
+from clo.config import CloConfig, job_config
+from clo.job.records import atomic_write_text, config_digest, read_run_json
+from clo.job.validate import validate
+from clo.method.setup import RunContext, make_context
+
+log = logging.getLogger("clo")
+#: what a finished run returns when it is run again (from its run.json)
+SUMMARY_KEYS = ("outcome", "selected_generation", "first_executable_generation", "test_successes", "test_episodes")
+#: what a run started over (resume=false) loses
+STARTED_OVER = ("generations", "workspace", "selected", "test", "scratch")
+
+
+class ResumeError(RuntimeError):
+    pass
+
+
+def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
+            prepare: Callable[[CloConfig], None] | None = None) -> dict:
+    """One job in ``run_dir``: check the config, resume or start over, ``prepare`` (the CLI builds
+    missing archives there), set up, run the method and record its outcome in run.json."""
+    job = job_config(cfg)
+    validate(job)
+    if job.method.uses_model:
+        from clo.llm import check_credentials  # fails before any simulation; never imports litellm
+        check_credentials(job.model)
+    digest = config_digest(cfg)
+    finished = resume_point(run_dir, digest, job.resume)
+    if finished is not None:
+        return finished
+    if prepare is not None:
+        prepare(job)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ctx = set_up(job, run_dir, digest, original_cwd)
+    try:
+        summary = get_method(job.method._target_)(ctx)
+    except BaseException as exc:
+        ctx.recorder.finish("failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+        raise
+    finally:
+        ctx.evaluator.close()
+    ctx.recorder.finish("done", **summary)
+    log.info("run directory: %s", run_dir)
+    log.info("summary: %s", summary)
+    return summary
+
+
+def resume_point(run_dir: Path, digest: str, resume: bool) -> dict | None:
+    """The summary of a finished run of the same config (then nothing runs), else None. A run of
+    another config in ``run_dir`` is an error under ``resume=true``; ``resume=false`` clears it."""
+    previous = read_run_json(run_dir)
+    if previous and resume:
+        if previous.get("config_digest") != digest:
+            raise ResumeError(f"{run_dir} holds a run of a different config (digest {previous.get('config_digest')}, "
+                              f"now {digest}); choose another run directory or pass resume=false to start it over")
+        if previous.get("status") == "done":
+            log.info("already done, skipped: %s", run_dir)
+            return {k: previous.get(k) for k in SUMMARY_KEYS}
+    elif previous:  # resume=false: start over
+        for sub in STARTED_OVER:
+            shutil.rmtree(run_dir / sub, ignore_errors=True)
+        (run_dir / "results.parquet").unlink(missing_ok=True)
+    return None
+
+
+def set_up(job: CloConfig, run_dir: Path, digest: str, original_cwd: Path) -> RunContext:
+    """``make_context``; a set-up that fails (e.g. no demo could be recorded) says so in run.json."""
+    try:
+        return make_context(job, run_dir, run_dir.name, digest, original_cwd)
+    except BaseException as exc:
+        log.error("run set-up failed: %s: %s", type(exc).__name__, exc)
+        if (run_dir / "run.json").exists():
+            info = read_run_json(run_dir)
+            info.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+            atomic_write_text(run_dir / "run.json", json.dumps(info, indent=1, default=str))
+        raise
