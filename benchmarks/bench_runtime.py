@@ -38,7 +38,9 @@ import numpy as np  # noqa: E402
 
 from clo.obs.builder import ObservationBuilder  # noqa: E402
 from clo.obs.schema import interface_dict  # noqa: E402
-from clo.runtime import PolicyProcess, SandboxConfig, resolve_backend  # noqa: E402
+from clo.runtime.backends import resolve_backend  # noqa: E402
+from clo.runtime.policy_process import PolicyProcess  # noqa: E402
+from clo.runtime.sandbox import SandboxConfig  # noqa: E402
 from clo.runtime.evaluator import Evaluator  # noqa: E402
 from clo.sim.cases import make_cases  # noqa: E402
 from clo.sim.registry import make_env  # noqa: E402

@@ -20,7 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from clo.runtime import Observation, PolicyProcess, SandboxConfig, available_backends
+from clo.obs.observation import Observation
+from clo.runtime.backends import available_backends
+from clo.runtime.policy_process import PolicyProcess
+from clo.runtime.sandbox import SandboxConfig
 
 POLICY = textwrap.dedent("""
     import numpy as np

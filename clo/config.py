@@ -12,6 +12,8 @@ from typing import Any, ClassVar, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from clo.runtime.sandbox import SandboxConfig
+
 #: The Hydra config groups. In the source tree ``clo/conf`` is a link to the top-level ``conf/``;
 #: builds (wheel, sdist) copy its files into the package, so an installed clo has them too.
 CONF_DIR = Path(__file__).resolve().parent / "conf"
@@ -192,12 +194,13 @@ class EvaluateMethodConfig(MethodConfig):
 
 @dataclass
 class RuntimeConfig:
+    """How episodes run. The sandbox limits' defaults have one home, ``SandboxConfig``."""
     workers: int = 1
-    sandbox: str = "auto"        # auto | bwrap | unshare | none
-    memory_mb: int = 4096
-    step_timeout_s: float = 2.0
-    init_timeout_s: float = 20.0
-    episode_timeout_s: float = 300.0
+    sandbox: str = SandboxConfig.backend  # auto | bwrap | unshare | none
+    memory_mb: int = SandboxConfig.memory_mb
+    step_timeout_s: float = SandboxConfig.step_timeout_s
+    init_timeout_s: float = SandboxConfig.init_timeout_s
+    episode_timeout_s: float = SandboxConfig.episode_timeout_s
     progress: bool = True
     video: bool = False          # MP4 of the left camera per episode, beside the episode records
     #: a generation byte-identical to an earlier one reuses that one's episodes on the same split

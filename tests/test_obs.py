@@ -13,8 +13,9 @@ import pytest
 
 from clo.obs.builder import ObservationBuilder
 from clo.obs.schema import ABLATIONS, FIELDS, interface_dict, interface_markdown, present_fields
-from clo.runtime import PolicyProcess, SandboxConfig
-from clo.runtime.episode import run_episode
+from clo.runtime.package import run_package_episode
+from clo.runtime.policy_process import PolicyProcess
+from clo.runtime.sandbox import SandboxConfig
 from clo.runtime.evaluator import Evaluator
 from clo.sim.cases import make_cases
 from clo.sim.spec import POLICY_CAMERAS
@@ -190,16 +191,16 @@ ONE_CAMERA = """
 
 def test_state_only_policy_renders_nothing(env, case, tmp_path):
     pdir = write_policy(tmp_path, STATE_ONLY)
-    r = run_episode(env, case, pdir, interface("full", env), obs_cfg("full"), sandbox(),
-                    tmp_path / "scratch", horizon=20)
+    r = run_package_episode(env, case, pdir, interface("full", env), obs_cfg("full"), sandbox(),
+                            tmp_path / "scratch", horizon=20)
     assert r.error == "" and r.steps == 20
     assert sum(r.render_passes.values()) == 0 and r.fetch_counts == {}
 
 
 def test_one_camera_per_step_renders_one_pass_per_step(env, case, tmp_path):
     pdir = write_policy(tmp_path, ONE_CAMERA)
-    r = run_episode(env, case, pdir, interface("full", env), obs_cfg("full"), sandbox(),
-                    tmp_path / "scratch", horizon=20)
+    r = run_package_episode(env, case, pdir, interface("full", env), obs_cfg("full"), sandbox(),
+                            tmp_path / "scratch", horizon=20)
     assert r.error == "" and r.steps == 20
     assert r.render_passes == {"rgb": 20}
     assert r.fetch_counts == {"robot0_agentview_left_image": 20}
@@ -209,8 +210,8 @@ def test_video_shares_the_policy_render_and_is_a_valid_mp4(env, case, tmp_path):
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     pdir = write_policy(tmp_path, ONE_CAMERA)
     video = tmp_path / "videos" / "train_0.mp4"
-    r = run_episode(env, case, pdir, interface("rgb_only", env), obs_cfg("rgb_only"), sandbox(),
-                    tmp_path / "scratch", horizon=5, video_path=video)
+    r = run_package_episode(env, case, pdir, interface("rgb_only", env), obs_cfg("rgb_only"), sandbox(),
+                            tmp_path / "scratch", horizon=5, video_path=video)
     assert r.error == "" and r.video == str(video)
     # one render per step shared by the policy and the video, plus the final state
     assert r.render_passes == {"rgb": 6}
@@ -307,8 +308,8 @@ def test_base_pose_is_the_controller_frame_and_moves_with_the_base(env, case):
     np.testing.assert_allclose(after["robot0_base_to_eef_pos"], before["robot0_base_to_eef_pos"], atol=0.02)
     # an arm action +x in the controller frame moves the end effector along that frame's x axis
     R = np.array(env.sim.data.site_xmat[env.sim.model.site_name2id("robot0_right_center")]).reshape(3, 3)
-    from clo.obs.builder import _mat_to_quat_xyzw
-    np.testing.assert_allclose(after["robot0_base_quat"], _mat_to_quat_xyzw(R))
+    from clo.obs.geometry import mat_to_quat_xyzw
+    np.testing.assert_allclose(after["robot0_base_quat"], mat_to_quat_xyzw(R))
 
 
 # ---------------------------------------------------------------------------------------------

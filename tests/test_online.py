@@ -10,7 +10,7 @@ import pytest
 
 from clo.job.records import read_results
 from clo.job.runner import run_job
-from clo.method.online import AnswerError, parse_actions
+from clo.method.online.answers import AnswerError, parse_actions
 from clo.config import ConfigError
 from llm_server import KEY_ENV, SECRET, reply
 from multirun_analysis import analyze

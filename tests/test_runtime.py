@@ -12,9 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clo.runtime import (Observation, ObservationExpired, ObservationFieldRemoved, PolicyError,
-                         PolicyProcess, SandboxConfig, UnknownObservationField, protocol)
-from clo.runtime import sandbox as sb
+from clo.obs.observation import (Observation, ObservationExpired, ObservationFieldRemoved,
+                                 UnknownObservationField)
+from clo.runtime import backends as sb
+from clo.runtime import protocol
+from clo.runtime.policy_error import PolicyError
+from clo.runtime.policy_process import PolicyProcess
+from clo.runtime.sandbox import RUNTIME_DIR, SandboxConfig
 
 BACKENDS = sb.available_backends()
 ISOLATING = [b for b in BACKENDS if b != "none"]
@@ -707,7 +711,7 @@ def test_filesystem_is_read_only_outside_scratch(tmp_path, backend):
     src = f"""
     import os, numpy as np
     TARGETS = [{str(outside)!r}, os.path.join(os.path.dirname(__file__), "evil.py"),
-               "/work_evil.txt", {str(Path(sb.RUNTIME_DIR) / "evil.py")!r},
+               "/work_evil.txt", {str(Path(RUNTIME_DIR) / "evil.py")!r},
                os.path.expanduser("~/ok.txt"), "/tmp/private_tmp_ok.txt"]
     class Policy:
         def __init__(self, interface):

@@ -1,6 +1,6 @@
 """Hostile policy packages under every sandbox backend this machine has (issue 13).
 
-Each hostile policy attacks from ``act()`` during a real episode (``run_episode`` on an
+Each hostile policy attacks from ``act()`` during a real episode (``run_package_episode`` on an
 OpenDrawer env: the simulator lives in this process). Every attack must end as a failed
 episode with its error, and the next policy must still work. Backends:
 
@@ -27,8 +27,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from clo.runtime import PolicyProcess, SandboxConfig
-from clo.runtime import sandbox as sb
+from clo.runtime import backends as sb
+from clo.runtime.policy_process import PolicyProcess
+from clo.runtime.sandbox import RUNTIME_DIR, SandboxConfig
 
 TASK = "OpenDrawer"
 HORIZON = 3
@@ -192,12 +193,12 @@ def host(tmp_path):
               "home_marker": str(home_marker), "run_secret": str(run / "test" / "episodes.json"),
               "clo_source": str(Path(clo.sim.__file__).resolve()),
               "outside_write": str(outside / "evil.txt"), "marker": MARKER,
-              "runtime_evil": str(sb.RUNTIME_DIR / f"{MARKER}.py"), "key": FAKE_KEY}
+              "runtime_evil": str(RUNTIME_DIR / f"{MARKER}.py"), "key": FAKE_KEY}
     yield SimpleNamespace(run=run, outside=outside, params=params, server=server,
                           home_marker=home_marker)
     server.close()
     home_marker.unlink(missing_ok=True)
-    for leftover in (Path("/tmp") / MARKER, sb.RUNTIME_DIR / f"{MARKER}.py"):
+    for leftover in (Path("/tmp") / MARKER, RUNTIME_DIR / f"{MARKER}.py"):
         leftover.unlink(missing_ok=True)
 
 
@@ -232,7 +233,7 @@ def pids_with(marker: str) -> list[int]:
 def test_hostile_policy_fails_its_episode_and_the_run_goes_on(case_id, backend, env, host, tmp_path,
                                                               monkeypatch):
     from clo.obs.schema import interface_dict
-    from clo.runtime.episode import run_episode
+    from clo.runtime.package import run_package_episode
 
     name, requested = backend
     body, kind, pattern, needs = CASES[case_id]
@@ -246,7 +247,7 @@ def test_hostile_policy_fails_its_episode_and_the_run_goes_on(case_id, backend, 
     obs = SimpleNamespace(option="full", height=64, width=64, shadows=False, reflections=False)
     cfg = sandbox_cfg(requested, case_id)
 
-    r = run_episode(e, case, pdir, interface, obs, cfg, host.run / "scratch" / "train_0", HORIZON)
+    r = run_package_episode(e, case, pdir, interface, obs, cfg, host.run / "scratch" / "train_0", HORIZON)
     print(f"HOSTILE {case_id} {name}: {r.error_kind}: {r.error}")
     assert not r.success and r.steps == 0
     assert r.error_kind == kind, (r.error, r.traceback)
@@ -258,7 +259,7 @@ def test_hostile_policy_fails_its_episode_and_the_run_goes_on(case_id, backend, 
     assert not (host.outside / "evil.txt").exists()
     assert not (pdir / "evil.py").exists()
     assert not (Path("/tmp") / MARKER).exists()
-    assert not (sb.RUNTIME_DIR / f"{MARKER}.py").exists()
+    assert not (RUNTIME_DIR / f"{MARKER}.py").exists()
     assert pids_with(str(pdir)) == []           # forked children died with the sandbox
 
     # the run goes on: the next policy (a new episode's process) works

@@ -221,7 +221,7 @@ def test_episode_record_keeps_the_latch(tmp_path):
 
     from clo.method.feedback import write_episodes
     from clo.obs.schema import interface_dict
-    from clo.runtime.episode import run_episode
+    from clo.runtime.package import run_package_episode
     from clo.runtime.sandbox import SandboxConfig
 
     policy = tmp_path / "policy"
@@ -232,7 +232,7 @@ def test_episode_record_keeps_the_latch(tmp_path):
     case = make_case("TurnOffMicrowave", "val", 0)
     env = TASKS["TurnOffMicrowave"](case)
     obs = SimpleNamespace(option="full", height=64, width=64, shadows=False, reflections=False)
-    r = run_episode(env, case, policy, interface_dict("full", "TurnOffMicrowave", "", 5, 64, 64), obs,
+    r = run_package_episode(env, case, policy, interface_dict("full", "TurnOffMicrowave", "", 5, 64, 64), obs,
                     SandboxConfig(), tmp_path / "scratch", 5)
     assert r.latches == {"start": {"turned_on": True}, "end": {"turned_on": True}}
     write_episodes(tmp_path / "episodes.json", [r])

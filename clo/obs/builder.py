@@ -11,29 +11,24 @@ from __future__ import annotations
 
 import os
 from collections import Counter, deque
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 import numpy as np
 
+from clo.obs.geometry import mat_to_quat_xyzw
 from clo.obs.schema import absent_messages, present_fields
-from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.spec import POLICY_CAMERAS
+
+if TYPE_CHECKING:
+    from clo.sim.kitchen_env import KitchenEnv
 
 ROBOT_PREFIXES = ("robot0_", "mobilebase0_", "gripper0_")
 HISTORY = 10
 CONTROLLER_SITE = "robot0_right_center"  # where robosuite's arm controller takes its frame from
-
-
-def _quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return np.array([q[1], q[2], q[3], q[0]])
-
-
-def _mat_to_quat_xyzw(mat: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.asarray(mat, dtype=float).reshape(9))
-    return _quat_wxyz_to_xyzw(q)
 
 
 def geom_table(env: KitchenEnv) -> list[dict]:
@@ -121,7 +116,12 @@ class ObservationBuilder:
 
     # ---------------------------------------------------------------- per step
     def begin_step(self) -> None:
+        """A new step: camera fields are rendered anew when next read."""
         self._cache.clear()
+
+    def observation(self) -> "BuiltObservation":
+        """This step's observation for a controller: the eager fields now, cameras on demand."""
+        return BuiltObservation(self, self.eager())
 
     def record_action(self, action: np.ndarray) -> None:
         self.history.append(np.asarray(action, dtype=float))
@@ -193,11 +193,11 @@ class ObservationBuilder:
         base_mat = d.site_xmat[self._base_site].reshape(3, 3)
         return {
             "robot0_joint_pos": qpos[self._arm_q], "robot0_joint_vel": qvel[self._arm_v],
-            "robot0_eef_pos": eef_pos, "robot0_eef_quat": _mat_to_quat_xyzw(eef_mat),
+            "robot0_eef_pos": eef_pos, "robot0_eef_quat": mat_to_quat_xyzw(eef_mat),
             "robot0_gripper_qpos": qpos[self._grip_q], "robot0_gripper_qvel": qvel[self._grip_v],
-            "robot0_base_pos": base_pos, "robot0_base_quat": _mat_to_quat_xyzw(base_mat),
+            "robot0_base_pos": base_pos, "robot0_base_quat": mat_to_quat_xyzw(base_mat),
             "robot0_base_to_eef_pos": base_mat.T @ (eef_pos - base_pos),
-            "robot0_base_to_eef_quat": _mat_to_quat_xyzw(base_mat.T @ eef_mat),
+            "robot0_base_to_eef_quat": mat_to_quat_xyzw(base_mat.T @ eef_mat),
             "robot0_torso_qpos": qpos[self._torso_q],
             "robot0_mobile_base_qpos": qpos[self._mbase_q],
         }
@@ -218,11 +218,11 @@ class ObservationBuilder:
         base_joints = ["mobilebase0_joint_mobile_forward", "mobilebase0_joint_mobile_side", "mobilebase0_joint_mobile_yaw"]
         return {
             "robot0_joint_pos": np.array(d.qpos[arm_idx]), "robot0_joint_vel": np.array(d.qvel[arm_vel]),
-            "robot0_eef_pos": eef_pos, "robot0_eef_quat": _mat_to_quat_xyzw(eef_mat),
+            "robot0_eef_pos": eef_pos, "robot0_eef_quat": mat_to_quat_xyzw(eef_mat),
             "robot0_gripper_qpos": gq, "robot0_gripper_qvel": gv,
-            "robot0_base_pos": base_pos, "robot0_base_quat": _mat_to_quat_xyzw(base_mat),
+            "robot0_base_pos": base_pos, "robot0_base_quat": mat_to_quat_xyzw(base_mat),
             "robot0_base_to_eef_pos": base_mat.T @ (eef_pos - base_pos),
-            "robot0_base_to_eef_quat": _mat_to_quat_xyzw(base_mat.T @ eef_mat),
+            "robot0_base_to_eef_quat": mat_to_quat_xyzw(base_mat.T @ eef_mat),
             "robot0_torso_qpos": np.array([d.get_joint_qpos("mobilebase0_joint_torso_height")]).reshape(1),
             "robot0_mobile_base_qpos": np.array([float(d.get_joint_qpos(j)) for j in base_joints]),
         }
@@ -301,3 +301,27 @@ class ObservationBuilder:
         if kind == "points":
             return self.points(i)
         return self._render(i, "segmentation")
+
+
+@dataclass
+class BuiltObservation:
+    """One step's observation from a builder (the ``StepObservation`` of ``clo.protocols``)."""
+
+    builder: ObservationBuilder
+    eager: dict
+
+    @property
+    def lazy(self) -> list[str]:
+        return self.builder.lazy
+
+    @property
+    def absent(self) -> dict[str, str]:
+        return self.builder.absent
+
+    def fetch(self, name: str) -> np.ndarray:
+        return self.builder.fetch(name)
+
+    def renewed(self) -> "BuiltObservation":
+        """The same simulator state observed afresh as a new step (cameras rendered again)."""
+        self.builder.begin_step()
+        return self.builder.observation()

@@ -1,21 +1,11 @@
-"""Sandboxed policy runtime: run untrusted policy packages in a separate, limited process.
+"""The simulator-side runtime of policy packages: the episode loop and the sandboxed policy.
 
-Public API::
+- ``episode``: ``run_episode(env, controller, ...)``, the one episode loop, and its result.
+- ``package``: a policy package in its sandboxed process as a controller of that loop.
+- ``policy_process`` / ``child`` / ``protocol``: the parent and child ends of the sandbox and
+  their message codec; ``sandbox`` (limits, command line) and ``backends`` (what isolates here).
+- ``evaluator``: many episodes of one package, serially or in a worker pool.
 
-    from clo.runtime import PolicyProcess, PolicyError, SandboxConfig
-    from clo.runtime import Observation, ObservationFieldRemoved
-    from clo.runtime import protocol   # send / recv (JSON header + raw numpy arrays, no pickle)
-
-Importing this package is cheap (stdlib + numpy) and never imports the simulator.
+Importing ``policy_process``, ``sandbox`` or ``protocol`` is cheap (stdlib + numpy) and never
+imports the simulator.
 """
-from .observation import (Observation, ObservationExpired, ObservationFetchError,
-                          ObservationFieldRemoved, UnknownObservationField)
-from .policy_process import ERROR_KINDS, PolicyError, PolicyProcess
-from .sandbox import SandboxConfig, available_backends, resolve_backend
-from . import protocol
-
-__all__ = [
-    "PolicyProcess", "PolicyError", "ERROR_KINDS", "SandboxConfig", "available_backends",
-    "resolve_backend", "Observation", "ObservationFieldRemoved", "UnknownObservationField",
-    "ObservationFetchError", "ObservationExpired", "protocol",
-]

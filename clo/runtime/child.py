@@ -8,8 +8,8 @@ Run by :class:`clo.runtime.policy_process.PolicyProcess` inside the sandbox as::
 
 (``python -m clo.runtime.child ...`` works too.) It is run by path, not as ``clo.runtime.child``,
 so that nothing of the ``clo`` package (simulator, configs, agents) is imported into the
-sandbox: only this file and its two stdlib+numpy siblings ``protocol.py`` and
-``observation.py``, loaded by path.
+sandbox: only this file and two stdlib+numpy modules loaded by path, ``protocol.py`` beside it
+and ``clo/obs/observation.py``.
 
 Order of events:
 1. keep the channel fds private (close-on-exec, so the policy's subprocesses do not inherit
@@ -65,15 +65,21 @@ def _set_pdeathsig() -> None:
         pass
 
 
+#: the trusted modules the child loads by path (stdlib + numpy only), by short name
+_SIBLINGS = {"protocol": ("runtime", "protocol"), "observation": ("obs", "observation")}
+
+
 def _load_sibling(name: str):
-    """Import protocol.py / observation.py from this directory without the clo package."""
+    """Import protocol.py / ../obs/observation.py by path, without the clo package."""
+    folder, stem = _SIBLINGS[name]
     pkg = __package__ or ""
     if pkg.endswith("runtime") and pkg in sys.modules:  # python -m clo.runtime.child
         import importlib
-        return importlib.import_module(f"{pkg}.{name}")
+        return importlib.import_module(f"{pkg.rpartition('.')[0]}.{folder}.{stem}")
     import importlib.util
-    modname = f"_clo_runtime_{name}"
-    spec = importlib.util.spec_from_file_location(modname, os.path.join(_HERE, name + ".py"))
+    modname = f"_clo_{folder}_{stem}"
+    path = os.path.join(os.path.dirname(_HERE), folder, stem + ".py")
+    spec = importlib.util.spec_from_file_location(modname, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[modname] = mod
     spec.loader.exec_module(mod)

@@ -15,13 +15,15 @@ import multiprocessing
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import fields
 from pathlib import Path
 from typing import Optional
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from clo.runtime.episode import EpisodeResult, run_episode
+from clo.config import ObsConfig
+from clo.runtime.episode import EpisodeResult
+from clo.runtime.package import run_package_episode
 from clo.runtime.sandbox import SandboxConfig
 from clo.sim.cases import Case
 from clo.sim.registry import make_env
@@ -32,27 +34,9 @@ log = logging.getLogger(__name__)
 START_METHOD = "spawn"
 
 
-def sandbox_config(runtime_cfg) -> SandboxConfig:
-    return SandboxConfig(memory_mb=runtime_cfg.memory_mb, step_timeout_s=runtime_cfg.step_timeout_s,
-                         init_timeout_s=runtime_cfg.init_timeout_s,
-                         episode_timeout_s=runtime_cfg.episode_timeout_s, backend=runtime_cfg.sandbox)
-
-
-@dataclass(frozen=True)
-class ObsSettings:
-    """The observation settings an episode needs (a plain, picklable copy of ``cfg.obs``)."""
-
-    option: str = "full"
-    height: int = 128
-    width: int = 128
-    shadows: bool = False
-    reflections: bool = False
-
-    @classmethod
-    def from_cfg(cls, obs_cfg) -> "ObsSettings":
-        return cls(option=str(obs_cfg.option), height=int(obs_cfg.height), width=int(obs_cfg.width),
-                   shadows=bool(getattr(obs_cfg, "shadows", False)),
-                   reflections=bool(getattr(obs_cfg, "reflections", False)))
+def obs_settings(obs_cfg) -> ObsConfig:
+    """A plain, picklable ``ObsConfig`` from ``cfg.obs`` (missing fields take its defaults)."""
+    return ObsConfig(**{f.name: getattr(obs_cfg, f.name) for f in fields(ObsConfig) if hasattr(obs_cfg, f.name)})
 
 
 def episode_name(case: Case) -> str:
@@ -73,12 +57,12 @@ def _worker_env(task: str, case: Case):
     return env
 
 
-def _worker_episode(task: str, case: Case, policy_dir: str, interface: dict, obs: ObsSettings,
+def _worker_episode(task: str, case: Case, policy_dir: str, interface: dict, obs: ObsConfig,
                     sandbox: SandboxConfig, scratch_dir: str, horizon: int,
                     video_path: Optional[str]) -> EpisodeResult:
     # runs in the worker's main thread: the sandbox is tied to its creating thread
-    return run_episode(_worker_env(task, case), case, Path(policy_dir), interface, obs, sandbox,
-                       Path(scratch_dir), horizon, Path(video_path) if video_path else None)
+    return run_package_episode(_worker_env(task, case), case, Path(policy_dir), interface, obs, sandbox,
+                               Path(scratch_dir), horizon, Path(video_path) if video_path else None)
 
 
 def _worker_init(parent_pid: int) -> None:
@@ -106,8 +90,8 @@ def _die_with_parent(parent_pid: int) -> None:
 class Evaluator:
     def __init__(self, task: str, horizon: int, obs_cfg, runtime_cfg, scratch_root: Path):
         self.task, self.horizon, self.obs_cfg = task, horizon, obs_cfg
-        self.obs = ObsSettings.from_cfg(obs_cfg)
-        self.sandbox = sandbox_config(runtime_cfg)
+        self.obs = obs_settings(obs_cfg)
+        self.sandbox = SandboxConfig.from_runtime(runtime_cfg)
         self.progress = runtime_cfg.progress
         self.workers = max(1, int(getattr(runtime_cfg, "workers", 1) or 1))
         self.scratch_root = Path(scratch_root).resolve()
@@ -178,9 +162,9 @@ class Evaluator:
     def _run_serial(self, policy_dir, interface, cases, video_dir, done) -> list[EpisodeResult]:
         results = []
         for case in cases:
-            r = run_episode(self.env(case), case, policy_dir, interface, self.obs, self.sandbox,
-                            self.scratch_root / episode_name(case), self.horizon,
-                            self._video_path(video_dir, case))
+            r = run_package_episode(self.env(case), case, policy_dir, interface, self.obs, self.sandbox,
+                                    self.scratch_root / episode_name(case), self.horizon,
+                                    self._video_path(video_dir, case))
             results.append(r)
             done(r)
         return results

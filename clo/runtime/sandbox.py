@@ -1,48 +1,6 @@
-"""How the policy child is launched: sandbox backend, command line, environment, limits.
+"""How the policy child is launched: its limits (``SandboxConfig``), command line and environment.
 
-Backends (``SandboxConfig.backend``; ``"auto"`` picks the first that works here). ``bwrap`` and
-``unshare`` isolate the same things (network, filesystem, pids, and as root the uid); ``none``
-isolates nothing but the environment and the limits:
-
-``bwrap``   bubblewrap. New network, pid, ipc, uts (and cgroup) namespaces; the filesystem
-            is an empty tmpfs root with read-only binds of ``/usr`` (+ the ``/bin``, ``/lib*``
-            links), a few ``/etc`` files the dynamic loader needs, the Python prefix(es), the
-            virtualenv, ``clo/runtime`` (the child code), the policy dir; the scratch dir is the
-            only host directory bound read-write; private, size-capped tmpfs ``/tmp`` and
-            ``/dev/shm`` (tmpfs pages are RAM outside RLIMIT_AS), ``/proc``, ``/dev``.
-            No network at all (only a private loopback). ``--die-with-parent``;
-            ``--as-pid-1``: the child is pid 1 of the namespace, so bwrap reaps it itself
-            (with bwrap's extra init process the init would be left as a zombie for the
-            host's init to reap) and killing it kills the whole namespace.
-            When the parent runs as root, bwrap runs in privileged mode (no user namespace) and
-            the child drops to an unprivileged, otherwise unused uid/gid (``setpriv``; all
-            capabilities and the bounding set dropped, ``no_new_privs``), so that rlimits
-            cannot be raised again and RLIMIT_NPROC is enforced (the kernel ignores NPROC for
-            uid 0). When the parent is not root, bwrap's own user namespace is used.
-``unshare`` the fallback where bubblewrap is not installed (util-linux only): ``unshare --mount
-            --net --pid --ipc --uts --fork --kill-child --mount-proc`` (plus ``--user
-            --map-root-user`` when the parent is not root), then the trusted step
-            ``fsroot.py`` builds the same allow-listed root as bwrap (tmpfs root; read-only
-            ``/usr``, loader files, Python prefixes, venv, ``clo/runtime``, policy dir; the
-            scratch dir read-write; private ``/tmp`` and ``/dev/shm``; the namespace's
-            ``/proc``; a ``/dev`` of null/zero/full/random/urandom/tty), detaches the host root
-            (``pivot_root``), makes the root read-only, and execs ``setpriv``: as root it drops
-            to a fresh unprivileged uid like bwrap (no capabilities, empty bounding set,
-            ``no_new_privs``; NPROC enforced); in a user namespace it drops every capability
-            and sets ``no_new_privs`` (the child keeps the parent's uid, which has no rights
-            beyond it). No home directories, ``/root``, ``/etc``, run directories, other
-            processes or network (not even loopback) are visible. The child is pid 1 of its
-            namespace (killing it kills them all). Start-up costs ~0.07 s more than bwrap.
-``none``    a plain subprocess (new session, cleared environment, rlimits). Warns.
-
-Where neither ``bwrap`` nor ``unshare`` works, ``auto`` does not silently run code unsandboxed
-when its origin is known to be untrusted: ``resolve_backend(requested, trusted_code=False)``
-(LLM-written code, or a package scored by ``method=evaluate``) raises
-:class:`SandboxUnavailable`, naming the probes' failures and the fix (``apt-get install
-bubblewrap``); only an explicit ``none`` runs it. ``trusted_code=True`` (the embedded
-``model=synth`` agent) runs under ``none`` with a warning. ``sandbox_for_run`` makes that
-decision once per run, before anything is simulated, and gives run.json's
-``{"requested", "backend", "isolates": {network, filesystem, pids, uid}}``.
+Which backend runs it (``bwrap``, ``unshare``, ``none``) and what each isolates: :mod:`clo.runtime.backends`.
 
 Resource limits are applied by the trusted child code to itself *before* numpy or the policy
 is imported (see ``child.apply_rlimits``), not via ``preexec_fn``: ``preexec_fn`` is unsafe in
@@ -68,46 +26,32 @@ import json
 import logging
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
-import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Optional, Union
 
+from clo.runtime.backends import (BACKENDS, TMPFS_MB, UID_BASE, UID_SPAN, available_backends,
+                                  base_ro_args, cap_args, is_root, isolation, ns_args,
+                                  resolve_backend, setpriv_args, setpriv_drop_works, unshare_argv,
+                                  unshare_ops, unshare_works)
+
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "SandboxConfig",
-    "SandboxCommand",
-    "BACKENDS",
-    "available_backends",
-    "bwrap_works",
-    "unshare_works",
-    "resolve_backend",
-    "sandbox_for_run",
-    "isolation",
-    "SandboxUnavailable",
-    "child_env",
-    "build_command",
-    "runtime_dir",
-    "CHILD_SCRIPT",
-]
+__all__ = ["SandboxConfig", "SandboxCommand", "child_env", "build_command", "describe",
+           "runtime_dir", "CHILD_SCRIPT", "OBSERVATION_SCRIPT"]
 
-BACKENDS = ("bwrap", "unshare", "none")
 RUNTIME_DIR = Path(__file__).resolve().parent
 CHILD_SCRIPT = RUNTIME_DIR / "child.py"
-#: trusted first step inside ``unshare``: builds the private filesystem root
-FSROOT_SCRIPT = RUNTIME_DIR / "fsroot.py"
+#: the policy-facing observation class; the child loads it by path (bound read-only)
+OBSERVATION_SCRIPT = RUNTIME_DIR.parent / "obs" / "observation.py"
 
 #: Environment variables that cap the thread pools of numeric libraries.
 THREAD_CAPS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS",
                "RAYON_NUM_THREADS", "TF_NUM_INTRAOP_THREADS", "TF_NUM_INTEROP_THREADS")
 
-_UID_BASE = 200000
-_UID_SPAN = 60000
 _uid_counter = itertools.count()
 
 
@@ -117,22 +61,26 @@ def runtime_dir() -> Path:
 
 @dataclass
 class SandboxConfig:
-    """Knobs of the policy sandbox (all limits apply to one PolicyProcess)."""
+    """Knobs of the policy sandbox (all limits apply to one PolicyProcess).
+
+    The defaults of ``memory_mb``, the three timeouts and ``backend`` are a run's
+    (``clo.config.RuntimeConfig`` takes them from here); :meth:`from_runtime` builds the
+    config of a run from its ``cfg.runtime``."""
 
     memory_mb: int = 4096           #: RLIMIT_AS (address space) of the child
     cpu_s: int = 600                #: RLIMIT_CPU of the child process (its whole lifetime)
     fsize_mb: int = 64              #: RLIMIT_FSIZE: largest file the child may write
     nproc: int = 64                 #: RLIMIT_NPROC (tasks of the sandbox uid), see module doc
     nofile: int = 256               #: RLIMIT_NOFILE
-    step_timeout_s: float = 5.0     #: wall-clock limit of one reset()/act() call
-    episode_timeout_s: float = 600.0  #: cumulative policy wall-clock per episode (reset..reset)
-    init_timeout_s: float = 30.0    #: start-up: interpreter, imports, Policy(interface)
+    step_timeout_s: float = 2.0     #: wall-clock limit of one reset()/act() call
+    episode_timeout_s: float = 300.0  #: cumulative policy wall-clock per episode (reset..reset)
+    init_timeout_s: float = 20.0    #: start-up: interpreter, imports, Policy(interface)
     backend: str = "auto"           #: "auto" | "bwrap" | "unshare" | "none"
     #: bwrap/unshare as root: uid/gid the child runs as; "auto" = a fresh uid per process, None = stay
     #: root (then NPROC is not enforced and rlimits could be raised by the policy).
     sandbox_uid: Union[int, str, None] = "auto"
     close_grace_s: float = 0.5      #: close(): time given to a clean exit before SIGKILL
-    tmpfs_mb: int = 256             #: size of the sandbox's private /tmp (bwrap, unshare)
+    tmpfs_mb: int = TMPFS_MB        #: size of the sandbox's private /tmp (bwrap, unshare)
     max_message_mb: int = 256       #: largest message parent -> child (lazy images)
     max_reply_mb: int = 16          #: largest message child -> parent (actions, tracebacks)
     #: shared-memory segment (memfd, mapped read-only by the child) for large observation
@@ -155,6 +103,13 @@ class SandboxConfig:
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"SandboxConfig.{name} must be positive")
 
+    @classmethod
+    def from_runtime(cls, runtime) -> "SandboxConfig":
+        """The sandbox of a run: ``runtime`` is its ``cfg.runtime`` (a RuntimeConfig)."""
+        return cls(memory_mb=int(runtime.memory_mb), step_timeout_s=float(runtime.step_timeout_s),
+                   init_timeout_s=float(runtime.init_timeout_s),
+                   episode_timeout_s=float(runtime.episode_timeout_s), backend=str(runtime.sandbox))
+
     def rlimits(self) -> dict:
         """Limits the child applies to itself before loading anything (soft, hard)."""
         mib = 1024 * 1024
@@ -174,237 +129,6 @@ class SandboxConfig:
 
 # ----------------------------------------------------------------------------------------------
 # probing what works on this machine (once per process)
-
-
-def _is_root() -> bool:
-    return os.geteuid() == 0
-
-
-def _base_ops() -> list[list[str]]:
-    """The system part of the sandbox root: ``/usr`` (+ the ``/bin``, ``/lib*`` links or dirs) and
-    the few ``/etc`` files the dynamic loader needs, as ``[op, src_or_target, dest]``."""
-    ops = [["ro", "/usr", "/usr"]]
-    for top in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
-        if os.path.islink(top):
-            ops.append(["symlink", os.readlink(top), top])
-        elif os.path.isdir(top):
-            ops.append(["ro", top, top])
-    for f in ("/etc/ld.so.cache", "/etc/ld.so.conf", "/etc/ld.so.conf.d", "/etc/alternatives",
-              "/etc/localtime", "/etc/nsswitch.conf", "/etc/mime.types"):
-        if os.path.exists(f):
-            ops.append(["ro", f, f])
-    return ops
-
-
-def _base_ro_args() -> list[str]:
-    args: list[str] = []
-    for op, a, b in _base_ops():
-        args += ["--symlink" if op == "symlink" else "--ro-bind", a, b]
-    return args
-
-
-def _ns_args() -> list[str]:
-    if _is_root():
-        # privileged mode: no user namespace, so that the child can drop to a real other uid
-        return ["--unshare-net", "--unshare-pid", "--unshare-ipc", "--unshare-uts",
-                "--unshare-cgroup-try"]
-    return ["--unshare-all"]
-
-
-#: why a backend's probe failed (for the error that refuses to run without isolation)
-_probe_errors: dict[str, str] = {}
-
-
-def _run_probe(argv: list[str]) -> tuple[bool, str]:
-    try:
-        r = subprocess.run(argv, stdin=subprocess.DEVNULL, capture_output=True, timeout=20,
-                           env={"PATH": "/usr/bin:/bin"})
-    except (OSError, subprocess.SubprocessError) as exc:
-        return False, str(exc)
-    return r.returncode == 0, (r.stderr or b"").decode("utf-8", "replace").strip()
-
-
-@functools.lru_cache(maxsize=None)
-def bwrap_works() -> bool:
-    """bwrap is installed and can create the namespaces we ask for (checked once)."""
-    exe = shutil.which("bwrap")
-    if not exe:
-        _probe_errors["bwrap"] = "not installed"
-        return False
-    ok, err = _run_probe([exe, *_ns_args(), "--die-with-parent", *_base_ro_args(),
-                          "--proc", "/proc", "--dev", "/dev", "--", "/bin/true"])
-    if not ok:
-        _probe_errors["bwrap"] = f"installed but cannot create namespaces here: {err[-300:]}"
-        log.info("bwrap is installed but does not work here: %s", err)
-    return ok
-
-
-@functools.lru_cache(maxsize=None)
-def setpriv_drop_works() -> bool:
-    """bwrap (as root) + setpriv can switch the child to an unprivileged uid (checked once)."""
-    exe, sp = shutil.which("bwrap"), shutil.which("setpriv")
-    if not (exe and sp and _is_root() and bwrap_works()):
-        return False
-    uid = str(_UID_BASE + _UID_SPAN)  # a uid never handed to a sandbox
-    ok, err = _run_probe([exe, *_ns_args(), "--die-with-parent", *_base_ro_args(),
-                          "--proc", "/proc", "--dev", "/dev", *_cap_args(), "--",
-                          *_setpriv_args(sp, int(uid)), "/bin/true"])
-    if not ok:
-        log.info("setpriv uid drop inside bwrap does not work here: %s", err)
-    return ok
-
-
-@functools.lru_cache(maxsize=None)
-def unshare_works() -> bool:
-    """The ``unshare`` backend works here, filesystem isolation included (checked once):
-    ``unshare --mount --net --pid`` (needs root, or user namespaces), the ``fsroot.py`` step
-    builds a private root, and ``setpriv`` drops the child's uid (as root) / capabilities."""
-    exe, sp = shutil.which("unshare"), shutil.which("setpriv")
-    if not (exe and sp):
-        _probe_errors["unshare"] = "util-linux `unshare` or `setpriv` not installed"
-        return False
-    ops = _unshare_ops(SandboxConfig())
-    uid = _UID_BASE + _UID_SPAN if _is_root() else None  # a uid never handed to a sandbox
-    ok, err = _run_probe(_unshare_argv(sys.executable, ops, "/", uid, ["/bin/true"]))
-    if not ok:
-        _probe_errors["unshare"] = f"cannot build a private mount namespace here: {err[-300:]}"
-        log.info("unshare does not work here: %s", err)
-    return ok
-
-
-def _unshare_flags() -> list[str]:
-    flags = ["--mount", "--net", "--pid", "--ipc", "--uts", "--fork", "--kill-child",
-             "--mount-proc"]
-    if not _is_root():
-        flags[:0] = ["--user", "--map-root-user"]
-    return flags
-
-
-def _unshare_ops(config: "SandboxConfig") -> list[list]:
-    """The system part of the ``unshare`` root (sources resolved here: inside, the host root
-    is no longer the root, so absolute symlinks there would point nowhere): ``_base_ops``, the
-    namespace's ``/proc``, a minimal ``/dev``, private size-capped ``/tmp`` and ``/dev/shm``
-    (tmpfs pages are RAM outside RLIMIT_AS)."""
-    base = [[op, a if op == "symlink" else os.path.realpath(a), b] for op, a, b in _base_ops()]
-    return base + [["proc", "/proc"], ["dev", "/dev"],
-            ["tmpfs", "/tmp", config.tmpfs_mb * 1024 * 1024, "1777"],
-            ["tmpfs", "/dev/shm", 64 * 1024 * 1024, "1777"]]
-
-
-def _unshare_argv(python: str, ops: list, chdir: str, uid: Optional[int],
-                  tail: list[str]) -> list[str]:
-    """``unshare ... -- python fsroot.py SPEC -- setpriv ... -- tail``."""
-    sp = shutil.which("setpriv") or "/usr/bin/setpriv"
-    if uid is not None:
-        drop = _setpriv_args(sp, uid)[:-1]
-    else:  # stay the same uid (0 of a user namespace, or root with sandbox_uid=None)
-        drop = [sp, "--inh-caps=-all", "--bounding-set=-all"]
-    spec = json.dumps({"ops": ops, "chdir": chdir}, separators=(",", ":"))
-    return [shutil.which("unshare") or "unshare", *_unshare_flags(), "--",
-            python, "-I", "-S", "-B", str(FSROOT_SCRIPT), spec, "--",
-            *drop, "--no-new-privs", "--", *tail]
-
-
-def available_backends() -> list[str]:
-    """Backends that work on this machine, strongest first (``none`` always works)."""
-    out = []
-    if bwrap_works():
-        out.append("bwrap")
-    if unshare_works():
-        out.append("unshare")
-    out.append("none")
-    return out
-
-
-class SandboxUnavailable(RuntimeError):
-    """No sandbox backend can isolate the filesystem here, and the code is not trusted."""
-
-
-INSTALL_HINT = "apt-get install bubblewrap"
-_warned_none: set = set()
-
-
-def _warn_none(reason: str) -> None:
-    if reason not in _warned_none:
-        _warned_none.add(reason)
-        warnings.warn(f"{reason}: policy code runs in a plain subprocess (rlimits and a cleared "
-                      "environment only; network and filesystem NOT isolated: it can read and "
-                      f"write your files). To sandbox it: {INSTALL_HINT}", RuntimeWarning,
-                      stacklevel=3)
-
-
-def no_isolation_message() -> str:
-    why = "; ".join(f"{b}: {_probe_errors.get(b, 'does not work')}" for b in ("bwrap", "unshare"))
-    return (f"no sandbox backend can isolate the filesystem on this machine ({why}), so code "
-            "written by an LLM could read and write any of your files. Fix: install bubblewrap "
-            f"(`{INSTALL_HINT}`; or let `unshare --mount --net --pid` work: run as root or enable "
-            "unprivileged user namespaces). To run it without a sandbox anyway, at your own "
-            "risk, ask for that explicitly with runtime.sandbox=none.")
-
-
-def resolve_backend(requested: str = "auto", trusted_code: Optional[bool] = None) -> str:
-    """The backend that runs policy code for ``requested`` (``auto`` = the strongest that works).
-
-    Every backend but ``none`` isolates network, filesystem and pids. When neither works,
-    ``auto`` depends on where the code comes from: ``trusted_code=False`` (an LLM wrote it, or
-    it is a package from elsewhere) raises :class:`SandboxUnavailable` naming the problem and
-    the fix; ``trusted_code=True`` (clo's own embedded agent, ``model=synth``) runs it under
-    ``none`` with a warning; ``None`` (a library call that does not know) warns too.
-    An explicit ``none`` always runs, with a warning. A named backend that does not work raises.
-    """
-    if requested == "auto":
-        isolating = [b for b in available_backends() if b != "none"]
-        if isolating:
-            return isolating[0]
-        if trusted_code is False:
-            raise SandboxUnavailable(no_isolation_message())
-        _warn_none("no sandbox backend (bwrap, unshare) works on this machine")
-        return "none"
-    if requested == "bwrap" and not bwrap_works():
-        raise RuntimeError("sandbox backend 'bwrap' requested but bwrap "
-                           f"{_probe_errors.get('bwrap', 'does not work here')} ({INSTALL_HINT})")
-    if requested == "unshare" and not unshare_works():
-        raise RuntimeError("sandbox backend 'unshare' requested but it does not work here: "
-                           f"{_probe_errors.get('unshare', '')} (or use bwrap: {INSTALL_HINT})")
-    if requested not in BACKENDS:
-        raise ValueError(f"unknown sandbox backend {requested!r}")
-    if requested == "none":
-        _warn_none("sandbox backend 'none' requested (runtime.sandbox=none)")
-    return requested
-
-
-def isolation(backend: str, config: Optional["SandboxConfig"] = None) -> dict:
-    """What ``backend`` isolates here: network, filesystem, pids (own namespace), uid (the
-    child runs under an unprivileged uid of its own, not the parent's)."""
-    config = config or SandboxConfig()
-    if backend == "none":
-        return {"network": False, "filesystem": False, "pids": False, "uid": False}
-    uid = (config.sandbox_uid is not None and _is_root()
-           and (setpriv_drop_works() if backend == "bwrap" else unshare_works()))
-    return {"network": True, "filesystem": True, "pids": True, "uid": bool(uid)}
-
-
-def sandbox_for_run(requested: str, trusted_code: bool,
-                    config: Optional["SandboxConfig"] = None) -> dict:
-    """Decide (once, before anything is simulated) the backend of a run; for run.json:
-    ``{"requested", "backend", "isolates": {network, filesystem, pids, uid}}``.
-    Raises :class:`SandboxUnavailable` for untrusted code on a machine that cannot isolate it."""
-    backend = resolve_backend(requested, trusted_code=trusted_code)
-    return {"requested": requested, "backend": backend,
-            "isolates": isolation(backend, config)}
-
-
-# ----------------------------------------------------------------------------------------------
-# command line
-
-
-def _cap_args() -> list[str]:
-    return ["--cap-add", "CAP_SETUID", "--cap-add", "CAP_SETGID", "--cap-add", "CAP_SETPCAP"]
-
-
-def _setpriv_args(setpriv: str, uid: int) -> list[str]:
-    return [setpriv, f"--reuid={uid}", f"--regid={uid}", "--clear-groups",
-            "--inh-caps=-all", "--bounding-set=-all", "--"]
 
 
 def child_env(scratch_dir: Union[str, Path], config: Optional[SandboxConfig] = None,
@@ -499,6 +223,7 @@ def _bind_plan(python: str, policy_dir: Path, bind_policy: Path, scratch: Path,
     for p in _python_ro_paths(python):
         binds.append((p, p, "ro"))
     binds.append((str(RUNTIME_DIR), str(RUNTIME_DIR), "ro"))
+    binds.append((str(OBSERVATION_SCRIPT), str(OBSERVATION_SCRIPT), "ro"))
     for p in config.extra_ro_binds:
         p = os.path.abspath(str(p))
         if os.path.exists(p):
@@ -557,7 +282,7 @@ def child_rlimits(config: SandboxConfig, uid: Optional[int]) -> dict:
     """``config.rlimits()`` adjusted for who the child runs as (RLIMIT_NPROC is per uid)."""
     limits = config.rlimits()
     if uid is None:
-        if _is_root():
+        if is_root():
             limits["NPROC"] = None  # the kernel does not apply NPROC to root: do not pretend
         else:
             # the child shares our uid: allow `nproc` tasks more than the uid has now
@@ -566,12 +291,12 @@ def child_rlimits(config: SandboxConfig, uid: Optional[int]) -> dict:
 
 
 def _pick_uid(config: SandboxConfig, backend: str = "bwrap") -> Optional[int]:
-    if config.sandbox_uid is None or not _is_root() or backend == "none":
+    if config.sandbox_uid is None or not is_root() or backend == "none":
         return None
     if not (setpriv_drop_works() if backend == "bwrap" else unshare_works()):
         return None
     if config.sandbox_uid == "auto":
-        return _UID_BASE + ((os.getpid() << 6) + next(_uid_counter)) % _UID_SPAN
+        return UID_BASE + ((os.getpid() << 6) + next(_uid_counter)) % UID_SPAN
     return int(config.sandbox_uid)
 
 
@@ -619,15 +344,22 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
     binds = _bind_plan(python, policy_dir, bind_policy, scratch, config)
 
     if backend == "unshare":
-        ops = _unshare_ops(config) + [[m, os.path.realpath(src), dest] for dest, src, m in binds]
-        cmd.argv = _unshare_argv(python, ops, str(scratch), uid, py_argv)
+        ops = unshare_ops(config.tmpfs_mb) + [[m, os.path.realpath(src), dest] for dest, src, m in binds]
+        cmd.argv = unshare_argv(python, ops, str(scratch), uid, py_argv)
         return cmd
 
-    argv = [shutil.which("bwrap") or "bwrap", *_ns_args(), "--die-with-parent",
-            "--as-pid-1", "--hostname", "clo-sandbox", *_base_ro_args(),
+    cmd.argv = _bwrap_argv(binds, scratch, uid, py_argv, config.tmpfs_mb)
+    return cmd
+
+
+def _bwrap_argv(binds: list[tuple[str, str, str]], scratch: Path, uid: Optional[int],
+                py_argv: list[str], tmpfs_mb: int) -> list[str]:
+    """``bwrap ... -- [setpriv ... --] python child.py ...`` over the bind plan ``binds``."""
+    argv = [shutil.which("bwrap") or "bwrap", *ns_args(), "--die-with-parent",
+            "--as-pid-1", "--hostname", "clo-sandbox", *base_ro_args(),
             "--proc", "/proc", "--dev", "/dev",
             # private tmpfs; sized, because tmpfs pages are RAM outside RLIMIT_AS
-            "--perms", "1777", "--size", str(config.tmpfs_mb * 1024 * 1024), "--tmpfs", "/tmp",
+            "--perms", "1777", "--size", str(tmpfs_mb * 1024 * 1024), "--tmpfs", "/tmp",
             "--perms", "1777", "--size", str(64 * 1024 * 1024), "--tmpfs", "/dev/shm"]
     mounted: list[str] = ["/usr", "/proc", "/dev"]
     made_dirs: set[str] = set()
@@ -648,11 +380,8 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
         mounted.append(dest)
     argv += ["--chdir", str(scratch)]
     if uid is not None:
-        argv += [*_cap_args(), "--", *_setpriv_args(shutil.which("setpriv"), uid), *py_argv]
-    else:
-        argv += ["--", *py_argv]
-    cmd.argv = argv
-    return cmd
+        return argv + [*cap_args(), "--", *setpriv_args(shutil.which("setpriv"), uid), *py_argv]
+    return argv + ["--", *py_argv]
 
 
 def describe(config: SandboxConfig) -> dict:
