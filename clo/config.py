@@ -219,6 +219,15 @@ class AgentConfig:
     option: ClassVar[str] = ""
     model_backend: ClassVar[str] = ""
 
+    def check(self, job: CloConfig) -> None:
+        """Each model= option selects its agent; an explicit agent= may not contradict it."""
+        if self.model_backend and self.model_backend != job.model.backend:
+            models = ("model=synth" if self.model_backend == "synth"
+                      else "an LLM model= (openai|anthropic|gemini|ollama|openai_compatible)")
+            raise ConfigError(f"agent={self.option} works with {models}, not model={job.model.name}; every "
+                              f"model= option selects its agent itself: drop agent={self.option}, or choose "
+                              f"a matching model=")
+
 
 @dataclass
 class SynthAgentConfig(AgentConfig):

@@ -422,6 +422,43 @@ def test_extract_policy_takes_the_last_block_with_class_policy():
 
 # ------------------------------------------------------------------------------ configs and import hygiene
 
+@pytest.mark.parametrize("option", ["synth", "openai", "anthropic", "gemini", "ollama", "openai_compatible"])
+def test_each_model_option_selects_its_agent(compose, option):
+    from clo.agents import build_agent
+    from clo.agents.synth.agent import SynthAgent
+    from clo.config import job_config
+
+    job = job_config(compose([f"model={option}"]))
+    agent = build_agent(job.agent, model=job.model, seed=5, budget=job.budget, sandbox="none")
+    assert type(agent) is (SynthAgent if option == "synth" else ToolLoopAgent) and agent.seed == 5
+    if option != "synth":
+        assert (agent.cfg, agent.budget, agent.sandbox) == (job.model, job.budget, "none")
+        assert (agent.tool_calling, agent.max_turns, agent.python_timeout_s, agent.max_tool_output_chars) == \
+            (True, 40, 60.0, 12000)
+
+
+def test_agent_options_are_typed(compose):
+    from clo.agents import build_agent
+
+    cfg = compose(["model=openai_compatible", "agent.tool_calling=false", "agent.max_turns=3"])
+    agent = build_agent(cfg.agent, model=cfg.model, seed=0, budget=cfg.budget, sandbox="auto")
+    assert (agent.tool_calling, agent.max_turns) == (False, 3)
+    with pytest.raises(Exception, match="max_turnz"):
+        compose(["model=openai_compatible", "agent.max_turnz=3"])
+    with pytest.raises(Exception, match="max_turns"):
+        compose(["model=openai_compatible", "agent.max_turns=many"])
+
+
+@pytest.mark.parametrize("overrides", [["model=synth", "agent=tools"], ["model=openai", "agent=synth"]])
+def test_an_agent_that_contradicts_the_model_is_a_config_error(compose, overrides):
+    from clo.config import ConfigError, job_config
+    from clo.job.validate import validate
+
+    agent = overrides[1]
+    with pytest.raises(ConfigError, match=f"drop {agent}"):
+        validate(job_config(compose(overrides)))
+
+
 @pytest.mark.parametrize("option", ["openai", "anthropic", "gemini", "ollama", "openai_compatible"])
 def test_model_configs_compose_with_the_schema(compose, option, monkeypatch):
     from clo.llm.client import client_option, litellm_params
