@@ -99,13 +99,26 @@ class RefConfig:
 
 
 @dataclass
+class ClientConfig:
+    """Options of the LLM client itself (clo/llm); none of them is sent to the provider."""
+    timeout_s: float = 300.0     # per request (also capped by the session's remaining wall clock)
+    max_retries: int = 4         # retries after a 429 / 5xx / timeout / connection error
+    retry_base_s: float = 2.0    # first backoff; doubles each retry
+    retry_max_s: float = 60.0    # backoff cap (a longer Retry-After is capped too)
+    input_cost_per_token: Optional[float] = None   # USD; None: litellm's cost map
+    output_cost_per_token: Optional[float] = None  # USD; None: litellm's cost map
+    max_input_tokens: Optional[int] = None         # context window of a model litellm does not know
+
+
+@dataclass
 class ModelConfig:
     name: str = "synth"
     backend: str = "synth"       # synth (embedded, offline) | litellm
     model: Optional[str] = None  # litellm model string
     api_key_env: Optional[str] = None
     api_base: Optional[str] = None
-    params: dict[str, Any] = field(default_factory=dict)  # provider params + client options (clo/llm/client.py)
+    params: dict[str, Any] = field(default_factory=dict)  # provider parameters, sent to litellm as they are
+    client: ClientConfig = field(default_factory=ClientConfig)
     replay: bool = False         # serve every response from cache_dir; zero requests
     cache_dir: Optional[str] = None  # response cache; default <run_dir>/llm/cache (set one to share)
 

@@ -6,7 +6,8 @@ recorded (path, headers, parsed JSON body) in ``server.requests``, also the ones
 error. A script entry is one of:
 
 ``reply(content=..., tool_calls=[...], usage=(prompt, completion))``  a 200 chat completion
-``error(status, message)``  an OpenAI-style error body with that HTTP status (429, 500, 401, ...)
+``error(status, message, retry_after=None)``  an OpenAI-style error body with that HTTP status
+                            (429, 500, 401, ...), and a Retry-After header when given
 ``hang(seconds)``           accept the request and answer nothing for that long (client timeout)
 a callable ``f(body) -> entry``  decided from the request body
 
@@ -41,8 +42,9 @@ def reply(content: str | None = None, tool_calls: list[dict] | None = None,
 
 
 def error(status: int, message: str = "error", code: str | None = None,
-          type_: str = "server_error") -> dict:
-    return {"kind": "error", "status": status, "message": message, "code": code, "type": type_}
+          type_: str = "server_error", retry_after: float | None = None) -> dict:
+    return {"kind": "error", "status": status, "message": message, "code": code, "type": type_,
+            "retry_after": retry_after}
 
 
 def hang(seconds: float) -> dict:
@@ -78,9 +80,11 @@ class FakeLLMServer:
             def log_message(self, *args):  # keep test output quiet
                 pass
 
-            def _send(self, status: int, payload: dict) -> None:
+            def _send(self, status: int, payload: dict, retry_after: float | None = None) -> None:
                 data = json.dumps(payload).encode()
                 self.send_response(status)
+                if retry_after is not None:
+                    self.send_header("Retry-After", str(retry_after))
                 self.send_header("Content-Type", "application/json")
                 self.send_header("Content-Length", str(len(data)))
                 self.end_headers()
@@ -114,7 +118,8 @@ class FakeLLMServer:
                     return
                 if entry["kind"] == "error":
                     self._send(entry["status"], {"error": {"message": entry["message"], "type": entry["type"],
-                                                           "code": entry["code"], "param": None}})
+                                                           "code": entry["code"], "param": None}},
+                               entry.get("retry_after"))
                     return
                 self._send(200, _completion(body, entry))
 

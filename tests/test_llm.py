@@ -19,11 +19,13 @@ from llm_server import KEY_ENV, SECRET, FakeLLMServer, error, hang, reply, tool_
 
 from clo.agents.tools.agent import ToolLoopAgent  # noqa: E402
 from clo.agents.tools.workspace_tools import WorkspaceTools, extract_policy  # noqa: E402
-from clo.config import BudgetConfig, ModelConfig  # noqa: E402
-from clo.llm import LLMClient, SessionStopped, check_credentials  # noqa: E402
+from clo.config import BudgetConfig, ClientConfig, ModelConfig  # noqa: E402
+from clo.llm import LLMClient, SessionStopped, check_credentials, provider_params  # noqa: E402
+from clo.llm.options import MISPLACED  # noqa: E402
 from clo.protocols import Workspace  # noqa: E402
 from clo.obs.schema import interface_dict, interface_markdown  # noqa: E402
 
+os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")  # as clo.llm.backend does: never fetch it
 pytest.importorskip("litellm")
 
 MODEL = "openai/clo-fake-model"
@@ -73,12 +75,16 @@ def make_ws(root: Path, n_demos: int = 3) -> Workspace:
     return ws
 
 
-def model_cfg(server: FakeLLMServer | None, **params) -> ModelConfig:
-    base = {"max_tokens": 256, "timeout_s": 10, "max_retries": 2, "retry_base_s": 0.01, "retry_max_s": 0.05}
-    fields = {k: params.pop(k) for k in ("replay", "cache_dir") if k in params}
-    base.update(params)
+def model_cfg(server: FakeLLMServer | None, **options) -> ModelConfig:
+    """A litellm model at ``server``; ``options`` go to ``ModelConfig``, ``ClientConfig`` or params."""
+    client = {"timeout_s": 10, "max_retries": 2, "retry_base_s": 0.01, "retry_max_s": 0.05}
+    params, fields = {"max_tokens": 256}, {}
+    for k, v in options.items():
+        where = fields if k in ("replay", "cache_dir") else client if k in ClientConfig.__dataclass_fields__ else params
+        where[k] = v
     return ModelConfig(name="fake", backend="litellm", model=MODEL, api_key_env=KEY_ENV,
-                       api_base=server.base_url if server else "http://127.0.0.1:9/v1", params=base, **fields)
+                       api_base=server.base_url if server else "http://127.0.0.1:9/v1", params=params,
+                       client=ClientConfig(**client), **fields)
 
 
 def budget(**kw) -> BudgetConfig:
@@ -238,6 +244,28 @@ def test_hanging_response_times_out_and_is_retried(tmp_path, server, key):
     assert time.monotonic() - t0 < 6
     assert ei.value.kind == "provider_error" and "Timeout" in ei.value.reason
     assert len(server.chat_requests) == 4
+
+
+def test_backoff_doubles_is_capped_and_honours_retry_after(tmp_path, server, key):
+    server.add(error(429, retry_after=0.05), error(503), error(429, retry_after=9), error(503), reply("ok"))
+    slept = []
+    c = LLMClient(model_cfg(server, max_retries=4, retry_base_s=0.01, retry_max_s=0.1), budget(), None, None,
+                  sleep=slept.append)
+    assert c.complete([{"role": "user", "content": "hi"}]).content == "ok"
+    # Retry-After 0.05 > 0.01; then 0.02; Retry-After 9 capped at 0.1; 0.08
+    assert slept == pytest.approx([0.05, 0.02, 0.1, 0.08])
+    assert c.usage.calls == 5 == len(server.chat_requests)
+
+
+def test_backoff_past_the_wall_clock_stops_the_session(tmp_path, server, key):
+    server.add(error(429, retry_after=5), reply("never reached"))
+    c = LLMClient(model_cfg(server, retry_max_s=60.0), budget(wall_clock_s=2.0), tmp_path / "calls.jsonl", None,
+                  sleep=lambda s: pytest.fail(f"slept {s} s past the wall clock"))
+    with pytest.raises(SessionStopped) as ei:
+        c.complete([{"role": "user", "content": "hi"}])
+    assert ei.value.kind == "wall_clock" and "backing off" in ei.value.reason
+    assert len(server.chat_requests) == 1
+    assert [r["event"] for r in records(tmp_path / "calls.jsonl")] == ["llm_call", "session_stopped"]
 
 
 def test_wrong_key_stops_cleanly_with_a_clear_message(tmp_path, server, key):
@@ -461,10 +489,9 @@ def test_an_agent_that_contradicts_the_model_is_a_config_error(compose, override
 
 @pytest.mark.parametrize("option", ["openai", "anthropic", "gemini", "ollama", "openai_compatible"])
 def test_model_configs_compose_with_the_schema(compose, option, monkeypatch):
-    from clo.llm.client import client_option, litellm_params
     cfg = compose([f"model={option}"])
     assert cfg.model.backend == "litellm" and "/" in cfg.model.model
-    assert "timeout_s" not in litellm_params(cfg.model) and float(client_option(cfg.model, "timeout_s")) > 0
+    assert not set(provider_params(cfg.model)) & set(MISPLACED) and cfg.model.client.timeout_s > 0
     if cfg.model.api_key_env:
         monkeypatch.delenv(cfg.model.api_key_env, raising=False)
         with pytest.raises(SessionStopped, match=cfg.model.api_key_env):
@@ -472,6 +499,26 @@ def test_model_configs_compose_with_the_schema(compose, option, monkeypatch):
         monkeypatch.setenv(cfg.model.api_key_env, "k" * 8)
     check_credentials(cfg.model)
     assert compose([f"model={option}", "model.replay=true"]).model.replay is True
+
+
+@pytest.mark.parametrize("param, home", [("timeout_s", "model.client.timeout_s"), ("replay", "model.replay"),
+                                         ("tool_calling", "agent.tool_calling")])
+def test_a_client_or_agent_option_in_params_fails_at_start(param, home, monkeypatch):
+    monkeypatch.setenv(KEY_ENV, SECRET)
+    cfg = model_cfg(None)
+    cfg.params[param] = 1
+    with pytest.raises(SessionStopped, match=home) as ei:
+        check_credentials(cfg)
+    assert ei.value.fatal
+    with pytest.raises(SessionStopped, match=home):
+        LLMClient(cfg, budget())
+
+
+def test_a_misspelt_client_option_fails_at_compose(compose):
+    from hydra.errors import ConfigCompositionException
+    assert compose(["model=openai", "model.client.timeout_s=5"]).model.client.timeout_s == 5
+    with pytest.raises(ConfigCompositionException, match="timout_s"):
+        compose(["model=openai", "model.client.timout_s=5"])
 
 
 def test_cli_does_not_import_litellm():

@@ -42,7 +42,7 @@ SMALL = ["split.train=1", "split.val=1", "split.test=2", "budget.generations=1",
 
 def nocode_overrides(server, root) -> list[str]:
     return ["task=open_drawer", "method=iterative", "model=openai_compatible", f"model.api_base={server.base_url}",
-            "model.model=openai/clo-fake-model", f"model.api_key_env={KEY_ENV}", "model.params.max_retries=0",
+            "model.model=openai/clo-fake-model", f"model.api_key_env={KEY_ENV}", "model.client.max_retries=0",
             "model.params.max_tokens=256", "agent.tool_calling=false", "agent.max_turns=2",
             f"archive_root={root / 'archives'}", *SMALL]
 

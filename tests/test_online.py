@@ -20,7 +20,7 @@ HORIZON = 60
 
 def overrides(server, tmp_path, *extra):
     return ["task=open_drawer", "method=online", "model=openai_compatible", f"model.api_base={server.base_url}",
-            "model.model=openai/clo-fake-model", f"model.api_key_env={KEY_ENV}", "model.params.max_retries=0",
+            "model.model=openai/clo-fake-model", f"model.api_key_env={KEY_ENV}", "model.client.max_retries=0",
             "model.params.max_tokens=256", "split.train=1", "split.val=0", "split.test=2",
             f"task.horizon={HORIZON}", "method.max_actions_per_call=5", "runtime.progress=false",
             f"archive_root={tmp_path / 'archives'}", *extra]

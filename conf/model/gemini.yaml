@@ -6,8 +6,9 @@ backend: litellm
 model: gemini/gemini-2.5-pro
 api_key_env: GEMINI_API_KEY
 api_base: null
-params:
+params:                    # provider parameters, sent to litellm as they are
   temperature: 0.2
   max_tokens: 32000
+client:                    # the client's own options (clo.config.ClientConfig)
   timeout_s: 600
   max_retries: 4

@@ -7,8 +7,9 @@ backend: litellm
 model: openai/gpt-5
 api_key_env: OPENAI_API_KEY
 api_base: null
-params:
+params:                    # provider parameters, sent to litellm as they are
   reasoning_effort: high
   max_tokens: 32000        # completion bound per call (also the cost cap's estimate)
-  timeout_s: 600           # per request; client-side options are not sent to the provider
+client:                    # the client's own options (clo.config.ClientConfig), not sent
+  timeout_s: 600           # per request
   max_retries: 4

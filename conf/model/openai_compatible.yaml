@@ -2,7 +2,8 @@
 # (`llama-server -m MODEL.gguf --jinja`), LM Studio, a gateway... Point api_base at its /v1 and
 # name the served model after `openai/`. No key by default (api_key_env: null); for a server
 # that wants one: model.api_key_env=MY_KEY_VAR. Prices unknown to litellm are 0 unless given
-# (input_cost_per_token / output_cost_per_token, USD per token).
+# (model.client.input_cost_per_token / output_cost_per_token, USD per token). Tool calls need
+# vLLM's --enable-auto-tool-choice --tool-call-parser ...; else agent.tool_calling=false.
 defaults:
   - override /agent@_global_.agent: tools
 name: openai_compatible
@@ -10,11 +11,11 @@ backend: litellm
 model: openai/Qwen/Qwen2.5-Coder-32B-Instruct
 api_key_env: null
 api_base: http://127.0.0.1:8000/v1
-params:
+params:                    # provider parameters, sent to litellm as they are
   temperature: 0.2
   max_tokens: 8192
+client:                    # the client's own options (clo.config.ClientConfig)
   timeout_s: 900
   max_retries: 2
-  tool_calling: true       # vLLM needs --enable-auto-tool-choice --tool-call-parser ...; else false
   input_cost_per_token: 0.0
   output_cost_per_token: 0.0
