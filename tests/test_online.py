@@ -157,7 +157,7 @@ def test_online_needs_an_llm_and_no_references(compose, tmp_path):
 
 def test_a_failed_run_resumes_without_redoing_finished_episodes(compose, tmp_path, server, key):
     from llm_server import error
-    from clo.llm.client import SessionStopped
+    from clo.llm import SessionStopped
 
     good = reply('{"actions": ' + json.dumps([[0] * 11 + [-1]] * 5) + "}")
     server.add(good, good, error(401, "Incorrect API key provided"))

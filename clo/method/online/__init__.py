@@ -26,7 +26,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from clo.llm.client import LLMClient
+from clo.llm import LLMClient
 from clo.method.online.controller import OnlineController
 from clo.method.online.prompt import system_prompt
 from clo.method.setup import RunContext

@@ -10,7 +10,7 @@ from collections import deque
 
 import numpy as np
 
-from clo.llm.client import LLMClient, SessionStopped
+from clo.llm import LLMClient, SessionStopped
 from clo.method.online.answers import AnswerError, parse_actions
 from clo.method.online.prompt import INSTRUCTION_SLOT, step_content, step_text
 from clo.obs.builder import BuiltObservation
