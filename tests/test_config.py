@@ -122,3 +122,32 @@ def test_preset_paths_follow_a_moved_sweep(conf_dir, tmp_path, preset, key, unde
     assert OmegaConf.select(cfg, key) == f"{moved}/{under}"
     if preset == "smoke":
         assert cfg.ref.archive == f"{moved}/archives/best4"
+
+
+def test_each_method_option_has_its_own_typed_schema(compose):
+    """method=iterative has no online fields; a misspelt or out-of-range method option fails at start."""
+    from clo.config import ConfigError, IterativeMethodConfig, OnlineMethodConfig, job_config
+
+    it = job_config(compose(["method=iterative"])).method
+    assert isinstance(it, IterativeMethodConfig) and not hasattr(it, "calls_per_episode")
+    assert it._target_ == "clo.method.iterative.run_iterative"
+    online = job_config(compose(["method=online", "method.images=true"])).method
+    assert isinstance(online, OnlineMethodConfig) and online.images
+    with pytest.raises(Exception, match="images"):
+        compose(["method=iterative", "method.images=true"])
+    with pytest.raises(ConfigError, match="calls_per_episode"):
+        job_config(compose(["method=online", "method.calls_per_episode=0"]))
+
+
+def test_archive_source_runs_are_composed(compose):
+    """The archive builder's source-run config: composed with the source conditions, the rest
+    (split, budget, model, runtime, ...) taken from the config that needs the archive."""
+    from clo.archive.build import source_config
+    from clo.config import job_config
+
+    cfg = compose(["task=close_drawer", "obs=rgb_only", "ref=best4", "split=ablation", "budget.generations=2",
+                   "replicate=2", "export_archive=false", "runtime.workers=2"])
+    src = job_config(source_config(cfg, "OpenDrawer"))
+    assert (src.task.name, src.obs.option, src.ref.name, src.method.name) == ("OpenDrawer", "full", "none", "iterative")
+    assert (src.split.name, src.budget.generations, src.runtime.workers) == ("ablation", 2, 2)
+    assert (src.experiment, src.replicate, src.export_archive) == ("archive_build", 0, True)

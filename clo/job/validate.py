@@ -1,6 +1,6 @@
 """Cross-field checks of a job's typed config, before any simulation, with messages that say how
 to fix it. Each field's own checks live in its dataclass (``clo.config``); a method's requirements
-on the rest of the config in its ``check``."""
+(and the agent's) on the rest of the config in its ``check``."""
 from __future__ import annotations
 
 from clo.config import CloConfig, ConfigError
