@@ -13,11 +13,11 @@ from clo.demos.experts_cabinet import CABINET_EXPERTS
 from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import cabinet as cb
 from clo.sim.cases import make_case, make_cases
-from clo.sim.tasks.cabinet_tasks import (CLOSE_SUCCESS, GRIPPER_FAR, INSIDE_FULL_TH, OPEN_TH, CloseDrawer,
-                                         OpenCabinet, PickPlaceCounterToCabinet, bbox_corners,
-                                         counter_to_cabinet_success, doors_open, drawer_close_success,
-                                         gripper_obj_far, half_extents, joint_norm, obj_inside_region)
+from clo.sim.tasks.cabinet_tasks import (CLOSE_SUCCESS, INSIDE_FULL_TH, OPEN_TH, CloseDrawer, OpenCabinet,
+                                         PickPlaceCounterToCabinet, bbox_corners, counter_to_cabinet_success,
+                                         doors_open, drawer_close_success, half_extents, obj_inside_region)
 from clo.sim.tasks.open_drawer import drawer_open_fraction
+from clo.sim.tasks.predicates import GRIPPER_FAR, gripper_obj_far, joint_norm
 
 TASKS = {"CloseDrawer": CloseDrawer, "OpenCabinet": OpenCabinet,
          "PickPlaceCounterToCabinet": PickPlaceCounterToCabinet}

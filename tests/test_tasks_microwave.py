@@ -11,9 +11,10 @@ from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import microwave as mw
 from clo.sim.cases import make_case, make_cases
 from clo.sim.spec import neutral_action
-from clo.sim.tasks.microwave_tasks import (BUTTON_FAR_TH, OPEN_TH, OpenMicrowave, TurnOffMicrowave,
-                                           TurnOnMicrowave, door_open_fraction, is_open, next_latch,
-                                           open_success, turn_off_success, turn_on_success)
+from clo.sim.tasks.microwave_tasks import (OPEN_TH, OpenMicrowave, TurnOffMicrowave, TurnOnMicrowave,
+                                           door_open_fraction, is_open, next_latch, open_success,
+                                           turn_off_success, turn_on_success)
+from clo.sim.tasks.predicates import BUTTON_FAR_TH, joint_norm
 
 TASKS = {"TurnOnMicrowave": TurnOnMicrowave, "TurnOffMicrowave": TurnOffMicrowave,
          "OpenMicrowave": OpenMicrowave}
@@ -40,7 +41,7 @@ def test_door_fraction_uses_robocasa_normalisation():
     assert door_open_fraction(0.0) == pytest.approx(0.0)
     assert door_open_fraction(-np.pi / 2) == pytest.approx(1.0)
     assert door_open_fraction(-np.pi / 4) == pytest.approx(0.5)
-    assert mw.door_fraction(0.25, 0.0, 1.0) == pytest.approx(0.25)  # qmin >= 0: no flip
+    assert joint_norm(0.25, 0.0, 1.0) == pytest.approx(0.25)  # qmin >= 0: no flip
     assert not is_open(-0.89 * np.pi / 2) and is_open(-0.91 * np.pi / 2)
     assert not open_success(0.89) and open_success(0.91) and OPEN_TH == 0.90
 

@@ -7,6 +7,7 @@ import pytest
 
 from clo.sim.cases import make_case, make_cases
 from clo.sim.tasks import sink_tasks as st
+from clo.sim.tasks.predicates import gripper_obj_far
 
 TASKS = ["TurnOffSinkFaucet", "TurnOnSinkFaucet", "PickPlaceCounterToSink", "PickPlaceSinkToCounter"]
 HORIZONS = {"TurnOffSinkFaucet": 300, "TurnOnSinkFaucet": 600, "PickPlaceCounterToSink": 600,
@@ -46,8 +47,8 @@ def test_region_far_and_receptacle_predicates():
     assert not st.point_in_region([0.25, 0.15, 0.93 + 0.2], lo, hi)
     assert not st.point_in_region([0.52, 0.15, 0.80], lo, hi)
     assert st.point_in_region([0.52, 0.15, 0.80], lo, hi, th=0.05)
-    assert st.gripper_obj_far([0, 0, 1.1], [0, 0, 0.84])
-    assert not st.gripper_obj_far([0, 0, 1.0], [0, 0, 0.84])
+    assert gripper_obj_far([0, 0, 1.1], [0, 0, 0.84])
+    assert not gripper_obj_far([0, 0, 1.0], [0, 0, 0.84])
     assert st.counter_to_sink_success([0.25, 0.15, 0.8], [0.25, 0.15, 1.2], lo, hi)
     assert not st.counter_to_sink_success([0.25, 0.15, 0.8], [0.25, 0.15, 0.9], lo, hi)  # gripper near
     assert not st.counter_to_sink_success([0.25, 0.15, 1.13], [0.25, 0.15, 1.5], lo, hi)  # held above

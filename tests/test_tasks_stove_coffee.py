@@ -11,8 +11,8 @@ from clo.demos.experts_stove_coffee import STOVE_COFFEE_EXPERTS
 from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import stove as st
 from clo.sim.cases import make_case, make_cases
-from clo.sim.tasks.stove_coffee_tasks import (BUTTON_FAR_TH, GRIPPER_FAR, KNOB_ON_MIN, MUG_XY_TH, MUG_Z_TH,
-                                              CoffeeSetupMug, StartCoffeeMachine, TurnOnStove,
+from clo.sim.tasks.predicates import BUTTON_FAR_TH, GRIPPER_FAR
+from clo.sim.tasks.stove_coffee_tasks import (KNOB_ON_MIN, MUG_XY_TH, MUG_Z_TH, CoffeeSetupMug, StartCoffeeMachine, TurnOnStove,
                                               coffee_setup_mug_success, knob_on, mug_under_dispenser,
                                               next_coffee_latch, start_coffee_success, stove_on_success)
 

@@ -156,14 +156,6 @@ class WallCabinetSpec:
         return np.asarray(local, dtype=float) + np.array([self.x, self.y, self.z])
 
 
-def joint_norm(q: float, qmin: float, qmax: float) -> float:
-    """RoboCasa's joint normalisation: (q - qmin)/(qmax - qmin), and 1 - that where qmin < 0."""
-    norm = (float(q) - qmin) / (qmax - qmin)
-    if qmin < 0:
-        norm = 1.0 - norm
-    return float(np.clip(norm, 0.0, 1.0))
-
-
 def _door(parent: ET.Element, s: WallCabinetSpec, d: DoorInfo) -> ET.Element:
     sg, dw, dt = d.sign, d.width, s.door_thickness
     hh = s.height / 2

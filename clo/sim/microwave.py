@@ -153,14 +153,6 @@ class MicrowaveSpec:
         return np.array([self.panel_x, -by, zc])
 
 
-def door_fraction(q: float, qmin: float = -np.pi / 2, qmax: float = 0.0) -> float:
-    """RoboCasa's joint normalisation: (q - qmin)/(qmax - qmin), and 1 - that where qmin < 0."""
-    norm = (q - qmin) / (qmax - qmin)
-    if qmin < 0:
-        norm = 1.0 - norm
-    return float(np.clip(norm, 0.0, 1.0))
-
-
 def microwave(spec: MicrowaveSpec) -> ET.Element:
     s, w, sg = spec, spec.wall, spec.sign
     body = ET.Element("body", name=s.name, pos=_fmt([s.x, s.y, s.z]))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -123,49 +124,83 @@ class SinkSpec:
         return self.x - self.width / 2, self.x + self.width / 2
 
 
+class _Cut(NamedTuple):
+    """The basin cut-out in the sink's local frame, shared by the cabinet, basin and worktop."""
+
+    w: float     # wall thickness
+    hw: float    # half width of the cabinet
+    bw2: float   # half width of the basin interior
+    y0: float    # basin interior front and back
+    y1: float
+    zb: float    # underside of the basin floor plate
+    sw: float    # half width of the blocks left and right of the basin
+    my: float    # centre and half depth of the cavity (basin interior grown by the wall)
+    mh: float
+
+
+def _cut(s: SinkSpec) -> _Cut:
+    w, hw, bw2 = s.wall, s.width / 2, s.basin_width / 2
+    y0, y1 = s.basin_y
+    return _Cut(w=w, hw=hw, bw2=bw2, y0=y0, y1=y1, zb=s.floor_z - w, sw=(hw - (bw2 + w)) / 2,
+                my=(y0 + y1) / 2, mh=(y1 - y0) / 2 + w)
+
+
 def sink(spec: SinkSpec) -> ET.Element:
     """Build the sink cabinet, worktop with basin cut-out, basin, and faucet."""
-    s = spec
-    w = s.wall
-    body = ET.Element("body", name=s.name, pos=_fmt([s.x, 0.0, 0.0]))
-    hw, hd = s.width / 2, s.depth / 2
-    bw2 = s.basin_width / 2
-    y0, y1 = s.basin_y
-    zf = s.floor_z
-    zb = zf - w  # underside of the basin floor plate
-    # Cabinet: solid blocks around the basin cavity (cavity = basin interior grown by the wall).
-    box(body, f"{s.name}_cabinet_base", [0, hd, zb / 2], [hw, hd, zb / 2], s.rgba)
-    hz, cz = (s.height - zb) / 2, (s.height + zb) / 2
-    fy = (y0 - w) / 2
-    box(body, f"{s.name}_cabinet_front", [0, fy, cz], [hw, fy, hz], s.rgba)
-    by = (s.depth - (y1 + w)) / 2
-    box(body, f"{s.name}_cabinet_back", [0, y1 + w + by, cz], [hw, by, hz], s.rgba)
-    sw = (hw - (bw2 + w)) / 2
-    my, mh = (y0 + y1) / 2, (y1 - y0) / 2 + w
+    body = ET.Element("body", name=spec.name, pos=_fmt([spec.x, 0.0, 0.0]))
+    c = _cut(spec)
+    _cabinet(body, spec, c)
+    _basin(body, spec, c)
+    _worktop(body, spec, c)
+    faucet = _faucet(body, spec)
+    _lever(faucet, spec)
+    return body
+
+
+def _cabinet(body: ET.Element, s: SinkSpec, c: _Cut) -> None:
+    """Solid blocks around the basin cavity (cavity = basin interior grown by the wall)."""
+    hd, w = s.depth / 2, c.w
+    box(body, f"{s.name}_cabinet_base", [0, hd, c.zb / 2], [c.hw, hd, c.zb / 2], s.rgba)
+    hz, cz = (s.height - c.zb) / 2, (s.height + c.zb) / 2
+    fy = (c.y0 - w) / 2
+    box(body, f"{s.name}_cabinet_front", [0, fy, cz], [c.hw, fy, hz], s.rgba)
+    by = (s.depth - (c.y1 + w)) / 2
+    box(body, f"{s.name}_cabinet_back", [0, c.y1 + w + by, cz], [c.hw, by, hz], s.rgba)
     for side, sign in (("left", -1), ("right", 1)):
-        box(body, f"{s.name}_cabinet_{side}", [sign * (bw2 + w + sw), my, cz], [sw, mh, hz], s.rgba)
-    # Basin: floor plate and four walls (open top), lining the cavity up to the worktop surface.
-    zt = s.top_z
-    box(body, f"{s.name}_basin_bottom", [0, my, zb + w / 2], [bw2 + w, mh, w / 2], s.basin_rgba)
+        box(body, f"{s.name}_cabinet_{side}", [sign * (c.bw2 + w + c.sw), c.my, cz], [c.sw, c.mh, hz], s.rgba)
+
+
+def _basin(body: ET.Element, s: SinkSpec, c: _Cut) -> None:
+    """Floor plate and four walls (open top), lining the cavity up to the worktop surface."""
+    w, zb, zt, y0, y1 = c.w, c.zb, s.top_z, c.y0, c.y1
+    box(body, f"{s.name}_basin_bottom", [0, c.my, zb + w / 2], [c.bw2 + w, c.mh, w / 2], s.basin_rgba)
     wz, wh = (zb + zt) / 2, (zt - zb) / 2
-    box(body, f"{s.name}_basin_wall_front", [0, y0 - w / 2, wz], [bw2 + w, w / 2, wh], s.basin_rgba)
-    box(body, f"{s.name}_basin_wall_back", [0, y1 + w / 2, wz], [bw2 + w, w / 2, wh], s.basin_rgba)
+    box(body, f"{s.name}_basin_wall_front", [0, y0 - w / 2, wz], [c.bw2 + w, w / 2, wh], s.basin_rgba)
+    box(body, f"{s.name}_basin_wall_back", [0, y1 + w / 2, wz], [c.bw2 + w, w / 2, wh], s.basin_rgba)
     for side, sign in (("left", -1), ("right", 1)):
-        box(body, f"{s.name}_basin_wall_{side}", [sign * (bw2 + w / 2), my, wz], [w / 2, (y1 - y0) / 2, wh],
+        box(body, f"{s.name}_basin_wall_{side}", [sign * (c.bw2 + w / 2), c.my, wz], [w / 2, (y1 - y0) / 2, wh],
             s.basin_rgba)
-    # Worktop strips around the cut-out; the slab overhangs the front by 0.02 like counter_top.
+
+
+def _worktop(body: ET.Element, s: SinkSpec, c: _Cut) -> None:
+    """Worktop strips around the cut-out (the slab overhangs the front by 0.02 like counter_top),
+    and the basin-region site."""
+    w, y0, y1, hw = c.w, c.y0, c.y1, c.hw
     th, tz = s.top_thickness / 2, s.height + s.top_thickness / 2
     fy0, fy1 = -0.02, y0 - w
     box(body, f"{s.name}_top_front", [0, (fy0 + fy1) / 2, tz], [hw, (fy1 - fy0) / 2, th], s.top_rgba)
     box(body, f"{s.name}_top_back", [0, (y1 + w + s.depth) / 2, tz], [hw, (s.depth - y1 - w) / 2, th], s.top_rgba)
     for side, sign in (("left", -1), ("right", 1)):
-        box(body, f"{s.name}_top_{side}", [sign * (bw2 + w + sw), my, tz], [sw, mh, th], s.top_rgba)
-    ET.SubElement(body, "site", name=s.region_site, type="box", pos=_fmt([0, my, (zf + zt) / 2]),
-                  size=_fmt([bw2, (y1 - y0) / 2, (zt - zf) / 2]), rgba="0 1 0 0", group="5")
+        box(body, f"{s.name}_top_{side}", [sign * (c.bw2 + w + c.sw), c.my, tz], [c.sw, c.mh, th], s.top_rgba)
+    zf, zt = s.floor_z, s.top_z
+    ET.SubElement(body, "site", name=s.region_site, type="box", pos=_fmt([0, c.my, (zf + zt) / 2]),
+                  size=_fmt([c.bw2, (y1 - y0) / 2, (zt - zf) / 2]), rgba="0 1 0 0", group="5")
 
-    # Faucet: a fixed base and column; the spout swings about z, the lever hinges about y.
-    fx, fyc = s.faucet_x, s.faucet_y
-    faucet = ET.SubElement(body, "body", name=f"{s.name}_faucet", pos=_fmt([fx, fyc, zt]))
+
+def _faucet(body: ET.Element, s: SinkSpec) -> ET.Element:
+    """A fixed base and column; the spout swings about z. Returns the faucet body."""
+    zt = s.top_z
+    faucet = ET.SubElement(body, "body", name=f"{s.name}_faucet", pos=_fmt([s.faucet_x, s.faucet_y, zt]))
     ET.SubElement(faucet, "geom", name=f"{s.name}_faucet_base", type="cylinder", pos="0 0 0.01",
                   size="0.035 0.01", rgba=s.faucet_rgba, group="1")
     spout = ET.SubElement(faucet, "body", name=f"{s.name}_spout", pos="0 0 0.02")
@@ -183,10 +218,13 @@ def sink(spec: SinkSpec) -> ET.Element:
     ET.SubElement(spout, "site", name=s.water_site, type="cylinder",
                   pos=_fmt([0, -s.spout_reach, ch - 0.04 - stream / 2]), size=_fmt([0.012, stream / 2]),
                   rgba=WATER, group="1")
+    return faucet
 
-    # Lever: the handle body hinges about y at the pivot; the temperature joint spins the lever
-    # about its own long axis (so pushing the knob up or down does not turn it).
-    pv = s.pivot_local - np.array([fx, fyc, zt])
+
+def _lever(faucet: ET.Element, s: SinkSpec) -> None:
+    """The handle body hinges about y at the pivot; the temperature joint spins the lever about its
+    own long axis (so pushing the knob up or down does not turn it)."""
+    pv = s.pivot_local - np.array([s.faucet_x, s.faucet_y, s.top_z])
     ET.SubElement(faucet, "geom", name=f"{s.name}_handle_hub", type="cylinder", pos=_fmt(pv + [0.016, 0, 0]),
                   size="0.016 0.013", euler="0 1.5708 0", rgba=s.faucet_rgba, group="1",
                   contype="0", conaffinity="0")  # decorative: it overlaps the spout column
@@ -206,4 +244,3 @@ def sink(spec: SinkSpec) -> ET.Element:
     ET.SubElement(lever, "site", name=s.knob_site, pos=_fmt([-L, 0, 0]), size="0.01", rgba="1 0 0 0",
                   group="5")
     ET.SubElement(faucet, "site", name=s.pivot_site, pos=_fmt(pv), size="0.01", rgba="1 0 0 0", group="5")
-    return body

@@ -10,8 +10,9 @@ The wall cabinet hangs lower over the counter than RoboCasa's (underside 1.02-1.
 above the worktop) so that its shelf region lies in the spec's height band z 1.0-1.5 m.
 
 The success predicates are small pure functions (:func:`drawer_close_success`,
-:func:`joint_norm`, :func:`doors_open`, :func:`bbox_corners`, :func:`obj_inside_region`,
-:func:`gripper_obj_far`, :func:`counter_to_cabinet_success`) so tests can call them with numbers.
+:func:`doors_open`, :func:`bbox_corners`, :func:`obj_inside_region`,
+:func:`counter_to_cabinet_success`; :func:`joint_norm` and :func:`gripper_obj_far` are shared, from
+:mod:`clo.sim.tasks.predicates`) so tests can call them with numbers.
 """
 from __future__ import annotations
 
@@ -23,10 +24,10 @@ from clo.sim.objects import footprint_radius, half_extents, sample_object
 from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
 from clo.sim.spec import Layout
 from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
+from clo.sim.tasks.predicates import gripper_obj_far, joint_norm
 
 CLOSE_SUCCESS = 0.05        # CloseDrawer: open fraction <= 0.05
 OPEN_TH = 0.90              # is_open threshold (every door joint)
-GRIPPER_FAR = 0.25          # gripper_obj_far threshold (m)
 INSIDE_FULL_TH = 0.05       # obj_inside_of full check: region grown by 0.05
 OBJ_SIDE_MARGIN = 0.16      # the object stays this far inside the cabinet's sides (doors open 90-100%)
 DOOR_KEEP_OUT = 0.08        # distractors stay this far beside the cabinet (open doors, the arm)
@@ -40,11 +41,6 @@ CLOSE_INIT_Q = (-0.30, -0.27)
 def drawer_close_success(open_fraction: float, th: float = CLOSE_SUCCESS) -> bool:
     """CloseDrawer: the drawer's open fraction <= 0.05."""
     return float(open_fraction) <= th
-
-
-def joint_norm(q: float, qmin: float, qmax: float) -> float:
-    """RoboCasa's normalisation: (q - qmin)/(qmax - qmin), and 1 - that where qmin < 0."""
-    return cb.joint_norm(q, qmin, qmax)
 
 
 def doors_open(qs, ranges, th: float = OPEN_TH) -> bool:
@@ -62,11 +58,6 @@ def obj_inside_region(corners, lo, hi, th: float = INSIDE_FULL_TH) -> bool:
     """RoboCasa's obj_inside_of full check: every corner inside the region box grown by th."""
     c, lo, hi = np.atleast_2d(np.asarray(corners, float)), np.asarray(lo, float), np.asarray(hi, float)
     return bool(np.all(c >= lo - th) and np.all(c <= hi + th))
-
-
-def gripper_obj_far(eef, obj_pos, th: float = GRIPPER_FAR) -> bool:
-    """RoboCasa: distance from the end-effector site to the object's body position > th."""
-    return bool(np.linalg.norm(np.asarray(eef, float) - np.asarray(obj_pos, float)) > th)
 
 
 def counter_to_cabinet_success(corners, lo, hi, eef, obj_pos) -> bool:

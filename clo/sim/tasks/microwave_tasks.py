@@ -25,9 +25,9 @@ from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import sample_object
 from clo.sim.scene import COUNTER_TOP, KitchenScene
 from clo.sim.spec import Layout
+from clo.sim.tasks.predicates import BUTTON_FAR_TH, all_far, distance, joint_norm
 
 OPEN_TH = 0.90             # is_open threshold (door open fraction)
-BUTTON_FAR_TH = 0.15       # gripper_button_far threshold (m)
 GRIPPER_PREFIX = "gripper0_"
 DOOR_KEEP_OUT = 0.08       # distractor footprints stay this far beside the microwave (door swing)
 PLATE_FIT = dict(fit_max=(0.08, 0.08, 0.008))  # a plate that fits on the turntable
@@ -37,7 +37,7 @@ BODY_COLOURS = [mw.BODY_WHITE, mw.BODY_BLACK, mw.BODY_STEEL]
 # ---------------------------------------------------------------- pure predicates
 def door_open_fraction(q: float, qmin: float = -np.pi / 2, qmax: float = 0.0) -> float:
     """RoboCasa's normalisation: (q - qmin)/(qmax - qmin), and 1 - that where qmin < 0."""
-    return mw.door_fraction(q, qmin, qmax)
+    return joint_norm(q, qmin, qmax)
 
 
 def is_open(q: float, th: float = OPEN_TH) -> bool:
@@ -57,11 +57,11 @@ def next_latch(turned_on: bool, start_pressed: bool, stop_pressed: bool, door_fr
 
 
 def turn_on_success(turned_on: bool, eef_to_start: float, th: float = BUTTON_FAR_TH) -> bool:
-    return bool(turned_on) and eef_to_start > th
+    return bool(turned_on) and all_far(eef_to_start, th)
 
 
 def turn_off_success(turned_on: bool, eef_to_stop: float, th: float = BUTTON_FAR_TH) -> bool:
-    return (not turned_on) and eef_to_stop > th
+    return (not turned_on) and all_far(eef_to_stop, th)
 
 
 def open_success(door_fraction: float, th: float = OPEN_TH) -> bool:
@@ -179,7 +179,7 @@ class MicrowaveTask(KitchenEnv):
         return self.geom_pos(self.microwave.start_button if which == "start" else self.microwave.stop_button)
 
     def eef_button_dist(self, which: str) -> float:
-        return float(np.linalg.norm(self.eef_pos() - self.button_pos(which)))
+        return distance(self.eef_pos(), self.button_pos(which))
 
     def task_state(self) -> dict:
         return {"turned_on": self.turned_on, "door_fraction": self.door_fraction(), "door_q": self.door_q(),

@@ -9,7 +9,8 @@ has a box handle); the water is a site whose alpha is
 set to 1 when on (RoboCasa uses 0.5 and also scales its radius with the pressure).
 
 The success predicates are small pure functions (:func:`water_on`, :func:`point_in_region`,
-:func:`gripper_obj_far`, :func:`obj_in_receptacle`) so tests can call them with numbers.
+:func:`obj_in_receptacle`; :func:`gripper_obj_far` is shared, from :mod:`clo.sim.tasks.predicates`)
+so tests can call them with numbers.
 """
 from __future__ import annotations
 
@@ -20,9 +21,9 @@ from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import footprint_radius, sample_object
 from clo.sim.scene import COUNTER_DEPTH, KitchenScene, fixture_rgba
 from clo.sim.spec import Layout
+from clo.sim.tasks.predicates import gripper_obj_far
 
 WATER_ON_MIN = 0.40
-GRIPPER_FAR = 0.25
 RECEPTACLE_FRAC = 0.7
 INSIDE_PARTIAL_TH = 0.0     # RoboCasa's obj_inside_of: partial check uses th = 0 (centre inside)
 SINK_KEEP_OUT = 0.02        # distractor footprints stay this far beside the sink
@@ -44,11 +45,6 @@ def point_in_region(p, lo, hi, th: float = INSIDE_PARTIAL_TH) -> bool:
     """Whether point p lies inside the axis-aligned box [lo, hi] grown by th on every side."""
     p, lo, hi = (np.asarray(v, dtype=float) for v in (p, lo, hi))
     return bool(np.all(p >= lo - th) and np.all(p <= hi + th))
-
-
-def gripper_obj_far(eef, obj_pos, th: float = GRIPPER_FAR) -> bool:
-    """RoboCasa: distance from the end-effector site to the object's body position > th."""
-    return bool(np.linalg.norm(np.asarray(eef, float) - np.asarray(obj_pos, float)) > th)
 
 
 def obj_in_receptacle(touching: bool, obj_pos, recep_pos, recep_radius: float,

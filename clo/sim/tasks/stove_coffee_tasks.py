@@ -20,12 +20,11 @@ from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import sample_object
 from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
 from clo.sim.spec import Layout, ObjectSpec
+from clo.sim.tasks.predicates import BUTTON_FAR_TH, all_far, distance, gripper_obj_far
 
 KNOB_ON_MIN = st.ON_MIN     # 0.35 rad
 MUG_XY_TH = 0.04
 MUG_Z_TH = 0.10
-GRIPPER_FAR = 0.25
-BUTTON_FAR_TH = 0.15
 GRIPPER_PREFIX = "gripper0_"
 STOVE_KEEP_OUT = 0.04       # distractor footprints stay this far beside the cooktop
 MUG_REGION_KEEP_OUT = 0.10  # ... this far beside the mug's 0.30 x 0.40 box (where it is carried)
@@ -41,11 +40,6 @@ def knob_on(q: float, th: float = KNOB_ON_MIN) -> bool:
 def stove_on_success(q: float) -> bool:
     """TurnOnStove: the target knob is on."""
     return knob_on(q)
-
-
-def gripper_obj_far(eef, obj_pos, th: float = GRIPPER_FAR) -> bool:
-    """RoboCasa: distance from the end-effector site to the object's body position > th."""
-    return bool(np.linalg.norm(np.asarray(eef, float) - np.asarray(obj_pos, float)) > th)
 
 
 def mug_under_dispenser(mug_pos, site_pos, xy_th: float = MUG_XY_TH, z_th: float = MUG_Z_TH) -> bool:
@@ -66,8 +60,7 @@ def next_coffee_latch(turned_on: bool, button_pressed: bool) -> bool:
 
 def start_coffee_success(turned_on: bool, eef_to_buttons, th: float = BUTTON_FAR_TH) -> bool:
     """StartCoffeeMachine: turned_on and the gripper > 0.15 m from every start button."""
-    d = np.atleast_1d(np.asarray(eef_to_buttons, float))
-    return bool(turned_on) and bool(np.all(d > th))
+    return bool(turned_on) and all_far(eef_to_buttons, th)
 
 
 # ------------------------------------------------------------------ shared scene helpers
@@ -326,7 +319,7 @@ class StartCoffeeMachine(_CoffeeTask):
 
     def eef_button_dists(self) -> list[float]:
         eef = self.eef_pos()
-        return [float(np.linalg.norm(eef - self.geom_pos(b))) for b in self.layout.meta["start_buttons"]]
+        return [distance(eef, self.geom_pos(b)) for b in self.layout.meta["start_buttons"]]
 
     def check_success(self) -> bool:
         return start_coffee_success(self._turned_on, self.eef_button_dists())
