@@ -8,124 +8,30 @@ arm mode) and the torso ([10]).
 """
 from __future__ import annotations
 
-import mujoco
+from typing import NamedTuple
+
 import numpy as np
 
-from clo.demos.experts import base_xy, grasp_finger_axis, move_action, torso_action, world_to_base
+from clo.demos.experts import base_xy, grasp_finger_axis
+from clo.demos.experts_sink_base import SinkExpertBase, orient_error
 from clo.sim.kitchen_env import KitchenEnv
-from clo.sim.spec import neutral_action
 
-ROT_SCALE = 0.5          # radians per unit of rotation action
-BASE_SPEED_GAIN = 2.0    # extra base velocity action per metre of position error
 FAUCET_REACH = 0.72      # the faucet experts drive forward until the knob is this far ahead (y)
 MAX_BASE_Y = -0.27       # ... but keep the base front >= 0.10 m from the counter (base at y <= -0.27)
 REACH = 0.72             # horizontal distance from the base origin the pick-place experts reach without driving
 
 
-def _finger_axis(env: KitchenEnv) -> np.ndarray:
-    d = env.sim.data
-    v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
-    v[2] = 0.0
-    return v / (np.linalg.norm(v) + 1e-9)
+class _Now(NamedTuple):
+    """What a pick-place phase reads this step: the end effector, the object, heights (world z)."""
+
+    eef: np.ndarray
+    obj: np.ndarray
+    top: float       # worktop surface
+    grasp_z: float   # grip-site height for the grasp
+    carry_z: float   # object centre height while carrying
 
 
-def _forward(env: KitchenEnv) -> np.ndarray:
-    """The robot's forward direction in the world (horizontal unit vector)."""
-    x = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:, 0]
-    x[2] = 0.0
-    return x / np.linalg.norm(x)
-
-
-def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> np.ndarray:
-    """Grip-site rotation: pointing down, tilted by ``tilt`` rad towards the robot's forward
-    direction, with the finger axis along +-finger_dir (the sign closer to the current axis)."""
-    f = np.array([finger_dir[0], finger_dir[1], 0.0], dtype=float)
-    f /= np.linalg.norm(f)
-    if f @ _finger_axis(env) < 0:
-        f = -f
-    z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * _forward(env)
-    x = -(f - (f @ z) * z)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
-
-
-def orient_action(env: KitchenEnv, a: np.ndarray, finger_dir, tilt: float = 0.0, gain: float = 1.0,
-                  max_speed: float = 0.6) -> np.ndarray:
-    """Fill a[3:6] to turn the gripper towards :func:`desired_rotation`."""
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
-    # The grip site's x axis points opposite the finger axis (left - right finger) and z down.
-    err = desired_rotation(env, finger_dir, tilt) @ cur.T
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, err.reshape(9))
-    if q[0] < 0:
-        q = -q
-    angle = 2 * np.arccos(np.clip(q[0], -1.0, 1.0))
-    axis = q[1:] / (np.linalg.norm(q[1:]) + 1e-12)
-    rotvec = world_to_base(env, axis * angle)
-    a[3:6] = np.clip(gain * rotvec / ROT_SCALE, -max_speed, max_speed)
-    return a
-
-
-def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> float:
-    """Rotation angle (rad) from the current grip-site rotation to :func:`desired_rotation`."""
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
-    err = desired_rotation(env, finger_dir, tilt) @ cur.T
-    return float(np.arccos(np.clip((np.trace(err) - 1) / 2, -1.0, 1.0)))
-
-
-class _SinkExpert:
-    """Shared machinery: phase bookkeeping, stall detection, arm moves with orientation and torso
-    control, and base driving."""
-
-    tilt = 0.0    # gripper tilt towards the robot's forward direction (rad)
-    torso = 0.0   # torso height the expert holds (raising the shoulder extends the reach at counter height)
-
-    def __init__(self, env: KitchenEnv):
-        self.env = env
-        self.phase = "approach"
-        self.t = 0
-        self._recent: list[np.ndarray] = []
-        self._phase_steps = 0
-
-    def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
-        """True when the end effector has moved less than tol over the last window steps."""
-        self._recent = (self._recent + [eef])[-window:]
-        return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
-
-    def drive_action(self, goal_xy, gripper: float) -> np.ndarray:
-        """Drive the mobile base towards a world xy goal. The base velocity acts in arm mode too;
-        arm mode ([11] = -1) is kept so that the arm's goal is re-anchored at its achieved pose every
-        step (in base mode the OSC keeps a remembered goal, which a state replay cannot restore)."""
-        a = neutral_action()
-        a[6] = gripper
-        b = base_xy(self.env)
-        err = world_to_base(self.env, np.array([goal_xy[0] - b[0], goal_xy[1] - b[1], 0.0]))
-        # the base barely moves for commands below ~0.3 (joint friction): use a floor on the speed
-        e = err[:2]
-        a[7:9] = np.where(np.abs(e) > 0.008, np.sign(e) * np.clip(0.4 + BASE_SPEED_GAIN * np.abs(e), 0.4, 0.8), 0.0)
-        a[10] = torso_action(self.env, self.torso)
-        return a
-
-    def goto(self, phase: str) -> None:
-        self.phase = phase
-        self._recent = []
-        self._phase_steps = 0
-
-    def move(self, target, gripper: float, finger_dir=(1.0, 0.0), gain: float = 1.5, max_speed: float = 1.0):
-        a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)
-        a[10] = torso_action(self.env, self.torso)
-        return orient_action(self.env, a, finger_dir, self.tilt)
-
-    def act(self) -> np.ndarray:
-        self.t += 1
-        self._phase_steps += 1
-        return self._act()
-
-    def _act(self) -> np.ndarray:
-        raise NotImplementedError
-
-
-class _FaucetExpert(_SinkExpert):
+class _FaucetExpert(SinkExpertBase):
     """Turn the finger axis along y (across the lever). On: grasp the knob and lift it along its
     arc. Off: straddle the knob with the open fingers and press it down with the palm."""
 
@@ -193,7 +99,7 @@ class TurnOffSinkFaucetExpert(_FaucetExpert):
     direction = -1.0
 
 
-class _PickPlaceExpert(_SinkExpert):
+class _PickPlaceExpert(SinkExpertBase):
     """Approach above the object, descend, close, lift, (drive the base if the goal is out of
     reach), carry, lower, open, retreat upwards until the gripper is > 0.25 m from the object."""
 
@@ -256,92 +162,118 @@ class _PickPlaceExpert(_SinkExpert):
 
     def _act(self) -> np.ndarray:
         env = self.env
-        eef = env.eef_pos()
-        obj = env.obj_pos("obj")
-        top = env.sink.top_z
+        eef, obj, top = env.eef_pos(), env.obj_pos("obj"), env.sink.top_z
         # the palm sits ~0.035 m above the grip site: grip tall objects near their top
         grasp_z = max(obj[2] - 0.005, obj[2] + self.hh - 0.038)
         carry_z = top + self.hh + self.carry_clear  # object centre height while carrying
-        if self.phase == "approach":
-            if self.base_goal is None:
-                goal = self.base_goal_for(obj)
-                self.base_goal = False if goal is None else goal
-                if goal is not None:
-                    self.goto("drive_to_obj")
-                    return self.drive_action(goal, -1.0)
-            above = np.array([obj[0], obj[1], max(obj[2] + self.hh + 0.05, grasp_z + 0.06)])
-            xy_err = np.linalg.norm((eef - above)[:2])
-            if xy_err < 0.005 and abs(eef[2] - above[2]) < 0.02 and orient_error(env, self.grasp_axis(), self.tilt) < 0.06:
-                self.goto("descend")
-            return self.move(above, -1.0, gain=1.5)
-        if self.phase == "drive_to_obj":
-            if np.linalg.norm(base_xy(env) - self.base_goal) < 0.01 or self._phase_steps > 120:
-                self.goto("approach")
-            return self.drive_action(self.base_goal, -1.0)
-        if self.phase == "descend":
-            target = np.array([obj[0], obj[1], grasp_z])
-            if np.linalg.norm(eef - target) < 0.008:
-                self.goto("close")
-            elif self._phase_steps > 15 and self.stalled(eef):
-                # stuck on the object's rim: line up again from above; else close where we are
-                self.goto("approach" if eef[2] > grasp_z + 0.02 else "close")
-            return self.move(target, -1.0, gain=1.2, max_speed=0.5)
-        if self.phase == "close":
-            if self._phase_steps >= 12:
-                if self.finger_gap() < 0.004:  # closed on nothing: open and try again
-                    self.goto("reopen")
-                else:
-                    self.grip_off = eef[2] - obj[2]
-                    self.lift_xy = eef[:2].copy()
-                    slide = self.slide_target(obj)
-                    if slide is not None:
-                        self.lift_xy = slide[:2]
-                        self.slide_goal = slide + np.array([0.0, 0.0, self.grip_off])
-                        self.goto("slide")
-                    else:
-                        self.goto("lift")
-            return self.move(np.array([obj[0], obj[1], grasp_z]), 1.0, gain=1.0, max_speed=0.3)
-        if self.phase == "reopen":
-            if self._phase_steps >= 8:
-                self.goto("approach")
-            return self.move(eef + np.array([0.0, 0.0, 0.03]), -1.0, gain=1.0, max_speed=0.3)
-        held = self.phase in ("slide", "lift", "drive_to_goal", "carry", "lower")
-        if held and self.phase != "lower" and (eef[2] - obj[2]) > self.grip_off + 0.05:
+        now = _Now(eef, obj, top, grasp_z, carry_z)
+        if self.phase in HELD_PHASES and self.phase != "lower" and (eef[2] - obj[2]) > self.grip_off + 0.05:
             self.goto("reopen")  # dropped it on the way: pick it up again
             return self.move(eef, -1.0)
-        if self.phase == "slide":
-            # low over the basin floor, away from under the spout, before lifting out
-            if np.linalg.norm(eef - self.slide_goal) < 0.015 or (self._phase_steps > 20 and self.stalled(eef)):
-                self.goto("lift")
-            return self.move(self.slide_goal, 1.0, gain=1.5, max_speed=0.6)
-        if self.phase == "lift":
-            target = np.array([self.lift_xy[0], self.lift_xy[1], carry_z + self.grip_off])
-            if eef[2] > target[2] - 0.02:
-                self.place = self.place_target()
-                goal = self.base_goal_for(self.place)
-                self.base_goal = goal
-                self.goto("drive_to_goal" if goal is not None else "carry")
-            return self.move(target, 1.0, gain=1.5, max_speed=0.8)
-        if self.phase == "drive_to_goal":
-            if np.linalg.norm(base_xy(env) - self.base_goal) < 0.01 or self._phase_steps > 120:
-                self.goto("carry")
-            return self.drive_action(self.base_goal, 1.0)
-        if self.phase == "carry":
-            target = np.array([self.place[0], self.place[1], carry_z + self.grip_off])
-            if np.linalg.norm((eef - target)[:2]) < 0.012 and abs(eef[2] - target[2]) < 0.03:
-                self.goto("lower")
-            return self.move(target, 1.0, gain=1.5, max_speed=0.8)
-        if self.phase == "lower":
-            target = np.array([self.place[0], self.place[1], self.place_height() + self.grip_off])
-            if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 10 and self.stalled(eef, 8, 0.002)):
-                self.goto("release")
-            return self.move(target, 1.0, gain=1.2, max_speed=0.5)
-        if self.phase == "release":
-            if self._phase_steps >= 10:
-                self.goto("retreat")
-            return self.move(eef, -1.0, gain=0.5)
-        target = np.array([eef[0], eef[1], max(obj[2] + 0.32, top + 0.30)])
+        return PHASES.get(self.phase, _PickPlaceExpert._retreat)(self, now)
+
+    # ------------------------------------------------------------ phases (one step each)
+    def _approach(self, now: _Now) -> np.ndarray:
+        if self.base_goal is None:
+            goal = self.base_goal_for(now.obj)
+            self.base_goal = False if goal is None else goal
+            if goal is not None:
+                self.goto("drive_to_obj")
+                return self.drive_action(goal, -1.0)
+        obj, eef = now.obj, now.eef
+        above = np.array([obj[0], obj[1], max(obj[2] + self.hh + 0.05, now.grasp_z + 0.06)])
+        xy_err = np.linalg.norm((eef - above)[:2])
+        if xy_err < 0.005 and abs(eef[2] - above[2]) < 0.02 and orient_error(self.env, self.grasp_axis(), self.tilt) < 0.06:
+            self.goto("descend")
+        return self.move(above, -1.0, gain=1.5)
+
+    def _drive_to_obj(self, now: _Now) -> np.ndarray:
+        if np.linalg.norm(base_xy(self.env) - self.base_goal) < 0.01 or self._phase_steps > 120:
+            self.goto("approach")
+        return self.drive_action(self.base_goal, -1.0)
+
+    def _descend(self, now: _Now) -> np.ndarray:
+        eef, grasp_z = now.eef, now.grasp_z
+        target = np.array([now.obj[0], now.obj[1], grasp_z])
+        if np.linalg.norm(eef - target) < 0.008:
+            self.goto("close")
+        elif self._phase_steps > 15 and self.stalled(eef):
+            # stuck on the object's rim: line up again from above; else close where we are
+            self.goto("approach" if eef[2] > grasp_z + 0.02 else "close")
+        return self.move(target, -1.0, gain=1.2, max_speed=0.5)
+
+    def _close(self, now: _Now) -> np.ndarray:
+        eef, obj = now.eef, now.obj
+        if self._phase_steps >= 12:
+            if self.finger_gap() < 0.004:  # closed on nothing: open and try again
+                self.goto("reopen")
+            else:
+                self.grip_off = eef[2] - obj[2]
+                self.lift_xy = eef[:2].copy()
+                slide = self.slide_target(obj)
+                if slide is not None:
+                    self.lift_xy = slide[:2]
+                    self.slide_goal = slide + np.array([0.0, 0.0, self.grip_off])
+                    self.goto("slide")
+                else:
+                    self.goto("lift")
+        return self.move(np.array([obj[0], obj[1], now.grasp_z]), 1.0, gain=1.0, max_speed=0.3)
+
+    def _reopen(self, now: _Now) -> np.ndarray:
+        if self._phase_steps >= 8:
+            self.goto("approach")
+        return self.move(now.eef + np.array([0.0, 0.0, 0.03]), -1.0, gain=1.0, max_speed=0.3)
+
+    def _slide(self, now: _Now) -> np.ndarray:
+        # low over the basin floor, away from under the spout, before lifting out
+        if np.linalg.norm(now.eef - self.slide_goal) < 0.015 or (self._phase_steps > 20 and self.stalled(now.eef)):
+            self.goto("lift")
+        return self.move(self.slide_goal, 1.0, gain=1.5, max_speed=0.6)
+
+    def _lift(self, now: _Now) -> np.ndarray:
+        target = np.array([self.lift_xy[0], self.lift_xy[1], now.carry_z + self.grip_off])
+        if now.eef[2] > target[2] - 0.02:
+            self.place = self.place_target()
+            goal = self.base_goal_for(self.place)
+            self.base_goal = goal
+            self.goto("drive_to_goal" if goal is not None else "carry")
+        return self.move(target, 1.0, gain=1.5, max_speed=0.8)
+
+    def _drive_to_goal(self, now: _Now) -> np.ndarray:
+        if np.linalg.norm(base_xy(self.env) - self.base_goal) < 0.01 or self._phase_steps > 120:
+            self.goto("carry")
+        return self.drive_action(self.base_goal, 1.0)
+
+    def _carry(self, now: _Now) -> np.ndarray:
+        eef = now.eef
+        target = np.array([self.place[0], self.place[1], now.carry_z + self.grip_off])
+        if np.linalg.norm((eef - target)[:2]) < 0.012 and abs(eef[2] - target[2]) < 0.03:
+            self.goto("lower")
+        return self.move(target, 1.0, gain=1.5, max_speed=0.8)
+
+    def _lower(self, now: _Now) -> np.ndarray:
+        eef = now.eef
+        target = np.array([self.place[0], self.place[1], self.place_height() + self.grip_off])
+        if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 10 and self.stalled(eef, 8, 0.002)):
+            self.goto("release")
+        return self.move(target, 1.0, gain=1.2, max_speed=0.5)
+
+    def _release(self, now: _Now) -> np.ndarray:
+        if self._phase_steps >= 10:
+            self.goto("retreat")
+        return self.move(now.eef, -1.0, gain=0.5)
+
+    def _retreat(self, now: _Now) -> np.ndarray:
+        eef = now.eef
+        target = np.array([eef[0], eef[1], max(now.obj[2] + 0.32, now.top + 0.30)])
         return self.move(target, -1.0, gain=1.5, max_speed=0.8)
+
+
+# The pick-place phase machine: phase -> its step (any other phase, i.e. "retreat", retreats).
+PHASES = {name: getattr(_PickPlaceExpert, f"_{name}") for name in (
+    "approach", "drive_to_obj", "descend", "close", "reopen", "slide", "lift", "drive_to_goal", "carry",
+    "lower", "release")}
+HELD_PHASES = ("slide", "lift", "drive_to_goal", "carry", "lower")  # the object is in the hand
 
 
 class PickPlaceCounterToSinkExpert(_PickPlaceExpert):

@@ -159,6 +159,7 @@ class CoffeeSetupMugExpert(_Expert):
     grip_below_top = 0.014   # grip site below the mug top rim (the tilted hand touches the rim deeper)
     carry_clear = 0.04       # mug bottom above the worktop while carrying
     stage_back = 0.13        # staging point in front of the receptacle site
+    GRASP_PHASES = ("approach", "drive_to_mug", "descend", "close")  # before the mug is held
 
     def __init__(self, env: KitchenEnv):
         super().__init__(env)
@@ -188,10 +189,14 @@ class CoffeeSetupMugExpert(_Expert):
         site = env.receptacle_pos()
         top = env.layout.objects[0].pos[2] - self.hh  # worktop surface under the mug at step 0
         grasp = np.array([mug[0], mug[1], mug[2] + self.hh - self.grip_below_top])
-        off = self.hh - self.grip_below_top             # planned grip site height above the mug centre
-        if self.phase not in ("approach", "drive_to_mug", "descend", "close"):
-            off = eef[2] - mug[2]                       # measured: where the held mug actually hangs
+        if self.phase in self.GRASP_PHASES:
+            return self._grasp(eef, mug, grasp)
+        off = eef[2] - mug[2]                            # measured: where the held mug actually hangs
         carry_z = top + self.carry_clear + self.hh + off
+        return self._place(eef, mug, site, carry_z)
+
+    def _grasp(self, eef: np.ndarray, mug: np.ndarray, grasp: np.ndarray) -> np.ndarray:
+        """Approach (driving the base if the mug is out of reach), descend and close on the mug."""
         if self.phase == "approach":
             if self.base_goal is None:
                 goal = self.base_goal_for(mug)
@@ -209,10 +214,12 @@ class CoffeeSetupMugExpert(_Expert):
             if np.linalg.norm(eef - grasp) < 0.006 or (self._phase_steps > 20 and self.stalled(eef)):
                 self.goto("close")
             return self.move(grasp, -1.0, gain=1.2, max_speed=0.5)
-        if self.phase == "close":
-            if self._phase_steps >= 12:
-                self.goto("lift")
-            return self.move(grasp, 1.0, gain=1.0, max_speed=0.3)
+        if self._phase_steps >= 12:  # close
+            self.goto("lift")
+        return self.move(grasp, 1.0, gain=1.0, max_speed=0.3)
+
+    def _place(self, eef: np.ndarray, mug: np.ndarray, site: np.ndarray, carry_z: float) -> np.ndarray:
+        """Lift, (drive,) carry out in front of the dispenser, slide in, lower, release, retreat."""
         grip_off = eef - mug  # the held mug's offset from the grip site
         if self.phase == "lift":
             target = np.array([eef[0], eef[1], carry_z])
