@@ -13,6 +13,7 @@ from clo.demos.experts_cabinet import CABINET_EXPERTS
 from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import cabinet as cb
 from clo.sim.cases import make_case, make_cases
+from clo.sim.registry import get_task
 from clo.sim.tasks.cabinet_tasks import (CLOSE_SUCCESS, INSIDE_FULL_TH, OPEN_TH, CloseDrawer, OpenCabinet,
                                          PickPlaceCounterToCabinet, bbox_corners, counter_to_cabinet_success,
                                          doors_open, drawer_close_success, half_extents, obj_inside_region)
@@ -152,7 +153,7 @@ def test_close_drawer_initial_state_and_threshold(envs):
     meta = env.layout.meta
     assert 0.88 <= env.open_fraction() <= 1.0 and 0.90 <= meta["drawer_init_fraction"] <= 1.0
     assert not env.check_success()
-    assert env.instruction() == f"Close the {meta['drawer_side']} drawer." and env.horizon_steps == 450
+    assert env.instruction() == f"Close the {meta['drawer_side']} drawer." and get_task(env.task_name).horizon == 450
     # the utensil came out with the drawer: it lies over the drawer bottom
     obj = next(o for o in env.objects if o.name.startswith("obj_"))
     y = env.sim.data.get_body_xpos(obj.root_body)[1]
@@ -183,7 +184,7 @@ def test_open_cabinet_threshold_per_door(envs, doors):
         assert not env.check_success()
         env.set_door_norm(key, 0.91)
         assert env.check_success()
-    assert env.horizon_steps == 1050
+    assert get_task(env.task_name).horizon == 1050
 
 
 def test_pick_place_cabinet_inside_check(envs):
@@ -224,7 +225,7 @@ def test_same_seed_same_initial_state(envs, name):
     s2 = env.sim.get_state().flatten().copy()
     assert np.array_equal(s0, s2) and json.dumps(meta0, default=float) == json.dumps(env.ep_meta, default=float)
     assert s1.shape != s0.shape or not np.allclose(s0, s1)
-    assert env.horizon_steps == HORIZONS[name]
+    assert get_task(env.task_name).horizon == HORIZONS[name]
 
 
 def test_different_seeds_randomise_the_layout():
@@ -265,7 +266,7 @@ def test_expert_succeeds_on_fresh_cases(envs, name):
     for i in range(20):
         env.reset_to_case(make_case(name, "test", 1000 + i))
         expert = CABINET_EXPERTS[name](env)
-        wins += any(env.step_action(expert.act()) for _ in range(env.horizon_steps))
+        wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"{name}: expert succeeded on {wins}/20"
 
 

@@ -10,6 +10,7 @@ from clo.demos.experts_microwave import MICROWAVE_EXPERTS
 from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import microwave as mw
 from clo.sim.cases import make_case, make_cases
+from clo.sim.registry import get_task
 from clo.sim.spec import neutral_action
 from clo.sim.tasks.microwave_tasks import (OPEN_TH, OpenMicrowave, TurnOffMicrowave, TurnOnMicrowave,
                                            door_open_fraction, is_open, next_latch, open_success,
@@ -94,7 +95,7 @@ def test_open_success_by_joint_value(envs):
         env.set_joint_qpos(env.microwave.joint_name, -frac * np.pi / 2)
         assert env.door_fraction() == pytest.approx(frac)
         assert env.check_success() is expected
-    assert env.horizon_steps == 600 and env.instruction() == "Open the microwave door."
+    assert get_task(env.task_name).horizon == 600 and env.instruction() == "Open the microwave door."
 
 
 def test_initial_state_of_each_task(envs):
@@ -106,7 +107,7 @@ def test_initial_state_of_each_task(envs):
         env.reset_to_case(make_case(name, "val", 1))
         assert env.latch_state() == {"turned_on": latch}
         assert env.door_fraction() < 0.005 and not env.check_success()
-        assert env.horizon_steps == horizon and env.instruction() == text
+        assert get_task(env.task_name).horizon == horizon and env.instruction() == text
         meta = env.ep_meta
         assert meta["fixture_refs"] == {"microwave": "microwave"} and meta["microwave_hinge"] == "left"
         # object on its container, inside the microwave tray region (partial check: body centre)
@@ -142,7 +143,7 @@ def test_latch_flips_when_the_gripper_touches_the_button(envs, name, button, aft
     env.reset_to_case(make_case(name, "val", 3))
     expert = MICROWAVE_EXPERTS[name](env)
     flipped_at, touched = None, False
-    for step in range(env.horizon_steps):
+    for step in range(get_task(env.task_name).horizon):
         env.step_action(expert.act())
         start, stop = env.button_contacts()
         touched |= (start if button == "start" else stop)
@@ -211,7 +212,7 @@ def test_expert_succeeds_on_fresh_cases(envs, name):
     for i in range(20):
         env.reset_to_case(make_case(name, "test", 1000 + i))
         expert = MICROWAVE_EXPERTS[name](env)
-        wins += any(env.step_action(expert.act()) for _ in range(env.horizon_steps))
+        wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"{name}: expert succeeded on {wins}/20"
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from clo.sim.cases import make_case, make_cases
+from clo.sim.registry import get_task
 from clo.sim.tasks import sink_tasks as st
 from clo.sim.tasks.predicates import gripper_obj_far
 
@@ -76,7 +77,7 @@ def test_faucet_success_by_joint_value(task):
     assert tuple(env.sim.model.jnt_range[jid(env.sink.handle_joint)]) == pytest.approx((0.0, 0.52))
     assert tuple(env.sim.model.jnt_range[jid(env.sink.temp_joint)]) == pytest.approx((-0.785, 0.785))
     assert tuple(env.sim.model.jnt_range[jid(env.sink.spout_joint)]) == pytest.approx((-1.57, 1.57))
-    assert env.horizon_steps == HORIZONS[task]
+    assert get_task(env.task_name).horizon == HORIZONS[task]
 
 
 def test_faucet_initial_states():
@@ -189,7 +190,7 @@ def test_expert_succeeds_on_fresh_cases(task, sink_experts):
     for i in range(20):
         env.reset_to_case(make_case(task, "test", 1000 + i))
         expert = sink_experts.make_expert(env)
-        wins += any(env.step_action(np.clip(expert.act(), -1, 1)) for _ in range(env.horizon_steps))
+        wins += any(env.step_action(np.clip(expert.act(), -1, 1)) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"{task}: expert succeeded on {wins}/20"
 
 
@@ -201,7 +202,7 @@ def test_recorded_demo_replays_to_success(task, sink_experts, tmp_path):
     path = tmp_path / "demos.hdf5"
     cases = make_cases(task, "train", 1)
     records = record_demos(env, cases, path)
-    assert records[0].success and records[0].steps <= env.horizon_steps
+    assert records[0].success and records[0].steps <= get_task(env.task_name).horizon
     with h5py.File(path, "r") as f:
         g = f["data"]["demo_0"]
         assert len(g["states"]) == len(g["actions"]) == g.attrs["num_samples"]

@@ -11,6 +11,7 @@ from clo.demos.experts_stove_coffee import STOVE_COFFEE_EXPERTS
 from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import stove as st
 from clo.sim.cases import make_case, make_cases
+from clo.sim.registry import get_task
 from clo.sim.tasks.predicates import BUTTON_FAR_TH, GRIPPER_FAR
 from clo.sim.tasks.stove_coffee_tasks import (KNOB_ON_MIN, MUG_XY_TH, MUG_Z_TH, CoffeeSetupMug, StartCoffeeMachine, TurnOnStove,
                                               coffee_setup_mug_success, knob_on, mug_under_dispenser,
@@ -90,7 +91,7 @@ def test_stove_names_instruction_and_initial_state(envs):
             env.sim.model.joint_name2id(f"stove_knob_{loc}_joint")
         assert 1 <= sum(o.name.startswith("distr_counter") for o in env.layout.objects) <= 3
     assert len(knobs) > 2 and pans == {True, False}
-    assert env.horizon_steps == 450
+    assert get_task(env.task_name).horizon == 450
 
 
 def test_stove_success_and_flame_follow_the_target_knob(envs):
@@ -144,7 +145,7 @@ def test_mug_has_a_handle_and_sits_near_the_machine(envs):
         m.site_name2id("coffee_machine_receptacle_place_site"), m.geom_name2id("coffee_machine_start_button")
     assert sides == {"left", "right"}
     assert env.instruction() == "Pick the mug from the counter and place it under the coffee machine dispenser."
-    assert env.horizon_steps == 600
+    assert get_task(env.task_name).horizon == 600
 
 
 def test_start_coffee_latch_flips_on_button_contact_and_success_needs_distance(envs, monkeypatch):
@@ -200,7 +201,7 @@ def test_expert_succeeds_on_fresh_cases(envs, name):
     for i in range(20):
         env.reset_to_case(make_case(name, "test", 1000 + i))
         expert = STOVE_COFFEE_EXPERTS[name](env)
-        wins += any(env.step_action(expert.act()) for _ in range(env.horizon_steps))
+        wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"{name}: expert succeeded on {wins}/20"
 
 
