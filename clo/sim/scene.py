@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import fixtures as fx
+from clo.sim.objects import footprint_radius, sample_object
 from clo.sim.spec import Layout, ObjectSpec
 
 BASE_CLEARANCE = 0.20        # base front 0.20 m out from the fixture front face
@@ -142,7 +143,6 @@ class KitchenScene:
 
     def add(self, spec: ObjectSpec, footprint: bool = True) -> ObjectSpec:
         """Add a placed object; its footprint counts for the spacing of later counter objects."""
-        from clo.sim.objects import footprint_radius
         self.objects.append(spec)
         if footprint:
             self.footprints.append((list(spec.pos[:2]), footprint_radius(spec)))
@@ -168,7 +168,6 @@ class KitchenScene:
                         gap: float = MIN_GAP) -> list[ObjectSpec]:
         """``rng.integers(*n_range)`` objects from ``key`` (a group of :mod:`clo.sim.objects`) on free
         worktop, named ``{prefix}_{i}``."""
-        from clo.sim.objects import footprint_radius, sample_object
         out = []
         for i in range(int(self.rng.integers(*n_range))):
             spec = sample_object(self.rng, key, name=f"{prefix}_{i}")
