@@ -70,3 +70,19 @@ def test_demos_in_robocasa_layout_replay_to_success(drawer_env, tmp_path, monkey
     record_demos(drawer_env, cases, path)  # resumable: valid demos are kept, not re-recorded
     with h5py.File(path, "r") as f:
         assert len(f["data"]) == 2
+
+
+def test_expert_opens_a_low_drawer_on_the_robots_right(drawer_env):
+    """Regression (issue 13): split=source with split.seed_base=7919, Train case 8 (a 'right'
+    drawer, handle 0.747 m high, the lowest of the range). The wrist's joint-6 housing landed on
+    the worktop's front edge before the fingers reached the hook depth, and the pull dragged it
+    along the edge for 700 steps (open fraction 0.06). The expert now lifts and descends again
+    with the fingertips pitched forward."""
+    env = drawer_env
+    case = make_case("OpenDrawer", "train", 8, seed_base=7919)
+    env.reset_to_case(case)
+    assert env.layout.meta["drawer_side"] == "right"
+    expert = make_expert(env)
+    horizon = 750  # OpenDrawer's (test_success_predicate_by_joint_value checks it)
+    assert any(env.step_action(expert.act()) for _ in range(horizon))
+    assert expert._rot is not None  # it took the retry: the first descent was blocked

@@ -93,17 +93,31 @@ def grasp_finger_axis(env: KitchenEnv, name: str) -> np.ndarray | None:
 
 
 class OpenDrawerExpert:
-    """Hook the closed gripper behind the handle bar and pull the drawer straight out."""
+    """Hook the closed gripper behind the handle bar and pull the drawer straight out.
+
+    The gripper keeps the orientation it starts with, except after a descent that stalls short
+    of the hook depth: on a low drawer to the robot's right the wrist (the Panda's joint-6
+    housing) lands on the worktop's front edge above the handle, and pulling from there only
+    drags it along the edge. The hand then lifts back above the handle and descends again with
+    the fingertips pitched towards the drawer face, which sets the wrist back off the worktop."""
+
+    RETRY_PITCH = 0.45    # rad: fingertips tilted forward on the second descent
+    SHORT = 0.005         # a stall this far above the hook's exit depth is a blocked descent
 
     def __init__(self, env: KitchenEnv):
         self.env = env
         self.phase = "approach"
         self._recent: list[np.ndarray] = []
+        self._rot: np.ndarray | None = None  # held grip orientation (set for the retry only)
 
     def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
         """True when the end effector has moved less than tol over the last window steps."""
         self._recent = (self._recent + [eef])[-window:]
         return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
+
+    def move(self, target, gain: float = 1.0, max_speed: float = 1.0) -> np.ndarray:
+        a = move_action(self.env, target, gripper=1.0, gain=gain, max_speed=max_speed)
+        return a if self._rot is None else orient(self.env, a, self._rot)
 
     def act(self) -> np.ndarray:
         env = self.env
@@ -113,19 +127,28 @@ class OpenDrawerExpert:
         above = hook + np.array([0.0, 0.0, 0.10])
         eef = env.eef_pos()
         if self.phase == "approach":
-            if np.linalg.norm(eef - above) < 0.02:
+            turned = self._rot is None or np.linalg.norm(rot_error(env, self._rot)) < 0.1
+            if np.linalg.norm(eef - above) < 0.02 and turned:
                 self.phase = "descend"
-            return move_action(env, above, gripper=1.0, gain=1.5)
+            return self.move(above, gain=1.5)
         if self.phase == "descend":
-            if eef[2] < hook[2] + 0.012 or self.stalled(eef):
+            depth = hook[2] + 0.012
+            if eef[2] < depth:
                 self.phase = "pull"
-            return move_action(env, hook, gripper=1.0, gain=1.2, max_speed=0.6)
+            elif self.stalled(eef):
+                if eef[2] > depth + self.SHORT and self._rot is None:
+                    self._rot = target_rot(env, self.RETRY_PITCH)  # blocked high: lift, pitch, retry
+                    self._recent = []
+                    self.phase = "approach"
+                else:
+                    self.phase = "pull"
+            return self.move(hook, gain=1.2, max_speed=0.6)
         if self.phase == "pull":
             if env.task_state()["open_fraction"] >= 0.97:
                 self.phase = "release"
             target = np.array([hook[0], hook[1] - 0.08, hook[2]])
-            return move_action(env, target, gripper=1.0, gain=1.0, max_speed=0.5)
-        return move_action(env, eef + np.array([0.0, 0.0, 0.05]), gripper=1.0)
+            return self.move(target, gain=1.0, max_speed=0.5)
+        return self.move(eef + np.array([0.0, 0.0, 0.05]))
 
 
 EXPERTS = {"OpenDrawer": OpenDrawerExpert}
