@@ -1,6 +1,8 @@
 """The scripted experts record a demo on every Train case the paper's protocols use (Train cases
-are the demos): a case the expert fails stops that run at set-up. Source tasks use the source
-split (the ablation split's Train cases are its first ones), target tasks the transfer split."""
+are the demos): a case the expert fails is replaced by the next unused Train case at set-up
+(run.json ``replaced_cases``), so the protocol's own cases should not need it. Source tasks use
+the source split (the ablation split's Train cases are its first ones), target tasks the
+transfer split."""
 import pytest
 
 from clo.demos.experts import make_expert

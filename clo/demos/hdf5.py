@@ -8,6 +8,7 @@ more than the demo itself and the agent needs only the initial view to locate ta
 """
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,9 +19,14 @@ import numpy as np
 from clo.demos.experts import make_expert
 from clo.obs.builder import ObservationBuilder
 from clo.obs.schema import FIELD_BY_NAME, present_fields
-from clo.sim.cases import Case
+from clo.sim.cases import Case, make_case
 
 SKIP_PER_STEP = {"instruction", "camera_names", "geom_table", "action_history"}
+
+
+#: at most this many cases per demo are tried in all (the given cases and their replacements)
+TRIES_PER_DEMO = 3
+FAILED_ATTR = "failed_cases"  # data attribute: JSON list of the cases the expert failed, with reasons
 
 
 @dataclass
@@ -28,6 +34,8 @@ class DemoRecord:
     case: Case
     success: bool
     steps: int
+    #: the cases this slot tried first, in order, whose expert failed: ((case, reason), ...)
+    failed: tuple = ()
 
 
 def _obs_row(eager: dict) -> dict[str, np.ndarray]:
@@ -88,34 +96,106 @@ def demo_is_valid(group: h5py.Group) -> bool:
 
 
 def record_demos(env, cases: list[Case], path: Path, builder_kw: dict | None = None,
-                 progress=None) -> list[DemoRecord]:
-    """One successful expert demo per case, appended to ``path``; valid existing demos are kept."""
+                 progress=None, seed_base: int | None = None) -> list[DemoRecord]:
+    """One successful expert demo per case, appended to ``path`` as ``demo_<slot>``; valid existing
+    demos are kept (the run resumes).
+
+    Without ``seed_base`` a case the expert fails is an error. With it (the run's
+    ``split.seed_base``), Train cases are by definition the cases with a successful demo: a failed
+    case gives its slot to the next unused case index of the same task, split and family
+    (``max index + 1``, then on), so the same cases always give the same list, and the
+    replacement stays in the split's own id range (disjoint from the other splits by
+    construction, :mod:`clo.sim.cases`). ``DemoRecord.case`` is the case the slot ended with,
+    ``DemoRecord.failed`` the ones it replaced; the failures are kept in the file
+    (``data.attrs['failed_cases']``), so a resumed run neither simulates them again nor picks
+    other cases. At most ``TRIES_PER_DEMO * len(cases)`` cases are tried; then a RuntimeError
+    lists every failure."""
     builder_kw = builder_kw or {}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    spare = _spare_cases(cases, seed_base) if seed_base is not None else None
+    tried, max_tries = 0, TRIES_PER_DEMO * len(cases)
     records = []
     with h5py.File(path, "a") as f:
         data = f.require_group("data")
         data.attrs["env_args"] = json.dumps({"env_name": cases[0].task if cases else "", "type": 1,
                                              "env_kwargs": {"robots": "PandaOmron", "control_freq": 20}})
-        for i, case in enumerate(cases):
-            name = f"demo_{i}"
-            if name in data and demo_is_valid(data[name]) and json.loads(data[name].attrs["ep_meta"])["case"]["seed"] == case.seed:
-                records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"])))
-            else:
-                if name in data:
-                    del data[name]
-                ep, ok = record_episode(env, case, builder_kw)
-                if not ok:
+        failures = {(c["case_id"], c["seed"]): c["reason"] for c in json.loads(data.attrs.get(FAILED_ATTR, "[]"))}
+        for i, first in enumerate(cases):
+            name, case, failed = f"demo_{i}", first, []
+            while True:
+                tried += 1
+                if name in data and demo_is_valid(data[name]) and _demo_seed(data[name]) == case.seed:
+                    records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"]), tuple(failed)))
+                    break
+                reason = failures.get((case.case_id, case.seed))
+                if reason is None:
+                    reason = _record(env, case, builder_kw, data, name)
+                    if reason is None:
+                        f.flush()
+                        records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"]), tuple(failed)))
+                        break
+                    failures[(case.case_id, case.seed)] = reason
+                    data.attrs[FAILED_ATTR] = json.dumps([{"task": case.task, "split": case.split, "case_id": k[0],
+                                                           "seed": k[1], "reason": r} for k, r in failures.items()])
+                    f.flush()
+                if spare is None:
                     raise RuntimeError(f"the scripted expert failed on {case.task} case {case.case_id} "
-                                       f"(split {case.split}); no demo can be recorded for it")
-                write_demo(data.create_group(name), ep)
-                f.flush()
-                records.append(DemoRecord(case, True, len(ep["actions"])))
+                                       f"(split {case.split}); no demo can be recorded for it: {reason}")
+                failed.append((case, reason))
+                if tried >= max_tries:
+                    lost = [(c, r) for rec in records for c, r in rec.failed] + failed
+                    raise RuntimeError(
+                        f"the scripted expert failed on {len(lost)} of the {tried} {case.task} {case.split} cases "
+                        f"tried for {len(cases)} demos (at most {TRIES_PER_DEMO} per demo in all); "
+                        + "; ".join(f"case {c.case_id}: {r}" for c, r in lost))
+                case = next(spare)
             if progress:
                 progress()
         data.attrs["total"] = sum(r.steps for r in records)
     return records
+
+
+def replaced_cases(records: list[DemoRecord]) -> list[dict]:
+    """run.json's ``replaced_cases``: one entry per failed case, naming the case tried next in its slot."""
+    out = []
+    for rec in records:
+        chain = [c for c, _ in rec.failed] + [rec.case]
+        for (case, reason), nxt in zip(rec.failed, chain[1:]):
+            out.append({"split": case.split, "case_id": case.case_id, "replaced_by": nxt.case_id,
+                        "reason": f"expert failed: {reason}"})
+    return out
+
+
+def _spare_cases(cases: list[Case], seed_base: int):
+    """The unused case indices after the list's, in order, as cases of the same task, split, family."""
+    if not cases:
+        return iter(())
+    task, split = cases[0].task, cases[0].split
+    for c in cases:
+        if (c.task, c.split) != (task, split) or make_case(task, split, c.index, seed_base) != c:
+            raise ValueError(f"case {c} is not case {c.index} of {task} {split} with seed_base {seed_base}")
+    start = max(c.index for c in cases) + 1
+    return (make_case(task, split, index, seed_base) for index in itertools.count(start))
+
+
+def _demo_seed(group: h5py.Group):
+    return json.loads(group.attrs["ep_meta"])["case"]["seed"]
+
+
+def _record(env, case: Case, builder_kw: dict, data: h5py.Group, name: str) -> str | None:
+    """Record the expert on ``case`` into ``data[name]``; None on success, else why it failed."""
+    try:
+        ep, ok = record_episode(env, case, builder_kw)
+    except Exception as err:  # noqa: BLE001 - a case the expert cannot run is a failed case
+        return f"the expert raised {type(err).__name__}: {err}"
+    if not ok:
+        state = ", ".join(f"{k} {v:.3g}" for k, v in env.task_state().items() if isinstance(v, float))
+        return f"no success in {len(ep['actions'])} steps" + (f" ({state})" if state else "")
+    if name in data:
+        del data[name]
+    write_demo(data.create_group(name), ep)
+    return None
 
 
 def export_demos(src: Path, dst: Path, obs_option: str) -> None:
@@ -124,7 +204,8 @@ def export_demos(src: Path, dst: Path, obs_option: str) -> None:
     with h5py.File(src, "r") as fi, h5py.File(dst, "w") as fo:
         fo.create_group("data")
         for k, v in fi["data"].attrs.items():
-            fo["data"].attrs[k] = v
+            if k != FAILED_ATTR:  # which cases the expert failed is no part of the demos
+                fo["data"].attrs[k] = v
         for name, g in fi["data"].items():
             og = fo["data"].create_group(name)
             for k, v in g.attrs.items():

@@ -11,7 +11,7 @@ from rich.progress import Progress
 
 from clo import archive
 from clo.config import CloConfig, ObsConfig, RefConfig, TaskConfig
-from clo.demos.hdf5 import export_demos, record_demos
+from clo.demos.hdf5 import export_demos, record_demos, replaced_cases
 from clo.job import absolute
 from clo.protocols import Workspace
 from clo.obs.schema import interface_dict, interface_markdown
@@ -128,13 +128,23 @@ def interface_args(task: TaskConfig, obs: ObsConfig) -> tuple:
 
 
 def prepare_workspace(ctx: RunContext, task: TaskConfig, obs: ObsConfig, progress: bool) -> None:
-    """Record the scripted expert's demos on the Train cases and lay out the agent's workspace."""
+    """Record the scripted expert's demos on the Train cases and lay out the agent's workspace.
+
+    Train cases are the cases with a successful demo: one the expert fails is replaced by the next
+    unused Train case of the same family (``record_demos``); the run goes on with the replaced
+    list (``ctx.cases['train']``, so Train episodes run on the demos' cases) and run.json's
+    ``replaced_cases`` says which and why."""
     train, ws = ctx.cases["train"], ctx.workspace
     demos_full = ctx.run_dir / "demos" / "demos_full.hdf5"
     with Progress(disable=not progress) as bar:
         tid = bar.add_task("demos (scripted expert)", total=len(train))
-        record_demos(ctx.evaluator.env(train[0]), train, demos_full,
-                     builder_kw={"height": obs.height, "width": obs.width}, progress=lambda: bar.advance(tid))
+        records = record_demos(ctx.evaluator.env(train[0]), train, demos_full, seed_base=ctx.cfg.split.seed_base,
+                               builder_kw={"height": obs.height, "width": obs.width}, progress=lambda: bar.advance(tid))
+    train = ctx.cases["train"] = [r.case for r in records]
+    replaced = replaced_cases(records)
+    for r in replaced:
+        log.warning("Train case %d replaced by case %d: %s", r["case_id"], r["replaced_by"], r["reason"])
+    ctx.recorder.write_run_json(replaced_cases=replaced)
     instruction = ctx.evaluator.env(train[0]).instruction()
     ctx.interface["instruction_example"] = instruction
     ws.init(ctx.interface, interface_markdown(*interface_args(task, obs)).replace(
