@@ -21,6 +21,6 @@ def test_expert_succeeds_on_every_protocol_train_case(compose, task):
     for case in cases:
         env.reset_to_case(case)
         expert = make_expert(env)
-        if not any(env.step_action(expert.act()) for _ in range(env.horizon_steps)):
+        if not any(env.step_action(expert.act()) for _ in range(TASKS[task].horizon)):
             failed.append(case.index)
     assert not failed, f"{task}: the scripted expert fails on {split.name} Train cases {failed}"

@@ -1,12 +1,12 @@
 """OpenDrawer: success predicate, scripted expert, demos in RoboCasa's layout, replay."""
 import h5py
 import json
-import numpy as np
 import pytest
 
 from clo.demos.experts import make_expert
 from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim.cases import make_case, make_cases
+from clo.sim.registry import get_task
 from clo.sim.tasks.open_drawer import OPEN_SUCCESS, drawer_open_fraction
 
 
@@ -25,7 +25,7 @@ def test_success_predicate_by_joint_value(drawer_env):
         env.set_joint_qpos(env.drawer.joint_name, -fraction * 0.55 * depth)
         assert env.open_fraction() == pytest.approx(fraction)
         assert env.check_success() is expected
-    assert OPEN_SUCCESS == 0.95 and env.horizon_steps == 750
+    assert OPEN_SUCCESS == 0.95 and get_task(env.task_name).horizon == 750
 
 
 def test_instruction_names_the_side(drawer_env):
@@ -43,7 +43,7 @@ def test_expert_opens_the_drawer_on_fresh_cases(drawer_env):
     for case in make_cases("OpenDrawer", "test", 20, start=1000):
         env.reset_to_case(case)
         expert = make_expert(env)
-        wins += any(env.step_action(expert.act()) for _ in range(env.horizon_steps))
+        wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"expert succeeded on {wins}/20"
 
 

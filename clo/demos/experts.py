@@ -5,7 +5,8 @@ import importlib
 
 import numpy as np
 
-from clo.sim.kitchen_env import KitchenEnv, neutral_action
+from clo.sim.kitchen_env import KitchenEnv
+from clo.sim.spec import neutral_action
 
 POS_SCALE = 0.05    # metres per unit of arm position action
 ROT_SCALE = 0.5     # radians per unit of arm rotation action

@@ -20,6 +20,7 @@ from clo.demos.experts import make_expert
 from clo.obs.builder import ObservationBuilder
 from clo.obs.schema import FIELD_BY_NAME, present_fields
 from clo.sim.cases import Case, make_case
+from clo.sim.registry import get_task
 
 SKIP_PER_STEP = {"instruction", "camera_names", "geom_table", "action_history"}
 
@@ -48,7 +49,7 @@ def record_episode(env, case: Case, builder_kw: dict) -> tuple[dict, bool]:
     builder = ObservationBuilder(env, "full", **builder_kw)
     initial = {f.name: builder.fetch(f.name) for f in present_fields("full") if f.lazy}
     rows, states, actions, latches, success = [], [], [], [], False
-    for _ in range(env.horizon_steps):
+    for _ in range(get_task(case.task).horizon):
         builder.begin_step()
         rows.append(_obs_row(builder.eager()))
         states.append(np.array(env.sim.get_state().flatten()))

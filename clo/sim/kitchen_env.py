@@ -31,7 +31,6 @@ SETTLE_STEPS = 10
 
 class KitchenEnv(ManipulationEnv):
     task_name = "Kitchen"
-    horizon_steps = 500
 
     def __init__(self, case: Case | None = None):
         cfg = load_composite_controller_config(robot="PandaOmron")

@@ -77,7 +77,6 @@ class CloseDrawer(OpenDrawer):
     """
 
     task_name = "CloseDrawer"
-    horizon_steps = 450
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         lay = super().sample_layout(rng)
@@ -202,7 +201,6 @@ class OpenCabinet(CabinetTask):
     """
 
     task_name = "OpenCabinet"
-    horizon_steps = 1050
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         scene = self._scene(rng)
@@ -241,7 +239,6 @@ class PickPlaceCounterToCabinet(CabinetTask):
     """
 
     task_name = "PickPlaceCounterToCabinet"
-    horizon_steps = 750
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         scene = self._scene(rng)

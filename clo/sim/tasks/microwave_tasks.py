@@ -197,7 +197,6 @@ class TurnOnMicrowave(MicrowaveTask):
     """
 
     task_name = "TurnOnMicrowave"
-    horizon_steps = 450
     initial_latch = False
 
     def check_success(self) -> bool:
@@ -214,7 +213,6 @@ class TurnOffMicrowave(MicrowaveTask):
     """
 
     task_name = "TurnOffMicrowave"
-    horizon_steps = 300
     initial_latch = True
 
     def check_success(self) -> bool:
@@ -231,7 +229,6 @@ class OpenMicrowave(MicrowaveTask):
     """
 
     task_name = "OpenMicrowave"
-    horizon_steps = 600
     initial_latch = False
 
     def check_success(self) -> bool:

@@ -26,7 +26,6 @@ def drawer_open_fraction(q: float, depth: float) -> float:
 
 class OpenDrawer(KitchenEnv):
     task_name = "OpenDrawer"
-    horizon_steps = 750
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         width = float(rng.uniform(0.45, 0.60))

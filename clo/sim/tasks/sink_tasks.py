@@ -189,7 +189,6 @@ class TurnOffSinkFaucet(_FaucetTask):
     """
 
     task_name = "TurnOffSinkFaucet"
-    horizon_steps = 300
 
     def _sample_handle(self, rng) -> float:
         return float(rng.uniform(0.40, 0.50))
@@ -209,7 +208,6 @@ class TurnOnSinkFaucet(_FaucetTask):
     """
 
     task_name = "TurnOnSinkFaucet"
-    horizon_steps = 600
 
     def _sample_handle(self, rng) -> float:
         return 0.0
@@ -234,7 +232,6 @@ class PickPlaceCounterToSink(SinkTask):
     """
 
     task_name = "PickPlaceCounterToSink"
-    horizon_steps = 600
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         scene = self._scene(rng)
@@ -285,7 +282,6 @@ class PickPlaceSinkToCounter(SinkTask):
     """
 
     task_name = "PickPlaceSinkToCounter"
-    horizon_steps = 900
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         scene = self._scene(rng)

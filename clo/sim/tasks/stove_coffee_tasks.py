@@ -96,7 +96,6 @@ class TurnOnStove(_CounterScene):
     """
 
     task_name = "TurnOnStove"
-    horizon_steps = 450
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         sx = float(rng.uniform(-0.6, 0.6))
@@ -222,7 +221,6 @@ class CoffeeSetupMug(_CoffeeTask):
     """
 
     task_name = "CoffeeSetupMug"
-    horizon_steps = 600
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         spec, scene = self._machine(rng)
@@ -265,7 +263,6 @@ class StartCoffeeMachine(_CoffeeTask):
     """
 
     task_name = "StartCoffeeMachine"
-    horizon_steps = 300
 
     def __init__(self, case=None):
         self._turned_on = False
