@@ -265,7 +265,7 @@ def load_note() -> str:
         return f"{os.cpu_count()} CPUs"
 
 
-def main(argv=None):
+def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=200, help="steps per state-only round (a)")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds for (a)")
@@ -278,6 +278,78 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.quick:
         args.steps, args.rounds, args.reps, args.cases, args.horizon = 40, 1, 5, 2, 10
+    return args
+
+
+def section_a(args, env, cases, pdir: Path, root: Path, cfg: SandboxConfig, summary: list) -> None:
+    """(a) state-only steps/s, sandboxed vs in-process, for obs=full and obs=no_geom."""
+    env2 = fresh_env(cases[0])
+    print(f"(a) state-only policy, {args.steps} steps x {args.rounds} rounds, case "
+          f"{cases[0].case_id}, bare and sandboxed stepped in lockstep")
+    for option in ("full", "no_geom"):
+        rs = [state_only_steps(env2, env, cases[0], args.steps, pdir, root / f"sa{option}{i}",
+                               option, cfg) for i in range(args.rounds)]
+        bm, sm = median([r["bare_med"] for r in rs]), median([r["sand_med"] for r in rs])
+        ba, sa = median([r["bare_mean"] for r in rs]), median([r["sand_mean"] for r in rs])
+        print(f"    obs={option:8s} in-process bare env {1 / bm:6.1f} steps/s ({1e3 * bm:.2f} "
+              f"ms/step), sandboxed {1 / sm:6.1f} steps/s ({1e3 * sm:.2f} ms/step): ratio "
+              f"{bm / sm:.3f} (medians; means give {ba / sa:.3f})")
+        if option == "full":
+            summary.append(("(a) sandbox / in-process steps/s (obs=full)", f"{bm / sm:.3f}",
+                            ">= 0.9"))
+    print(f"    (policy process start-up {1e3 * median([r['startup'] for r in rs]):.0f} ms per "
+          "episode, not in the rates; the sandboxed loop skips robosuite's observables, "
+          "which the bare env computes)")
+    del env2
+
+
+def section_b(args, env, pdir: Path, root: Path, cfg: SandboxConfig, summary: list) -> None:
+    """(b) one camera read through the runtime vs a bare render, then the transport alone."""
+    print(f"\n(b) one camera read (robot0_agentview_left_image), median of {args.reps}")
+    for size in args.sizes:
+        r = camera_read(env, size, args.reps, pdir, root / f"rb{size}", cfg)
+        bare_def = bare_default_s(env, size, max(3, args.reps // 3))
+        ratio_b = r["read"] / r["bare"]
+        print(f"    {size}x{size}: bare Renderer pass {1e3 * r['bare']:6.2f} ms; through the "
+              f"runtime {1e3 * r['read']:6.2f} ms (act {1e3 * r['no']:.2f} -> "
+              f"{1e3 * r['yes']:.2f} ms)  ratio {ratio_b:.3f}   [bare with default flags, "
+              f"shadows+reflections on: {1e3 * bare_def:6.2f} ms]")
+        summary.append((f"(b) camera read / bare render, {size}x{size}", f"{ratio_b:.3f}",
+                        "<= 1.2"))
+    print("    transport only (fetch returns a constant array; shared memory vs pipe):")
+    for size in args.sizes:
+        img = np.random.default_rng(0).integers(0, 255, (size, size, 3), dtype=np.uint8)
+        pts = np.random.default_rng(0).random((size, size, 3), dtype=np.float32)
+        for what, arr in (("uint8 RGB", img), ("float32 points", pts)):
+            res = {}
+            for label, shm_mb in (("pipe", 0), ("shm", 64)):
+                c = SandboxConfig(step_timeout_s=20.0, shm_mb=shm_mb)
+                res[label] = camera_read(env, size, max(args.reps, 100), pdir,
+                                         root / f"t{size}{shm_mb}", c, fake=arr)["read"]
+            print(f"      {size}x{size} {what:15s} ({arr.nbytes / 1024:6.0f} KiB): pipe "
+                  f"{1e6 * res['pipe']:7.1f} us, shared memory {1e6 * res['shm']:7.1f} us "
+                  f"per read")
+
+
+def section_c(args, cases, pdir: Path, root: Path, summary: list) -> None:
+    """(c) Evaluator.run episodes/s with 1 and N workers, warm and cold."""
+    print(f"\n(c) Evaluator.run, {len(cases)} episodes of {args.horizon} steps "
+          f"(state-only policy, obs=full)")
+    cold1, warm1 = evaluator_eps(cases, args.horizon, 1, pdir, root)
+    coldn, warmn = evaluator_eps(cases, args.horizon, args.workers, pdir, root)
+    print(f"    1 worker  : {warm1:.3f} episodes/s warm ({cold1:.3f} cold, incl. simulator "
+          "build)")
+    print(f"    {args.workers} workers : {warmn:.3f} episodes/s warm ({coldn:.3f} cold, incl. "
+          "pool start + simulator builds)")
+    cap = parallel_capacity(args.workers)
+    print(f"    speed-up {warmn / warm1:.2f}x warm, {coldn / cold1:.2f}x cold; this machine "
+          f"now gives {cap:.2f}x for {args.workers} processes of pure busy work")
+    summary.append((f"(c) episodes/s {args.workers} workers / 1 worker (warm)",
+                    f"{warmn / warm1:.2f}x", f">= 1.8x on idle cores (machine now: {cap:.2f}x)"))
+
+
+def main(argv=None):
+    args = parse_args(argv)
     cases = make_cases(TASK, "test", max(args.cases, 1))
     backend = resolve_backend("auto")
     print(f"clo runtime benchmark: task {TASK}, sandbox backend {backend}, python "
@@ -285,7 +357,7 @@ def main(argv=None):
           f"{os.environ.get('MUJOCO_GL')}; {load_note()}")
     print("NOTE: the machine may be shared; figures are medians of interleaved rounds, "
           "but still noisy.\n")
-    summary = []
+    summary: list = []
     with tempfile.TemporaryDirectory(prefix="clo-bench-") as tmp:
         root = Path(tmp)
         pdir = root / "policy"
@@ -293,68 +365,10 @@ def main(argv=None):
         (pdir / "policy.py").write_text(POLICY)
         cfg = SandboxConfig(step_timeout_s=20.0)
         env = fresh_env(cases[0])
-
-        # (a)
-        env2 = fresh_env(cases[0])
-        print(f"(a) state-only policy, {args.steps} steps x {args.rounds} rounds, case "
-              f"{cases[0].case_id}, bare and sandboxed stepped in lockstep")
-        for option in ("full", "no_geom"):
-            rs = [state_only_steps(env2, env, cases[0], args.steps, pdir, root / f"sa{option}{i}",
-                                   option, cfg) for i in range(args.rounds)]
-            bm, sm = median([r["bare_med"] for r in rs]), median([r["sand_med"] for r in rs])
-            ba, sa = median([r["bare_mean"] for r in rs]), median([r["sand_mean"] for r in rs])
-            print(f"    obs={option:8s} in-process bare env {1 / bm:6.1f} steps/s ({1e3 * bm:.2f} "
-                  f"ms/step), sandboxed {1 / sm:6.1f} steps/s ({1e3 * sm:.2f} ms/step): ratio "
-                  f"{bm / sm:.3f} (medians; means give {ba / sa:.3f})")
-            if option == "full":
-                summary.append(("(a) sandbox / in-process steps/s (obs=full)", f"{bm / sm:.3f}",
-                                ">= 0.9"))
-        print(f"    (policy process start-up {1e3 * median([r['startup'] for r in rs]):.0f} ms per "
-              "episode, not in the rates; the sandboxed loop skips robosuite's observables, "
-              "which the bare env computes)")
-        del env2
-
-        # (b)
-        print(f"\n(b) one camera read (robot0_agentview_left_image), median of {args.reps}")
-        for size in args.sizes:
-            r = camera_read(env, size, args.reps, pdir, root / f"rb{size}", cfg)
-            bare_def = bare_default_s(env, size, max(3, args.reps // 3))
-            ratio_b = r["read"] / r["bare"]
-            print(f"    {size}x{size}: bare Renderer pass {1e3 * r['bare']:6.2f} ms; through the "
-                  f"runtime {1e3 * r['read']:6.2f} ms (act {1e3 * r['no']:.2f} -> "
-                  f"{1e3 * r['yes']:.2f} ms)  ratio {ratio_b:.3f}   [bare with default flags, "
-                  f"shadows+reflections on: {1e3 * bare_def:6.2f} ms]")
-            summary.append((f"(b) camera read / bare render, {size}x{size}", f"{ratio_b:.3f}",
-                            "<= 1.2"))
-        print("    transport only (fetch returns a constant array; shared memory vs pipe):")
-        for size in args.sizes:
-            img = np.random.default_rng(0).integers(0, 255, (size, size, 3), dtype=np.uint8)
-            pts = np.random.default_rng(0).random((size, size, 3), dtype=np.float32)
-            for what, arr in (("uint8 RGB", img), ("float32 points", pts)):
-                res = {}
-                for label, shm_mb in (("pipe", 0), ("shm", 64)):
-                    c = SandboxConfig(step_timeout_s=20.0, shm_mb=shm_mb)
-                    res[label] = camera_read(env, size, max(args.reps, 100), pdir,
-                                             root / f"t{size}{shm_mb}", c, fake=arr)["read"]
-                print(f"      {size}x{size} {what:15s} ({arr.nbytes / 1024:6.0f} KiB): pipe "
-                      f"{1e6 * res['pipe']:7.1f} us, shared memory {1e6 * res['shm']:7.1f} us "
-                      f"per read")
-
-        # (c)
+        section_a(args, env, cases, pdir, root, cfg, summary)
+        section_b(args, env, pdir, root, cfg, summary)
         del env
-        print(f"\n(c) Evaluator.run, {len(cases)} episodes of {args.horizon} steps "
-              f"(state-only policy, obs=full)")
-        cold1, warm1 = evaluator_eps(cases, args.horizon, 1, pdir, root)
-        coldn, warmn = evaluator_eps(cases, args.horizon, args.workers, pdir, root)
-        print(f"    1 worker  : {warm1:.3f} episodes/s warm ({cold1:.3f} cold, incl. simulator "
-              "build)")
-        print(f"    {args.workers} workers : {warmn:.3f} episodes/s warm ({coldn:.3f} cold, incl. "
-              "pool start + simulator builds)")
-        cap = parallel_capacity(args.workers)
-        print(f"    speed-up {warmn / warm1:.2f}x warm, {coldn / cold1:.2f}x cold; this machine "
-              f"now gives {cap:.2f}x for {args.workers} processes of pure busy work")
-        summary.append((f"(c) episodes/s {args.workers} workers / 1 worker (warm)",
-                        f"{warmn / warm1:.2f}x", f">= 1.8x on idle cores (machine now: {cap:.2f}x)"))
+        section_c(args, cases, pdir, root, summary)
 
     print(f"\nsummary ({load_note()}):")
     for name, value, target in summary:

@@ -29,7 +29,8 @@ import numpy as np
 import clo.runtime.protocol as protocol
 from clo.runtime.backends import resolve_backend
 from clo.runtime.policy_error import PolicyError, exception_error, validated_action
-from clo.runtime.policy_messages import CallState, MessageEncoder, field_message
+from clo.runtime.policy_calls import PolicyCalls
+from clo.runtime.policy_messages import MessageEncoder
 from clo.runtime.processes import (ChildPipes, StderrTail, describe_status, descendants, exited,
                                    kill_sandbox, start_time, wait_exited)
 from clo.runtime.sandbox import SandboxCommand, SandboxConfig, build_command
@@ -53,7 +54,7 @@ def _close_all() -> None:  # pragma: no cover - exercised at interpreter exit
             pass
 
 
-class PolicyProcess:
+class PolicyProcess(PolicyCalls):
     """A policy package running in its own sandboxed process.
 
     >>> with PolicyProcess(policy_dir, interface, scratch_dir, SandboxConfig()) as pp:
@@ -370,81 +371,6 @@ class PolicyProcess:
         header, arrays = self._call("act", eager, lazy, absent, fetch)
         self.last_phase = str(header.get("phase", ""))[:120]
         return validated_action(header, arrays, self.action_dim, self.stderr_tail)
-
-    def _call(self, op: str, eager, lazy, absent, fetch) -> tuple[dict, dict]:
-        """Send one reset/act request, serve the child's fetches, return its final reply."""
-        msg = self._messages.call(op, self._call_id + 1, eager, lazy, absent, fetch is not None)
-        self._call_id += 1
-        budget, limit = self._time_budget(op)
-        call = CallState(op, self._call_id, budget, time.monotonic() + limit, set(msg.lazy), fetch)
-        t0 = time.monotonic()
-        self.last_fetches = {}
-        self._send(msg.header, msg.arrays, call.deadline, op)
-        self._messages.sent(msg)
-        reply, arrays = self._serve(call)
-        elapsed = time.monotonic() - t0 - call.fetch_s
-        self.episode_policy_s += elapsed
-        self.total_policy_s += elapsed
-        self.total_fetch_s += call.fetch_s
-        self.calls += 1
-        if call.pending_exc is not None:
-            raise call.pending_exc
-        if reply.get("op") == "error":
-            raise self._exception_error(reply, op)
-        return reply, arrays
-
-    def _time_budget(self, op: str) -> tuple[str, float]:
-        """Which limit applies to this call (the step's, or the episode's remainder), and its value."""
-        cfg = self.config
-        remaining_episode = cfg.episode_timeout_s - self.episode_policy_s
-        if remaining_episode <= 0:
-            self._fail("timeout", f"the policy used up its per-episode time budget "
-                       f"(episode_timeout_s={cfg.episode_timeout_s} s)", op)
-        if cfg.step_timeout_s <= remaining_episode:
-            return "step_timeout_s", cfg.step_timeout_s
-        return "episode_timeout_s", remaining_episode
-
-    def _serve(self, call: CallState) -> tuple[dict, dict]:
-        """Answer the child's fetches of ``call`` until its ``done`` / ``error`` reply."""
-        while True:
-            reply, arrays = self._recv(call.deadline, call.op, call.budget)
-            rop = reply.get("op")
-            if rop == "fetch" and reply.get("id") == call.id:
-                self._answer_fetch(call, reply.get("name"))
-                continue
-            if rop in ("done", "error") and reply.get("id") == call.id:
-                return reply, arrays
-            self._fail("protocol", f"unexpected message {str(rop)[:40]!r} from the policy "
-                       f"process during {call.op}", call.op)
-
-    def _answer_fetch(self, call: CallState, name: Any) -> None:
-        """Send lazy field ``name`` (produced once per call; rendering time is not the policy's)."""
-        if not isinstance(name, str) or name not in call.lazy:
-            self._fail("protocol", f"the policy process asked for field "
-                       f"{str(name)[:80]!r}, which is not a lazy field of this step", call.op)
-        msg = call.fetched.get(name)
-        if msg is None:
-            tf = time.monotonic()
-            msg, exc = field_message(name, call.fetch)
-            call.pending_exc = call.pending_exc or exc
-            call.simulator_time(time.monotonic() - tf)
-            call.fetched[name] = msg
-            self.fetch_counts[name] = self.fetch_counts.get(name, 0) + 1
-        self.last_fetches[name] = self.last_fetches.get(name, 0) + 1
-        head, value = msg
-        if value is None:
-            self._send(head, None, call.deadline, call.op)
-            return
-        specs = None
-        if self._shm is not None and value.nbytes >= protocol.SHM_MIN_BYTES:
-            tf = time.monotonic()
-            specs = self._shm.put({"value": value})
-            call.simulator_time(time.monotonic() - tf)  # the copy into the segment is ours, too
-        if specs is None:
-            self._send(head, {"value": value}, call.deadline, call.op)
-        else:
-            self._messages.shm_bytes += value.nbytes
-            self._send(dict(head, shm=specs), None, call.deadline, call.op)
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else ("running" if self._started else "new")

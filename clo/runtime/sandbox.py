@@ -222,6 +222,7 @@ def _bind_plan(python: str, policy_dir: Path, bind_policy: Path, scratch: Path,
     binds: list[tuple[str, str, str]] = []
     for p in _python_ro_paths(python):
         binds.append((p, p, "ro"))
+    # the whole directory: the child's own files (child.py, child_server.py, protocol*.py)
     binds.append((str(RUNTIME_DIR), str(RUNTIME_DIR), "ro"))
     binds.append((str(OBSERVATION_SCRIPT), str(OBSERVATION_SCRIPT), "ro"))
     for p in config.extra_ro_binds:
