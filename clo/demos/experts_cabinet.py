@@ -7,11 +7,34 @@ the finger axis (with the door being opened, across the box being grasped).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from clo.demos.experts import base_xy, grasp_finger_axis
 from clo.demos.experts_cabinet_base import CabinetExpertBase, orient_error, rot_z
 from clo.sim.kitchen_env import KitchenEnv
+
+
+class _DoorNow(NamedTuple):
+    """What an OpenCabinet phase reads this step."""
+
+    key: str             # the door being opened
+    q: float             # its joint value
+    eef: np.ndarray
+    grasp: np.ndarray    # grasp point on its handle
+    fdir: np.ndarray     # finger axis: along the door
+
+
+class _PickNow(NamedTuple):
+    """What a PickPlaceCounterToCabinet phase reads this step (heights are world z)."""
+
+    eef: np.ndarray
+    obj: np.ndarray
+    fdir: np.ndarray     # finger axis, fixed once the object is grasped
+    grasp_z: float       # grip-site height for the grasp
+    off: float           # grip offset of the held object (eef z - object z)
+    carry_z: float       # grip-site height while carrying
 
 
 # ------------------------------------------------------------------ CloseDrawer
@@ -124,53 +147,75 @@ class OpenCabinetExpert(CabinetExpertBase):
             self.goto("drive")
         if self.phase == "drive":
             return self.drive(self.base_goal)
-        if self.phase == "approach":
-            above = grasp + np.array([0.0, 0.0, 0.09])
-            if np.linalg.norm(eef - above) < 0.01 and orient_error(env, fdir, self.tilt, self.tilt_dir) < 0.06:
-                self.goto("descend")
-            return self.move(above, -1.0, fdir, gain=1.5)
-        if self.phase == "descend":
-            if np.linalg.norm(eef - grasp) < 0.006 or (self._phase_steps > 20 and self.stalled(eef)):
-                self.goto("close")
-            return self.move(grasp, -1.0, fdir, gain=1.2, max_speed=0.35)
-        if self.phase == "close":
-            if self._phase_steps >= 10:
-                self.goto("pull")
-            return self.move(grasp, 1.0, fdir, gain=1.0, max_speed=0.3)
-        if self.phase == "pull":
-            norm = env.door_norm(key)
-            if norm >= self.DONE_NORM or (self._phase_steps > 20 and self.stalled(eef, window=20)):
-                self.regrasp = norm < self.OPEN_ENOUGH  # stuck short of open: grasp it again
-                self.goto("release")
-            d = self.door
-            lead = -self.LEAD if d.qmin < 0 else self.LEAD
-            q_t = float(np.clip(q + lead, d.qmin - 0.1, d.qmax + 0.1))
-            return self.move(self.handle_at(q_t), 1.0, self.door_dir(q), gain=1.0, max_speed=0.5)
-        if self.phase == "release":
-            if self._phase_steps >= 8:
-                self._lift_to = eef + np.array([0.0, 0.0, 0.08])
-                self.goto("lift")
-            return self.move(eef, -1.0, fdir, gain=0.5, max_speed=0.2)
-        if self.phase == "lift":
-            if np.linalg.norm(eef - self._lift_to) < 0.02 or self._phase_steps > 40:
-                if self.regrasp:
-                    self.goto("approach")
-                elif self.k + 1 < len(self.doors):
-                    self._waypoints = self.around_door(q)
-                    self.goto("around")
-                else:
-                    self.goto("done")
-            return self.move(self._lift_to, -1.0, fdir, gain=1.5)
-        if self.phase == "around":  # out of the open door's way, round its free edge
-            wp = self._waypoints[0]
-            if np.linalg.norm(eef - wp) < 0.03 or self._phase_steps > 80:
-                self._waypoints.pop(0)
-                self._phase_steps = 0
-                if not self._waypoints:
-                    self.k += 1
-                    self.goto("drive")
-            return self.move(wp, -1.0, fdir, gain=1.5)
-        return self.move(eef, -1.0, fdir)
+        now = _DoorNow(key, q, eef, grasp, fdir)
+        return self._PHASES.get(self.phase, OpenCabinetExpert._hold)(self, now)
+
+    # ------------------------------------------------------------ phases (one step each)
+    def _approach(self, now: _DoorNow) -> np.ndarray:
+        above = now.grasp + np.array([0.0, 0.0, 0.09])
+        if np.linalg.norm(now.eef - above) < 0.01 and orient_error(self.env, now.fdir, self.tilt, self.tilt_dir) < 0.06:
+            self.goto("descend")
+        return self.move(above, -1.0, now.fdir, gain=1.5)
+
+    def _descend(self, now: _DoorNow) -> np.ndarray:
+        if np.linalg.norm(now.eef - now.grasp) < 0.006 or (self._phase_steps > 20 and self.stalled(now.eef)):
+            self.goto("close")
+        return self.move(now.grasp, -1.0, now.fdir, gain=1.2, max_speed=0.35)
+
+    def _close(self, now: _DoorNow) -> np.ndarray:
+        if self._phase_steps >= 10:
+            self.goto("pull")
+        return self.move(now.grasp, 1.0, now.fdir, gain=1.0, max_speed=0.3)
+
+    def _pull(self, now: _DoorNow) -> np.ndarray:
+        """Pull the grasp point along the door's arc, the target LEAD rad ahead of the door."""
+        norm = self.env.door_norm(now.key)
+        if norm >= self.DONE_NORM or (self._phase_steps > 20 and self.stalled(now.eef, window=20)):
+            self.regrasp = norm < self.OPEN_ENOUGH  # stuck short of open: grasp it again
+            self.goto("release")
+        d = self.door
+        lead = -self.LEAD if d.qmin < 0 else self.LEAD
+        q_t = float(np.clip(now.q + lead, d.qmin - 0.1, d.qmax + 0.1))
+        return self.move(self.handle_at(q_t), 1.0, self.door_dir(now.q), gain=1.0, max_speed=0.5)
+
+    def _release(self, now: _DoorNow) -> np.ndarray:
+        if self._phase_steps >= 8:
+            self._lift_to = now.eef + np.array([0.0, 0.0, 0.08])
+            self.goto("lift")
+        return self.move(now.eef, -1.0, now.fdir, gain=0.5, max_speed=0.2)
+
+    def _lift(self, now: _DoorNow) -> np.ndarray:
+        if np.linalg.norm(now.eef - self._lift_to) < 0.02 or self._phase_steps > 40:
+            self._after_lift(now.q)
+        return self.move(self._lift_to, -1.0, now.fdir, gain=1.5)
+
+    def _after_lift(self, q: float) -> None:
+        """Grasp the same door again, go round it to the next door, or finish."""
+        if self.regrasp:
+            self.goto("approach")
+        elif self.k + 1 < len(self.doors):
+            self._waypoints = self.around_door(q)
+            self.goto("around")
+        else:
+            self.goto("done")
+
+    def _around(self, now: _DoorNow) -> np.ndarray:
+        """Out of the open door's way, round its free edge; then drive on to the next door."""
+        wp = self._waypoints[0]
+        if np.linalg.norm(now.eef - wp) < 0.03 or self._phase_steps > 80:
+            self._waypoints.pop(0)
+            self._phase_steps = 0
+            if not self._waypoints:
+                self.k += 1
+                self.goto("drive")
+        return self.move(wp, -1.0, now.fdir, gain=1.5)
+
+    def _hold(self, now: _DoorNow) -> np.ndarray:
+        return self.move(now.eef, -1.0, now.fdir)
+
+    # phase -> its step ("drive" is handled in _act; any other phase, i.e. "done", holds still)
+    _PHASES = {"approach": _approach, "descend": _descend, "close": _close, "pull": _pull,
+               "release": _release, "lift": _lift, "around": _around}
 
 
 # ------------------------------------------------------------------ PickPlaceCounterToCabinet
@@ -219,59 +264,79 @@ class PickPlaceCounterToCabinetExpert(CabinetExpertBase):
         c = env.cabinet
         if self.phase in ("approach", "descend", "close"):
             self._fdir = self.finger_dir()
-        fdir = self._fdir
         # pads about 3 cm below the object's top: the leaning palm stays clear of its top face
         grasp_z = obj[2] + self.hh - self.GRASP_BELOW_TOP
         if self.phase == "approach" and self.t == 1:
             self.goto("drive")
         if self.phase == "drive":  # line the base up with the object: straight reaches, elbow centred
             return self.drive(lambda: np.array([self.place_target(obj)[0], base_xy(env)[1]]))
-        if self.phase == "approach":
-            above = np.array([obj[0], obj[1], obj[2] + self.hh + 0.08])
-            if np.linalg.norm(eef - above) < 0.015 and orient_error(env, fdir, self.tilt) < 0.08:
-                self.goto("descend")
-            return self.move(above, -1.0, fdir, gain=1.5)
-        if self.phase == "descend":
-            target = np.array([obj[0], obj[1], grasp_z])
-            if (np.linalg.norm(eef[:2] - obj[:2]) > self.XY_TOL and eef[2] < obj[2] + self.hh + 0.045
-                    and self._phase_steps < 40):
-                # fingertips near the top: centre over the object before going lower
-                return self.move(np.array([obj[0], obj[1], eef[2]]), -1.0, fdir, gain=1.2, max_speed=0.6)
-            if (np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef, window=10))
-                    or self._phase_steps > 45):
-                self.goto("close")
-            return self.move(target, -1.0, fdir, gain=1.2, max_speed=0.6)
-        if self.phase == "close":
-            if self._phase_steps >= 12:
-                self._grasp_xy = eef[:2].copy()
-                self.goto("lift")
-            return self.move(np.array([obj[0], obj[1], grasp_z]), 1.0, fdir, gain=1.0, max_speed=0.3)
         off = eef[2] - obj[2]  # grip offset of the held object
         carry_z = c.floor_z + self.CLEAR + self.hh + off
-        if self.phase == "lift":  # straight up from the grasp (objects near the robot may stop short)
-            target = np.array([self._grasp_xy[0], self._grasp_xy[1], carry_z])
-            if (eef[2] > carry_z - 0.01 or (self._phase_steps > 30 and self.stalled(eef, tol=0.003))
-                    or self._phase_steps > 60):
-                self.place = self.place_target(obj)
-                self.goto("carry")
-            return self.move(target, 1.0, fdir, gain=1.5, max_speed=0.8)
-        if self.phase == "carry":
-            target = np.array([self.place[0], self.place[1], carry_z])
-            if np.linalg.norm(eef - target) < 0.012 or (self._phase_steps > 40 and self.stalled(eef)):
-                self.goto("lower")
-            return self.move(target, 1.0, fdir, gain=1.5, max_speed=0.8)
-        if self.phase == "lower":
-            target = np.array([self.place[0], self.place[1], self.place[2] + off])
-            if np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef)):
-                self.goto("release")
-            return self.move(target, 1.0, fdir, gain=1.2, max_speed=0.4)
-        if self.phase == "release":
-            if self._phase_steps >= 10:
-                self.goto("retreat")
-            return self.move(eef, -1.0, fdir, gain=0.5, max_speed=0.2)
-        # retreat: straight back out of the cabinet until well clear of the object
-        out = np.array([eef[0], min(c.y - 0.20, obj[1] - 0.32), eef[2]])
-        return self.move(out, -1.0, fdir, gain=1.5)
+        now = _PickNow(eef, obj, self._fdir, grasp_z, off, carry_z)
+        return self._PHASES.get(self.phase, PickPlaceCounterToCabinetExpert._retreat)(self, now)
+
+    # ------------------------------------------------------------ phases (one step each)
+    def _approach(self, now: _PickNow) -> np.ndarray:
+        obj = now.obj
+        above = np.array([obj[0], obj[1], obj[2] + self.hh + 0.08])
+        if np.linalg.norm(now.eef - above) < 0.015 and orient_error(self.env, now.fdir, self.tilt) < 0.08:
+            self.goto("descend")
+        return self.move(above, -1.0, now.fdir, gain=1.5)
+
+    def _descend(self, now: _PickNow) -> np.ndarray:
+        eef, obj, fdir = now.eef, now.obj, now.fdir
+        target = np.array([obj[0], obj[1], now.grasp_z])
+        if (np.linalg.norm(eef[:2] - obj[:2]) > self.XY_TOL and eef[2] < obj[2] + self.hh + 0.045
+                and self._phase_steps < 40):
+            # fingertips near the top: centre over the object before going lower
+            return self.move(np.array([obj[0], obj[1], eef[2]]), -1.0, fdir, gain=1.2, max_speed=0.6)
+        if (np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef, window=10))
+                or self._phase_steps > 45):
+            self.goto("close")
+        return self.move(target, -1.0, fdir, gain=1.2, max_speed=0.6)
+
+    def _close(self, now: _PickNow) -> np.ndarray:
+        if self._phase_steps >= 12:
+            self._grasp_xy = now.eef[:2].copy()
+            self.goto("lift")
+        return self.move(np.array([now.obj[0], now.obj[1], now.grasp_z]), 1.0, now.fdir, gain=1.0, max_speed=0.3)
+
+    def _lift(self, now: _PickNow) -> np.ndarray:
+        """Straight up from the grasp (objects near the robot may stop short)."""
+        eef, carry_z = now.eef, now.carry_z
+        target = np.array([self._grasp_xy[0], self._grasp_xy[1], carry_z])
+        if (eef[2] > carry_z - 0.01 or (self._phase_steps > 30 and self.stalled(eef, tol=0.003))
+                or self._phase_steps > 60):
+            self.place = self.place_target(now.obj)
+            self.goto("carry")
+        return self.move(target, 1.0, now.fdir, gain=1.5, max_speed=0.8)
+
+    def _carry(self, now: _PickNow) -> np.ndarray:
+        target = np.array([self.place[0], self.place[1], now.carry_z])
+        if np.linalg.norm(now.eef - target) < 0.012 or (self._phase_steps > 40 and self.stalled(now.eef)):
+            self.goto("lower")
+        return self.move(target, 1.0, now.fdir, gain=1.5, max_speed=0.8)
+
+    def _lower(self, now: _PickNow) -> np.ndarray:
+        target = np.array([self.place[0], self.place[1], self.place[2] + now.off])
+        if np.linalg.norm(now.eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(now.eef)):
+            self.goto("release")
+        return self.move(target, 1.0, now.fdir, gain=1.2, max_speed=0.4)
+
+    def _release(self, now: _PickNow) -> np.ndarray:
+        if self._phase_steps >= 10:
+            self.goto("retreat")
+        return self.move(now.eef, -1.0, now.fdir, gain=0.5, max_speed=0.2)
+
+    def _retreat(self, now: _PickNow) -> np.ndarray:
+        """Straight back out of the cabinet until well clear of the object."""
+        eef = now.eef
+        out = np.array([eef[0], min(self.env.cabinet.y - 0.20, now.obj[1] - 0.32), eef[2]])
+        return self.move(out, -1.0, now.fdir, gain=1.5)
+
+    # phase -> its step ("drive" is handled in _act; any other phase, i.e. "retreat", retreats)
+    _PHASES = {"approach": _approach, "descend": _descend, "close": _close, "lift": _lift,
+               "carry": _carry, "lower": _lower, "release": _release}
 
 
 CABINET_EXPERTS = {

@@ -38,56 +38,71 @@ class _FaucetExpert(SinkExpertBase):
     direction = 0.0  # +1 lift (on), -1 press (off)
     tilt = 0.2       # as in the start pose: the far faucet is easier to reach with a forward tilt
     torso = 0.15
+    FDIR = (0.0, 1.0)  # finger axis along y, across the lever
 
     def _act(self) -> np.ndarray:
         env = self.env
         st = env.task_state()
         knob = np.array(st["knob_pos"])
         eef = env.eef_pos()
-        fdir = (0.0, 1.0)
-        r = env.sink.knob_radius
-        above = knob + np.array([0.0, 0.0, 0.055])
         if self.phase == "approach" and self.t == 1:
-            # the faucet stands at the back of the sink: if it is far, drive a little closer
-            b = base_xy(env)
-            self.base_goal = np.array([b[0], min(MAX_BASE_Y, knob[1] - FAUCET_REACH)])
-            if self.base_goal[1] > b[1] + 0.01:
-                self.goto("drive")
+            self._plan_drive(knob)
         if self.phase == "drive":
-            if abs(base_xy(env)[1] - self.base_goal[1]) < 0.01 or self._phase_steps > 60:
-                self.goto("approach")
-            return self.drive_action(self.base_goal, -1.0)
+            return self._drive()
         if self.phase == "approach":
-            xy_ok = np.linalg.norm((eef - above)[:2]) < 0.006 and abs(eef[2] - above[2]) < 0.015
-            if xy_ok and orient_error(env, fdir, self.tilt) < 0.08:
-                self.goto("descend")
-            return self.move(above, -1.0, fdir, gain=1.5)
+            return self._approach(eef, knob)
         if self.direction > 0:
-            # lift: the open fingers close on the knob from its front and back (the pinch axis is
-            # the hinge axis, so the knob turns freely in the grip), then the hand lifts it
-            if self.phase == "descend":
-                if np.linalg.norm(eef - knob) < 0.006:
-                    self.goto("grasp")
-                elif self._phase_steps > 20 and self.stalled(eef):
-                    # landed on the knob instead of around it: back up and line up again
-                    self.goto("approach" if eef[2] > knob[2] + 0.01 else "grasp")
-                return self.move(knob, -1.0, fdir, gain=1.2, max_speed=0.6)
-            if self.phase == "grasp":
-                if self._phase_steps >= 10:
-                    self.goto("push")
-                return self.move(knob, 1.0, fdir, gain=1.0, max_speed=0.3)
-            if eef[2] > knob[2] + 0.03 and self._phase_steps > 10:
-                self.goto("approach")  # the knob slipped out of the grip: open and try again
-            target = knob + np.array([0.0, 0.0, 0.05])
-            return self.move(target, 1.0, fdir, gain=1.0, max_speed=0.5)
-        # press: lower the palm onto the knob top and keep pressing down
+            return self._lift_knob(eef, knob)
+        return self._press_knob(eef, knob)
+
+    def _plan_drive(self, knob: np.ndarray) -> None:
+        """The faucet stands at the back of the sink: if it is far, drive a little closer."""
+        b = base_xy(self.env)
+        self.base_goal = np.array([b[0], min(MAX_BASE_Y, knob[1] - FAUCET_REACH)])
+        if self.base_goal[1] > b[1] + 0.01:
+            self.goto("drive")
+
+    def _drive(self) -> np.ndarray:
+        if abs(base_xy(self.env)[1] - self.base_goal[1]) < 0.01 or self._phase_steps > 60:
+            self.goto("approach")
+        return self.drive_action(self.base_goal, -1.0)
+
+    def _approach(self, eef: np.ndarray, knob: np.ndarray) -> np.ndarray:
+        above = knob + np.array([0.0, 0.0, 0.055])
+        xy_ok = np.linalg.norm((eef - above)[:2]) < 0.006 and abs(eef[2] - above[2]) < 0.015
+        if xy_ok and orient_error(self.env, self.FDIR, self.tilt) < 0.08:
+            self.goto("descend")
+        return self.move(above, -1.0, self.FDIR, gain=1.5)
+
+    def _lift_knob(self, eef: np.ndarray, knob: np.ndarray) -> np.ndarray:
+        """On: the open fingers close on the knob from its front and back (the pinch axis is the
+        hinge axis, so the knob turns freely in the grip), then the hand lifts it."""
+        fdir = self.FDIR
         if self.phase == "descend":
-            near = knob + np.array([0.0, 0.0, 0.045 + r])
+            if np.linalg.norm(eef - knob) < 0.006:
+                self.goto("grasp")
+            elif self._phase_steps > 20 and self.stalled(eef):
+                # landed on the knob instead of around it: back up and line up again
+                self.goto("approach" if eef[2] > knob[2] + 0.01 else "grasp")
+            return self.move(knob, -1.0, fdir, gain=1.2, max_speed=0.6)
+        if self.phase == "grasp":
+            if self._phase_steps >= 10:
+                self.goto("push")
+            return self.move(knob, 1.0, fdir, gain=1.0, max_speed=0.3)
+        if eef[2] > knob[2] + 0.03 and self._phase_steps > 10:
+            self.goto("approach")  # the knob slipped out of the grip: open and try again
+        target = knob + np.array([0.0, 0.0, 0.05])
+        return self.move(target, 1.0, fdir, gain=1.0, max_speed=0.5)
+
+    def _press_knob(self, eef: np.ndarray, knob: np.ndarray) -> np.ndarray:
+        """Off: lower the palm onto the knob top and keep pressing down."""
+        if self.phase == "descend":
+            near = knob + np.array([0.0, 0.0, 0.045 + self.env.sink.knob_radius])
             if np.linalg.norm(eef - near) < 0.01:
                 self.goto("push")
-            return self.move(near, -1.0, fdir, gain=1.2, max_speed=0.6)
+            return self.move(near, -1.0, self.FDIR, gain=1.2, max_speed=0.6)
         target = knob + np.array([0.0, 0.0, -0.06])
-        return self.move(target, -1.0, fdir, gain=1.0, max_speed=0.5)
+        return self.move(target, -1.0, self.FDIR, gain=1.0, max_speed=0.5)
 
 
 class TurnOnSinkFaucetExpert(_FaucetExpert):

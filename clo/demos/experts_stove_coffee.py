@@ -220,16 +220,27 @@ class CoffeeSetupMugExpert(_Expert):
 
     def _place(self, eef: np.ndarray, mug: np.ndarray, site: np.ndarray, carry_z: float) -> np.ndarray:
         """Lift, (drive,) carry out in front of the dispenser, slide in, lower, release, retreat."""
-        grip_off = eef - mug  # the held mug's offset from the grip site
         if self.phase == "lift":
-            target = np.array([eef[0], eef[1], carry_z])
-            if eef[2] > carry_z - 0.01:
-                goal = self.base_goal_for(site)
-                self.base_goal = goal if goal is not None else False
-                self.goto("drive_to_machine" if goal is not None else "out")
-            return self.move(target, 1.0, gain=1.5, max_speed=0.6)
+            return self._lift(eef, site, carry_z)
         if self.phase == "drive_to_machine":
             return self._drive(1.0, "out")
+        if self.phase in ("out", "stage", "insert"):
+            return self._carry_in(eef, mug, site, carry_z)
+        return self._set_down(eef, mug, site)
+
+    def _lift(self, eef: np.ndarray, site: np.ndarray, carry_z: float) -> np.ndarray:
+        """Straight up to the carry height; then drive (if the machine is out of reach) or go out."""
+        target = np.array([eef[0], eef[1], carry_z])
+        if eef[2] > carry_z - 0.01:
+            goal = self.base_goal_for(site)
+            self.base_goal = goal if goal is not None else False
+            self.goto("drive_to_machine" if goal is not None else "out")
+        return self.move(target, 1.0, gain=1.5, max_speed=0.6)
+
+    def _carry_in(self, eef: np.ndarray, mug: np.ndarray, site: np.ndarray, carry_z: float) -> np.ndarray:
+        """At the carry height: out (towards the robot, clear of the machine), to the staging point
+        in front of the receptacle, then slide in until the mug is over the receptacle."""
+        grip_off = eef - mug  # the held mug's offset from the grip site
         stage_y = site[1] - self.stage_back
         if self.phase == "out":   # come forward (towards the robot) clear of the machine
             target = np.array([eef[0], min(eef[1], stage_y), carry_z])
@@ -241,11 +252,14 @@ class CoffeeSetupMugExpert(_Expert):
             if np.linalg.norm(eef - target) < 0.012:
                 self.goto("insert")
             return self.move(target, 1.0, gain=1.5, max_speed=0.6)
-        if self.phase == "insert":
-            target = np.array([site[0] + grip_off[0], site[1] + grip_off[1], carry_z])
-            if np.linalg.norm((mug - site)[:2]) < 0.008 or (self._phase_steps > 30 and self.stalled(eef)):
-                self.goto("lower")
-            return self.move(target, 1.0, gain=1.2, max_speed=0.4)
+        target = np.array([site[0] + grip_off[0], site[1] + grip_off[1], carry_z])  # insert
+        if np.linalg.norm((mug - site)[:2]) < 0.008 or (self._phase_steps > 30 and self.stalled(eef)):
+            self.goto("lower")
+        return self.move(target, 1.0, gain=1.2, max_speed=0.4)
+
+    def _set_down(self, eef: np.ndarray, mug: np.ndarray, site: np.ndarray) -> np.ndarray:
+        """Lower onto the drip tray, release, retreat backwards and up."""
+        grip_off = eef - mug  # the held mug's offset from the grip site
         if self.phase == "lower":
             target = np.array([site[0] + grip_off[0], site[1] + grip_off[1], site[2] + self.hh + 0.004 + grip_off[2]])
             if np.linalg.norm(eef - target) < 0.005 or (self._phase_steps > 10 and self.stalled(eef, 8, 0.002)):
