@@ -316,11 +316,15 @@ def test_run_setup_refuses_before_any_simulation(no_isolation, compose, tmp_path
     monkeypatch.setattr(setup, "get_task", simulated)
     monkeypatch.setattr(setup, "Evaluator", simulated)
     monkeypatch.setattr(setup, "record_demos", simulated)
+    from clo.config import job_config
+
     for overrides in (["model=openai"], ["method=evaluate", "policy=/nonexistent"]):
-        cfg = compose(overrides)
+        job = job_config(compose(overrides))
+        assert not job.method.runs_trusted_code_only(job.model.name)
         with pytest.raises(sb.SandboxUnavailable, match="apt-get install bubblewrap"):
-            setup.make_context(cfg, tmp_path / "run", "run", "digest", tmp_path)
-    assert setup.runs_trusted_code_only(compose([]))                  # model=synth
+            setup.make_context(job, tmp_path / "run", "run", "digest", tmp_path)
+    synth = job_config(compose([]))
+    assert synth.method.runs_trusted_code_only(synth.model.name)     # model=synth: clo's own code
 
 
 @pytest.mark.parametrize("hide", [(), ("bwrap",)], ids=["bwrap", "unshare"])
