@@ -7,7 +7,8 @@ path (archive-build directories, which carry a timestamp, by the task they built
   byte for byte;
 - ``results.parquet`` row by row, leaving out timings (``sim_s``, ``policy_s``) and with the tree's
   own path replaced in error texts;
-- the analysis tables (``analysis/*.md|csv|tex``) with the same path rewriting.
+- the analysis tables (``analysis/*.md|csv|tex``) with the same path rewriting (and timestamps in
+  archive-build run ids left out).
 
 Prints one line per difference and a summary; exits 1 if anything differs.
 """
@@ -71,7 +72,7 @@ def compare(a: Path, b: Path) -> list[str]:
         if ta.suffix not in (".md", ".csv", ".tex"):
             continue
         tb = b / ta.relative_to(a)
-        norm = lambda p, r: p.read_text().replace(str(r), "<ROOT>") if p.exists() else None  # noqa: E731
+        norm = lambda p, r: STAMP.sub("", p.read_text().replace(str(r), "<ROOT>")) if p.exists() else None  # noqa: E731
         if norm(ta, a) != norm(tb, b):
             diffs.append(f"analysis differs: {ta.relative_to(a)}")
     print(f"compared {len(ra.keys() & rb.keys())} runs, {len(fa.keys() & fb.keys())} package files")
