@@ -77,6 +77,21 @@ def body_yaw(env: KitchenEnv, name: str) -> float:
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
+def finger_axis(env: KitchenEnv) -> np.ndarray:
+    """The horizontal unit vector from the right to the left finger."""
+    d = env.sim.data
+    v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
+    v[2] = 0.0
+    return v / (np.linalg.norm(v) + 1e-9)
+
+
+def forward_dir(env: KitchenEnv) -> np.ndarray:
+    """The robot's forward direction in the world (horizontal unit vector)."""
+    x = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:, 0]
+    x[2] = 0.0
+    return x / np.linalg.norm(x)
+
+
 def finger_axis_clear_of_handle(handle_angle: float, min_sep: float = HANDLE_CLEARANCE) -> np.ndarray:
     """The finger axis (unit xy) closest to world x that keeps ``min_sep`` from a handle pointing
     at world angle ``handle_angle``, so neither finger lands on the handle."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from clo.demos.experts import base_xy, move_action, torso_action, world_to_base
+from clo.demos.experts import base_xy, finger_axis, forward_dir, move_action, torso_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.spec import neutral_action
 
@@ -13,19 +13,6 @@ ROT_SCALE = 0.5  # radians per unit of rotation action
 
 
 # ------------------------------------------------------------------ helpers
-def finger_axis(env: KitchenEnv) -> np.ndarray:
-    d = env.sim.data
-    v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
-    v[2] = 0.0
-    return v / (np.linalg.norm(v) + 1e-9)
-
-
-def forward_dir(env: KitchenEnv) -> np.ndarray:
-    x = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:, 0]
-    x[2] = 0.0
-    return x / np.linalg.norm(x)
-
-
 def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0, tilt_dir=None) -> np.ndarray:
     """Grip-site rotation: pointing down, the fingertips tilted by ``tilt`` rad towards the
     horizontal ``tilt_dir`` (default: the robot's forward direction), finger axis along

@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from clo.demos.experts import base_xy, move_action, torso_action, world_to_base
+from clo.demos.experts import base_xy, finger_axis, forward_dir, move_action, torso_action, world_to_base
 from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.spec import neutral_action
 
@@ -13,28 +13,14 @@ ROT_SCALE = 0.5          # radians per unit of rotation action
 BASE_SPEED_GAIN = 2.0    # extra base velocity action per metre of position error
 
 
-def _finger_axis(env: KitchenEnv) -> np.ndarray:
-    d = env.sim.data
-    v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
-    v[2] = 0.0
-    return v / (np.linalg.norm(v) + 1e-9)
-
-
-def _forward(env: KitchenEnv) -> np.ndarray:
-    """The robot's forward direction in the world (horizontal unit vector)."""
-    x = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:, 0]
-    x[2] = 0.0
-    return x / np.linalg.norm(x)
-
-
 def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> np.ndarray:
     """Grip-site rotation: pointing down, tilted by ``tilt`` rad towards the robot's forward
     direction, with the finger axis along +-finger_dir (the sign closer to the current axis)."""
     f = np.array([finger_dir[0], finger_dir[1], 0.0], dtype=float)
     f /= np.linalg.norm(f)
-    if f @ _finger_axis(env) < 0:
+    if f @ finger_axis(env) < 0:
         f = -f
-    z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * _forward(env)
+    z = np.cos(tilt) * np.array([0.0, 0.0, -1.0]) + np.sin(tilt) * forward_dir(env)
     x = -(f - (f @ z) * z)
     x /= np.linalg.norm(x)
     return np.column_stack([x, np.cross(z, x), z])
