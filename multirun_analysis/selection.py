@@ -6,11 +6,12 @@ import math
 
 import pandas as pd
 
+from clo.job.records import NO_EXECUTABLE
+
 from .catalog import TABLE_EXPERIMENTS
 from .render import pct
 
 Counts = dict[str, tuple[int, int]]  # task -> (successes, n)
-NO_EXECUTABLE = "no_executable_policy"  # run.json outcome of a run that never wrote executable code
 
 RUN_META: list[str] = [
     "run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",

@@ -18,6 +18,7 @@ from omegaconf import DictConfig
 from clo import archive
 from clo.config import CONF_DIR, CloConfig, register_configs
 from clo.job import absolute
+from clo.job.records import NO_EXECUTABLE
 from clo.job.runner import run_job
 from clo.sim.registry import config_name, source_tasks
 
@@ -74,7 +75,7 @@ def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
         run_dir = root / "builds" / f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{task}"
         log.info("archive %s lacks %s: building it first in %s", root, task, run_dir)
         summary = run_job(source_config(cfg, task), run_dir, original_cwd)
-        if (summary or {}).get("outcome") == "no_executable_policy":
+        if (summary or {}).get("outcome") == NO_EXECUTABLE:
             raise archive.ArchiveMissing(
                 f"the archive-building source run of {task} in {run_dir} produced no executable policy, "
                 f"so {root} has no {task} reference; build it with another model.")

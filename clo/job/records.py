@@ -17,6 +17,12 @@ import pandas as pd
 if TYPE_CHECKING:
     from clo.runtime.episode import EpisodeResult
 
+#: run.json ``outcome`` of a finished iterative run: a generation was selected and tested, or the agent
+#: never wrote an executable policy within its budget (then also the Test rows' ``error_kind``; the
+#: tables count such a run 0/N)
+POLICY_SELECTED = "policy_selected"
+NO_EXECUTABLE = "no_executable_policy"
+
 RESULT_COLUMNS = ["run_id", "experiment", "task", "obs", "ref", "model", "method", "replicate", "generation",
                   "split", "case_id", "seed", "success", "steps", "horizon", "error", "sim_s", "policy_s",
                   "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd"]

@@ -19,14 +19,13 @@ from pathlib import Path
 from clo import archive
 from clo.agents import build_agent
 from clo.method import feedback
+from clo.job.records import NO_EXECUTABLE, POLICY_SELECTED
 from clo.method.setup import RunContext
 from clo.protocols import AgentTurn, CodingAgent, Usage, Workspace
 from clo.runtime.episode import EpisodeResult
 
 log = logging.getLogger(__name__)
 MEMORY = "workspace_memory"  # per generation: the agent's own workspace files when it completed
-POLICY_SELECTED = "policy_selected"          # run.json outcome: a generation was selected and tested
-NO_EXECUTABLE = "no_executable_policy"       # run.json outcome and Test error_kind: nothing ever executed
 NO_EXECUTABLE_GENERATION = 0                 # the generation column of its Test rows (no generation)
 SANDBOX_START_FAILED = "could not start the policy process"  # clo.runtime.policy_process
 LLM_INFRASTRUCTURE_STOPS = {"provider_error"}  # agent sessions ended by the provider, not the model
