@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import os
 import xml.etree.ElementTree as ET
+from collections import OrderedDict
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -29,8 +30,46 @@ BODY_PART_ORDERING = ["right", "right_gripper", "base", "torso"]
 SETTLE_STEPS = 10
 
 
+def _cached_limits_class(base: type) -> type:
+    """``base`` (a robosuite robot class) with ``action_limits``/``action_dim`` computed once.
+
+    robosuite rebuilds the composite controller's limits from the part controllers' configs with a
+    dozen ``np.concatenate`` calls every time ``action_dim`` is read, three times per physics
+    substep. The limits depend only on the controller objects, so they are cached per composite
+    controller (a new controller, e.g. after a hard reset, recomputes them).
+    """
+    if getattr(base, "_clo_cached_limits", False):
+        return base
+    cls = _LIMIT_CLASSES.get(base)
+    if cls is None:
+        stock = base.action_limits.fget
+
+        def _limits(self):
+            cached = self.__dict__.get("_clo_limits")
+            if cached is None or cached[0] is not self.composite_controller:
+                lo, hi = stock(self)
+                cached = (self.composite_controller, np.asarray(lo), np.asarray(hi))
+                self.__dict__["_clo_limits"] = cached
+            return cached
+
+        cls = type(base.__name__, (base,), {
+            "_clo_cached_limits": True,
+            "action_limits": property(lambda self: (_limits(self)[1].copy(), _limits(self)[2].copy())),
+            "action_dim": property(lambda self: _limits(self)[1].shape[0]),
+        })
+        _LIMIT_CLASSES[base] = cls
+    return cls
+
+
+_LIMIT_CLASSES: dict[type, type] = {}
+
+
 class KitchenEnv(ManipulationEnv):
     task_name = "Kitchen"
+    #: Skip work whose results clo never reads (robosuite's observables, recomputed action limits).
+    #: The physics, the controllers and every control input are unchanged (tests/test_sim_speed.py
+    #: checks the joint positions against ``fast_step = False``, robosuite's stock path).
+    fast_step: bool = True
 
     def __init__(self, case: Case | None = None):
         cfg = load_composite_controller_config(robot="PandaOmron")
@@ -161,6 +200,29 @@ class KitchenEnv(ManipulationEnv):
             self.init_articulation(self._init_rng)
         self.sim.forward()
         self.step_count = 0
+
+    def _pre_action(self, action, policy_step=False):
+        robot = self.robots[0]
+        if not self.fast_step or len(self.robots) != 1:
+            if getattr(type(robot), "_clo_cached_limits", False):
+                robot.__class__ = type(robot).__mro__[1]   # back to robosuite's own class
+            return super()._pre_action(action, policy_step)
+        if not getattr(type(robot), "_clo_cached_limits", False):
+            robot.__class__ = _cached_limits_class(type(robot))
+        # RobotEnv._pre_action, for the single robot: its slice of the action is the whole action
+        assert len(action) == robot.action_dim, f"expected a {robot.action_dim}-D action, got {len(action)}"
+        robot.control(action, policy_step=policy_step)
+
+    def _update_observables(self, force=False):
+        # robosuite's observables are sensors on the MuJoCo data (no side effects on the state);
+        # clo builds its observations itself (clo.obs), so they are only computed when forced (reset)
+        if force or not self.fast_step:
+            super()._update_observables(force=force)
+
+    def _get_observations(self, force_update=False):
+        if force_update or not self.fast_step:
+            return super()._get_observations(force_update=force_update)
+        return OrderedDict()
 
     def reward(self, action=None):
         return float(self.check_success())
