@@ -1,54 +1,94 @@
-"""Simulation throughput per task: env steps/s without camera reads, reset time, and raw
-``mujoco.mj_step`` throughput on the same model (the physics limit). Prints numbers only.
+"""Simulation throughput per task: env step time without camera reads against raw
+``mujoco.mj_step`` on the same model (the physics limit), for robosuite's stock step path
+(``KitchenEnv.fast_step = False``) and clo's fast path, measured side by side in one process
+(interleaved blocks of steps, so a loaded machine slows all three alike). Also the reset time and,
+with ``--episode``, a 750-step episode's drift (mean of the last 100 steps / the first 100).
 
-    python benchmarks/bench_env.py [--steps 300] [--tasks OpenDrawer ...]
+    python benchmarks/bench_env.py [--steps 300] [--tasks OpenDrawer ...] [--episode 750]
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import time
 
 import mujoco
 import numpy as np
 
 from clo.sim.cases import make_case
-from clo.sim.spec import neutral_action
 from clo.sim.registry import TASKS, make_env
+from clo.sim.spec import neutral_action
+
+BLOCK = 25
+
+
+def _env(task: str, fast: bool):
+    env = make_env(task, make_case(task, "test", 0))
+    env.fast_step = fast
+    return env
+
+
+def _time_steps(env, a, n: int) -> float:
+    t = time.perf_counter()
+    for _ in range(n):
+        env.step_action(a)
+    return time.perf_counter() - t
 
 
 def bench(task: str, steps: int) -> dict:
-    env = make_env(task, make_case(task, "test", 0))
+    stock, fast = _env(task, False), _env(task, True)
     resets = []
     for i in range(3):
         t = time.perf_counter()
-        env.reset_to_case(make_case(task, "test", i))
+        fast.reset_to_case(make_case(task, "test", i))
         resets.append(time.perf_counter() - t)
+        stock.reset_to_case(make_case(task, "test", i))
+    m = fast.sim.model._model
+    d = copy.copy(fast.sim.data._data)   # a separate MjData in the same state
+    substeps = int(round(fast.control_timestep / fast.model_timestep))
     a = neutral_action()
-    t = time.perf_counter()
+    t_stock = t_fast = t_raw = 0.0
+    for _ in range(max(1, steps // BLOCK)):
+        t_stock += _time_steps(stock, a, BLOCK)
+        t_fast += _time_steps(fast, a, BLOCK)
+        t = time.perf_counter()
+        for _ in range(BLOCK * substeps):
+            mujoco.mj_step(m, d)
+        t_raw += time.perf_counter() - t
+    n = max(1, steps // BLOCK) * BLOCK
+    return {"task": task, "stock_ms": t_stock / n * 1e3, "fast_ms": t_fast / n * 1e3,
+            "raw_ms": t_raw / n * 1e3, "substeps": substeps, "reset_s_median": float(np.median(resets))}
+
+
+def drift(task: str, steps: int) -> tuple[float, float]:
+    """ms per step of the first and last 100 steps of one ``steps``-step episode (fast path)."""
+    env = _env(task, True)
+    env.reset_to_case(make_case(task, "test", 0))
+    a = neutral_action()
+    times = []
     for _ in range(steps):
+        t = time.perf_counter()
         env.step_action(a)
-    env_s = (time.perf_counter() - t) / steps
-    m, d = env.sim.model._model, env.sim.data._data
-    substeps = int(round(env.control_timestep / env.model_timestep))
-    t = time.perf_counter()
-    for _ in range(steps * substeps):
-        mujoco.mj_step(m, d)
-    raw = (time.perf_counter() - t) / steps
-    return {"task": task, "env_step_ms": env_s * 1e3, "env_steps_per_s": 1 / env_s,
-            "physics_only_ms_per_control_step": raw * 1e3, "substeps": substeps,
-            "reset_s_median": float(np.median(resets))}
+        times.append(time.perf_counter() - t)
+    return float(np.mean(times[:100]) * 1e3), float(np.mean(times[-100:]) * 1e3)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--tasks", nargs="*", default=sorted(TASKS))
+    ap.add_argument("--tasks", nargs="*", default=list(TASKS))
+    ap.add_argument("--episode", type=int, default=0, help="also time one episode this long (0: skip)")
     args = ap.parse_args()
-    print(f"{'task':28s} {'env step ms':>11s} {'steps/s':>8s} {'mj_step x25 ms':>15s} {'reset s':>8s}")
+    print(f"{'task':28s} {'stock ms':>9s} {'fast ms':>8s} {'mj_step x25 ms':>15s} {'stock/raw':>10s} "
+          f"{'fast/raw':>9s} {'reset s':>8s}" + (f" {'first100 ms':>12s} {'last100 ms':>11s}" if args.episode else ""))
     for task in args.tasks:
         r = bench(task, args.steps)
-        print(f"{r['task']:28s} {r['env_step_ms']:11.2f} {r['env_steps_per_s']:8.1f} "
-              f"{r['physics_only_ms_per_control_step']:15.2f} {r['reset_s_median']:8.2f}")
+        line = (f"{r['task']:28s} {r['stock_ms']:9.2f} {r['fast_ms']:8.2f} {r['raw_ms']:15.2f} "
+                f"{r['stock_ms'] / r['raw_ms']:10.2f} {r['fast_ms'] / r['raw_ms']:9.2f} {r['reset_s_median']:8.2f}")
+        if args.episode:
+            first, last = drift(task, args.episode)
+            line += f" {first:12.2f} {last:11.2f}"
+        print(line, flush=True)
 
 
 if __name__ == "__main__":

@@ -53,11 +53,11 @@ def test_fast_step_toggles_back_to_stock_classes():
     env = make_env("OpenDrawer", make_case("OpenDrawer", "test", 0))
     env.reset_to_case(make_case("OpenDrawer", "test", 0))
     robot = env.robots[0]
-    assert getattr(type(robot), "_clo_cached_limits", False)
+    assert getattr(type(robot), "_clo_fast", False)
     lo, hi = robot.action_limits
     assert lo.shape == (ACTION_DIM,) and robot.action_dim == ACTION_DIM
     env.fast_step = False
     env.step_action(np.zeros(ACTION_DIM))
-    assert not getattr(type(robot), "_clo_cached_limits", False)
+    assert not getattr(type(robot), "_clo_fast", False)
     np.testing.assert_array_equal(robot.action_limits[0], lo)
     np.testing.assert_array_equal(robot.action_limits[1], hi)

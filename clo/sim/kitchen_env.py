@@ -16,6 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 import clo.sim.quiet_robosuite  # noqa: E402,F401  (before any robosuite import)
+from clo.sim import fast_step as fast_path  # noqa: E402
 from clo.sim.cases import Case  # noqa: E402
 from clo.sim.objects import build_object  # noqa: E402
 from clo.sim.spec import CONTROL_FREQ, ROBOT_CAMERAS, Layout, neutral_action  # noqa: E402
@@ -30,45 +31,12 @@ BODY_PART_ORDERING = ["right", "right_gripper", "base", "torso"]
 SETTLE_STEPS = 10
 
 
-def _cached_limits_class(base: type) -> type:
-    """``base`` (a robosuite robot class) with ``action_limits``/``action_dim`` computed once.
-
-    robosuite rebuilds the composite controller's limits from the part controllers' configs with a
-    dozen ``np.concatenate`` calls every time ``action_dim`` is read, three times per physics
-    substep. The limits depend only on the controller objects, so they are cached per composite
-    controller (a new controller, e.g. after a hard reset, recomputes them).
-    """
-    if getattr(base, "_clo_cached_limits", False):
-        return base
-    cls = _LIMIT_CLASSES.get(base)
-    if cls is None:
-        stock = base.action_limits.fget
-
-        def _limits(self):
-            cached = self.__dict__.get("_clo_limits")
-            if cached is None or cached[0] is not self.composite_controller:
-                lo, hi = stock(self)
-                cached = (self.composite_controller, np.asarray(lo), np.asarray(hi))
-                self.__dict__["_clo_limits"] = cached
-            return cached
-
-        cls = type(base.__name__, (base,), {
-            "_clo_cached_limits": True,
-            "action_limits": property(lambda self: (_limits(self)[1].copy(), _limits(self)[2].copy())),
-            "action_dim": property(lambda self: _limits(self)[1].shape[0]),
-        })
-        _LIMIT_CLASSES[base] = cls
-    return cls
-
-
-_LIMIT_CLASSES: dict[type, type] = {}
-
-
 class KitchenEnv(ManipulationEnv):
     task_name = "Kitchen"
-    #: Skip work whose results clo never reads (robosuite's observables, recomputed action limits).
-    #: The physics, the controllers and every control input are unchanged (tests/test_sim_speed.py
-    #: checks the joint positions against ``fast_step = False``, robosuite's stock path).
+    #: Skip work whose results clo never reads (robosuite's observables) or that is constant
+    #: (action limits, control ranges, site ids; :mod:`clo.sim.fast_step`). The physics, the
+    #: controllers and every control input are unchanged (tests/test_sim_speed.py checks the
+    #: joint positions against ``fast_step = False``, robosuite's stock path).
     fast_step: bool = True
 
     def __init__(self, case: Case | None = None):
@@ -203,12 +171,9 @@ class KitchenEnv(ManipulationEnv):
 
     def _pre_action(self, action, policy_step=False):
         robot = self.robots[0]
-        if not self.fast_step or len(self.robots) != 1:
-            if getattr(type(robot), "_clo_cached_limits", False):
-                robot.__class__ = type(robot).__mro__[1]   # back to robosuite's own class
+        if not (self.fast_step and len(self.robots) == 1 and fast_path.prepare(robot)):
+            fast_path.restore(robot)
             return super()._pre_action(action, policy_step)
-        if not getattr(type(robot), "_clo_cached_limits", False):
-            robot.__class__ = _cached_limits_class(type(robot))
         # RobotEnv._pre_action, for the single robot: its slice of the action is the whole action
         assert len(action) == robot.action_dim, f"expected a {robot.action_dim}-D action, got {len(action)}"
         robot.control(action, policy_step=policy_step)
