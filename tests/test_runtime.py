@@ -19,6 +19,7 @@ from clo.runtime import protocol
 from clo.runtime.policy_error import PolicyError
 from clo.runtime.policy_process import PolicyProcess
 from clo.runtime.sandbox import RUNTIME_DIR, SandboxConfig
+from procs import pids_with
 
 BACKENDS = sb.available_backends()
 ISOLATING = [b for b in BACKENDS if b != "none"]
@@ -58,24 +59,6 @@ def open_pp(tmp_path: Path, source: str, backend: str = "auto", interface=None, 
     pp = PolicyProcess(pdir, interface or {"action_dim": 12}, tmp_path / "scratch",
                        cfg(backend, **kw))
     return pp
-
-
-def pids_with(marker: str) -> list[int]:
-    """Running (non-zombie) processes whose command line contains ``marker``."""
-    out = []
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
-        try:
-            with open(f"/proc/{name}/cmdline", "rb") as f:
-                cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
-            with open(f"/proc/{name}/stat") as f:
-                state = f.read().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if marker in cmd and state not in ("Z", "X"):
-            out.append(int(name))
-    return out
 
 
 def group_gone(pgid: int) -> bool:

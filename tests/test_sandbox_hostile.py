@@ -30,6 +30,7 @@ import pytest
 from clo.runtime import backends as sb
 from clo.runtime.policy_process import PolicyProcess
 from clo.runtime.sandbox import RUNTIME_DIR, SandboxConfig
+from procs import pids_with
 
 TASK = "OpenDrawer"
 HORIZON = 3
@@ -211,22 +212,6 @@ def write_package(pdir: Path, source: str) -> Path:
     pdir.mkdir(parents=True, exist_ok=True)
     (pdir / "policy.py").write_text(source)
     return pdir
-
-
-def pids_with(marker: str) -> list[int]:
-    out = []
-    for name in os.listdir("/proc"):
-        if name.isdigit():
-            try:
-                with open(f"/proc/{name}/cmdline", "rb") as f:
-                    cmd = f.read().decode(errors="replace")
-                with open(f"/proc/{name}/stat") as f:
-                    state = f.read().rsplit(")", 1)[1].split()[0]
-            except OSError:
-                continue
-            if marker in cmd and state not in ("Z", "X"):
-                out.append(int(name))
-    return out
 
 
 @pytest.mark.parametrize("case_id", list(CASES))
