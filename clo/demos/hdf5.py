@@ -199,21 +199,35 @@ def _record(env, case: Case, builder_kw: dict, data: h5py.Group, name: str) -> s
     return None
 
 
+#: what the agent's copy of a demo keeps: per-step datasets that are not simulator state, and the
+#: meta every condition shares (the paper's agents get the instruction, not the scene's sampled
+#: layout, object poses or case seed). ``states``, ``latches``, ``model_file`` and the full
+#: ``ep_meta`` stay in the run directory's ``demos_full.hdf5``, which demo replay reads.
+WORKSPACE_DATASETS = ("actions", "rewards", "dones")
+WORKSPACE_META = ("task", "instruction")
+
+
+def workspace_meta(ep_meta: str) -> str:
+    """The non-privileged part of a demo's ``ep_meta`` JSON."""
+    meta = json.loads(ep_meta)
+    return json.dumps({k: meta[k] for k in WORKSPACE_META if k in meta})
+
+
 def export_demos(src: Path, dst: Path, obs_option: str) -> None:
-    """Copy demos, keeping only the observation fields present under ``obs_option``."""
+    """The agent's copy of the demos: the observation fields present under ``obs_option``, the
+    actions, and the shared meta (:data:`WORKSPACE_META`); no simulator state."""
     present = {f.name for f in present_fields(obs_option)}
     with h5py.File(src, "r") as fi, h5py.File(dst, "w") as fo:
         fo.create_group("data")
-        for k, v in fi["data"].attrs.items():
-            if k != FAILED_ATTR:  # which cases the expert failed is no part of the demos
-                fo["data"].attrs[k] = v
+        if "env_args" in fi["data"].attrs:
+            fo["data"].attrs["env_args"] = fi["data"].attrs["env_args"]
         for name, g in fi["data"].items():
             og = fo["data"].create_group(name)
-            for k, v in g.attrs.items():
-                if k == "geom_table" and "geom_table" not in present:
-                    continue
-                og.attrs[k] = v
-            for key in [k for k in ("states", "actions", "rewards", "dones", "latches") if k in g]:
+            og.attrs["num_samples"] = g.attrs["num_samples"]
+            og.attrs["ep_meta"] = workspace_meta(g.attrs["ep_meta"])
+            if "geom_table" in g.attrs and "geom_table" in present:
+                og.attrs["geom_table"] = g.attrs["geom_table"]
+            for key in [k for k in WORKSPACE_DATASETS if k in g]:
                 fi.copy(g[key], og, name=key)
             oo = og.create_group("obs")
             for key, ds in g["obs"].items():
