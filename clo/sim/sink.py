@@ -1,12 +1,19 @@
-"""A procedural kitchen sink: a counter cabinet with a recessed basin and a single-lever faucet.
+"""A procedural kitchen sink: a counter cabinet with a recessed basin and a faucet whose handle is
+a lever or a knob (``SinkSpec.handle_type``, :data:`HANDLE_TYPES`).
 
 Local frame as in :mod:`clo.sim.fixtures`: x along the counter, the front face at y = 0 facing -y,
 z up; the body is placed at ``(spec.x, 0, 0)``. Geoms are named ``{name}_{part}`` and drawn in
 group 1. Joint and site names follow RoboCasa's sink:
 
-- ``{name}_handle_joint``: hinge about the fixture's y axis, range [0, 0.52] rad. The lever arm
-  points along -x from the pivot, so a positive angle lifts its knob (lifting turns water on).
-- ``{name}_handle_temp_joint``: hinge about the lever's long axis (x at q = 0), range +-0.785.
+- ``{name}_handle_joint``: range [0, 0.52] rad for both handle types. Lever: hinge about the
+  fixture's y axis; the lever arm points along -x from the pivot, so a positive angle lifts its
+  knob (lifting turns water on). Knob: a round knob on a neck, standing on the deck beside the
+  spout column (``knob_side`` * ``knob_offset`` along x), hinge about z; turning it
+  counter-clockwise (seen from above) turns the water on. The fingers pinch its cap and the
+  wrist turns.
+- ``{name}_handle_temp_joint``: lever: hinge about the lever's long axis (x at q = 0); knob: a
+  temperature collar at the knob's foot, hinge about z (a separate body, so turning the knob
+  does not turn it); range +-0.785.
 - ``{name}_spout_joint``: hinge about z, range +-1.57.
 - ``{name}_water`` site: a thin cylinder under the spout outlet; tasks show it (alpha 1) when the
   water is on and hide it (alpha 0) otherwise.
@@ -32,6 +39,7 @@ WATER = "0.45 0.65 0.95 0"
 HANDLE_RANGE = (0.0, 0.52)
 TEMP_RANGE = (-0.785, 0.785)
 SPOUT_RANGE = (-1.57, 1.57)
+HANDLE_TYPES = ("lever", "knob")
 
 
 @dataclass(frozen=True)
@@ -55,7 +63,13 @@ class SinkSpec:
     spout_reach: float = 0.20
     handle_z: float = 0.12         # lever pivot height above the worktop
     lever_length: float = 0.10
-    knob_radius: float = 0.018
+    knob_radius: float = 0.018    # lever: the ball at the lever's end
+    handle_type: str = "lever"     # one of HANDLE_TYPES
+    knob_side: float = 1.0         # knob handle: -1 left of the column, +1 right
+    knob_offset: float = 0.10      # knob handle: axis distance from the column along x
+    knob_neck: float = 0.045       # knob handle: cap bottom above the worktop
+    cap_radius: float = 0.021      # knob handle: the cap the fingers pinch
+    cap_half: float = 0.014        # knob handle: half height of the cap
     rgba: str = PANEL
     top_rgba: str = STONE
     basin_rgba: str = BASIN_STEEL
@@ -81,8 +95,15 @@ class SinkSpec:
 
     @property
     def pivot_local(self) -> np.ndarray:
-        """The lever's hinge point (local frame)."""
+        """The handle's hinge point (local frame): the lever's pivot, or the knob axis's foot."""
+        if self.handle_type == "knob":
+            return np.array([self.faucet_x + self.knob_side * self.knob_offset, self.faucet_y, self.top_z])
         return np.array([self.faucet_x - 0.03, self.faucet_y, self.top_z + self.handle_z])
+
+    @property
+    def cap_z(self) -> float:
+        """Knob handle: the cap centre's height above the worktop."""
+        return self.knob_neck + self.cap_half
 
     # ------------------------------------------------------------ names
     @property
@@ -153,7 +174,7 @@ def sink(spec: SinkSpec) -> ET.Element:
     _basin(body, spec, c)
     _worktop(body, spec, c)
     faucet = _faucet(body, spec)
-    _lever(faucet, spec)
+    (_knob if spec.handle_type == "knob" else _lever)(faucet, spec)
     return body
 
 
@@ -242,5 +263,32 @@ def _lever(faucet: ET.Element, s: SinkSpec) -> None:
     ET.SubElement(lever, "geom", name=f"{s.name}_handle_knob", type="sphere", pos=_fmt([-L, 0, 0]),
                   size=_fmt(s.knob_radius), rgba=KNOB, group="1")
     ET.SubElement(lever, "site", name=s.knob_site, pos=_fmt([-L, 0, 0]), size="0.01", rgba="1 0 0 0",
+                  group="5")
+    ET.SubElement(faucet, "site", name=s.pivot_site, pos=_fmt(pv), size="0.01", rgba="1 0 0 0", group="5")
+
+
+def _knob(faucet: ET.Element, s: SinkSpec) -> None:
+    """A temperature collar on the deck and, above it, the knob (neck, cap, pointer ridge) on a
+    hinge about z. The knob site is the cap centre, the pivot site the axis's foot."""
+    pv = s.pivot_local - np.array([s.faucet_x, s.faucet_y, s.top_z])
+    collar = ET.SubElement(faucet, "body", name=f"{s.name}_handle_collar", pos=_fmt(pv))
+    ET.SubElement(collar, "inertial", pos="0 0 0.005", mass="0.05", diaginertia="2e-5 2e-5 2e-5")
+    ET.SubElement(collar, "joint", name=s.temp_joint, type="hinge", axis="0 0 1", range=_fmt(TEMP_RANGE),
+                  limited="true", damping="2", frictionloss="0.5", armature="0.01")
+    ET.SubElement(collar, "geom", name=f"{s.name}_handle_collar", type="cylinder", pos="0 0 0.005",
+                  size="0.03 0.005", rgba=s.faucet_rgba, group="1")
+    handle = ET.SubElement(faucet, "body", name=f"{s.name}_handle", pos=_fmt(pv))
+    ET.SubElement(handle, "inertial", pos=_fmt([0, 0, s.cap_z]), mass="0.05", diaginertia="2e-5 2e-5 2e-5")
+    ET.SubElement(handle, "joint", name=s.handle_joint, type="hinge", axis="0 0 1", range=_fmt(HANDLE_RANGE),
+                  limited="true", damping="0.05", frictionloss="0.05", armature="0.002")
+    neck_lo = 0.011
+    ET.SubElement(handle, "geom", name=f"{s.name}_handle_neck", type="cylinder",
+                  pos=_fmt([0, 0, (neck_lo + s.knob_neck) / 2]), size=_fmt([0.009, (s.knob_neck - neck_lo) / 2]),
+                  rgba=s.faucet_rgba, group="1")
+    ET.SubElement(handle, "geom", name=f"{s.name}_handle_knob", type="cylinder", pos=_fmt([0, 0, s.cap_z]),
+                  size=_fmt([s.cap_radius, s.cap_half]), rgba=KNOB, group="1", friction="1.5 0.01 0.001")
+    box(handle, f"{s.name}_handle_pointer", [0, -s.cap_radius / 2, s.cap_z + s.cap_half + 0.003],
+        [0.004, s.cap_radius / 2, 0.003], s.faucet_rgba)
+    ET.SubElement(handle, "site", name=s.knob_site, pos=_fmt([0, 0, s.cap_z]), size="0.01", rgba="1 0 0 0",
                   group="5")
     ET.SubElement(faucet, "site", name=s.pivot_site, pos=_fmt(pv), size="0.01", rgba="1 0 0 0", group="5")
