@@ -1,0 +1,85 @@
+"""python -m clo.sim: the variation stats (no simulator), the contact sheet, the front view's heading."""
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+from PIL import Image
+
+from clo.sim.__main__ import main
+from clo.sim.contact_sheet import FRONT_AZIMUTH_OFFSET, front_camera, sheet_size
+from clo.sim.cases import make_case
+from clo.sim.variation_stats import MissingPiece, case_variation, count_variations, layout_for
+
+TASK = "OpenDrawer"
+
+
+def test_count_variations_counts_list_elements_and_keeps_key_order():
+    records = [{"layout_family": "galley", "object_category": ["mug", "apple"]},
+               {"layout_family": "L-shaped", "object_category": ["mug"], "hinge_side": "left"}]
+    assert count_variations(records) == {
+        "layout_family": {"L-shaped": 1, "galley": 1},
+        "object_category": {"apple": 1, "mug": 2},
+        "hinge_side": {"left": 1},
+    }
+
+
+def test_stats_prints_one_json_object_whose_scalar_counts_sum_to_n(capsys):
+    n = 12
+    try:  # until issue 16's layout_for (H1) and appearance (H2) land
+        case_variation(make_case(TASK, "train", 0), layout_for(make_case(TASK, "train", 0)))
+    except MissingPiece as err:
+        pytest.skip(str(err))
+    assert main(["stats", TASK, "--cases", str(n)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert (report["split"], report["start"], report["cases"]) == ("train", 0, n)
+    counts = report["tasks"][TASK]
+    for key in ("layout_family", "counter_segment", "object_category", "texture_family", "light_setup"):
+        assert key in counts, key
+    for key, values in counts.items():
+        if key != "object_category":
+            assert sum(values.values()) == n, key
+    assert sum(counts["object_category"].values()) >= n
+
+
+def test_stats_unknown_task_is_a_clear_error(capsys):
+    assert main(["stats", "NoSuchTask", "--cases", "1"]) == 2
+    assert "unknown task 'NoSuchTask'" in capsys.readouterr().err
+
+
+class _Sim:
+    """Just enough of a robosuite env for front_camera: sim.data._data with a robot0_base body."""
+
+    def __init__(self, yaw: float):
+        xml = ("<mujoco><compiler angle='radian'/><worldbody>"
+               f"<body name='robot0_base' pos='1 2 0' euler='0 0 {yaw}'><geom size='0.1'/></body>"
+               "</worldbody></mujoco>")
+        m = mujoco.MjModel.from_xml_string(xml)
+        self._data = mujoco.MjData(m)
+        mujoco.mj_forward(m, self._data)
+
+
+class _Env:
+    def __init__(self, yaw: float):
+        self.sim = type("S", (), {"data": _Sim(yaw)})()
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2, 2.5, -2.0])
+def test_front_view_follows_the_robot_heading(yaw):
+    cam = front_camera(_Env(yaw))
+    heading = np.array([np.cos(yaw), np.sin(yaw)])
+    ahead = np.asarray(cam.lookat[:2]) - np.array([1.0, 2.0])
+    assert np.dot(ahead, heading) > 0.3 and abs(np.cross(heading, ahead)) < 1e-6
+    assert np.isclose((cam.azimuth - FRONT_AZIMUTH_OFFSET - np.degrees(yaw) + 180) % 360, 180)
+
+
+def test_grid_writes_a_contact_sheet_of_the_expected_size(tmp_path, capsys):
+    out, size = tmp_path / "sheet.png", 64
+    assert main([TASK, "--grid", "2", "--size", str(size), "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    with Image.open(out) as img:
+        assert img.size == sheet_size(2, size)
+        pixels = np.asarray(img.convert("RGB"))
+    assert pixels.std() > 10  # rendered scenes, not a blank sheet
