@@ -10,8 +10,13 @@ the front, a nozzle under the head, and a low drip tray at the front. Names foll
 coffee machine, prefixed with the instance name (every geom ``{name}_{part}``):
 
 - ``{name}_receptacle_place_site``: on the drip tray's top surface, right under the nozzle;
-- ``{name}_start_button``: a box geom on the head's front face, beside the nozzle (RoboCasa's
-  models carry one or more ``start_button`` geoms; the task's latch listens to all of them).
+- ``{name}_start_button``: a box geom on the head's front face beside the nozzle, or on the
+  head's top near its front edge (``button_place``), on the left or right (``button_side``)
+  (RoboCasa's models carry one or more ``start_button`` geoms; the task's latch listens to all
+  of them).
+
+Machines come in the sizes of :data:`COFFEE_MODELS` (RoboCasa's coffee machine models differ in
+footprint, height, dispenser height and button position); tasks draw one per case.
 
 The head's underside is high (``head_clearance`` above the tray) and the head covers only the
 back of the mug: a mug carried by a forward-tilted gripper (fingertips ahead of the hand) fits
@@ -36,6 +41,13 @@ BUTTON = "0.15 0.65 0.25 1"
 # The coffee tasks' mug (library category ``mug``, :mod:`clo.sim.objects`) has its handle at this
 # angle in the mug frame, so that RoboCasa's mug yaw U(pi/4, pi/2) turns it towards the robot.
 MUG_HANDLE_ANGLE = -7 * np.pi / 8
+BUTTON_PLACES = ("front", "top")
+# Size ranges (m) per model: footprint, height, and the head underside above the drip tray.
+COFFEE_MODELS = {
+    "compact": {"width": (0.17, 0.20), "depth": (0.27, 0.30), "height": (0.33, 0.36), "head_clearance": (0.20, 0.215)},
+    "standard": {"width": (0.20, 0.24), "depth": (0.30, 0.34), "height": (0.38, 0.42), "head_clearance": (0.225, 0.245)},
+    "tall": {"width": (0.24, 0.28), "depth": (0.33, 0.37), "height": (0.45, 0.49), "head_clearance": (0.26, 0.28)},
+}
 
 
 @dataclass(frozen=True)
@@ -53,6 +65,8 @@ class CoffeeMachineSpec:
     head_cover: float = 0.015  # how far the head's front face is behind the receptacle site
     head_clearance: float = 0.235  # head underside above the tray top
     button_half: tuple = (0.022, 0.008, 0.014)
+    button_place: str = "front"   # one of BUTTON_PLACES
+    button_side: float = 1.0      # -1 left of the nozzle, +1 right
     rgba: str = BODY_BLACK
 
     @property
@@ -80,10 +94,19 @@ class CoffeeMachineSpec:
         return f"{self.name}_start_button"
 
     def button_local(self) -> np.ndarray:
+        """Centre of the start button box; a top button lies flat (half sizes x, z, y)."""
         bx, by, bz = self.button_half
+        xc = self.button_side * (self.width / 2 - bx - 0.02)
+        if self.button_place == "top":
+            return np.array([xc, self.head_front + bz + 0.012, self.height + by])
         zc = self.head_bottom + 0.55 * (self.height - self.head_bottom)
-        xc = self.width / 2 - bx - 0.02
         return np.array([xc, self.head_front - by, zc])
+
+    @property
+    def button_size(self) -> tuple:
+        """Half sizes of the button box as built (a top button lies flat)."""
+        bx, by, bz = self.button_half
+        return (bx, bz, by) if self.button_place == "top" else (bx, by, bz)
 
     def world(self, local) -> np.ndarray:
         return np.asarray(local, dtype=float) + np.array([self.x, self.y, self.z])
@@ -102,7 +125,7 @@ def coffee_machine(spec: CoffeeMachineSpec) -> ET.Element:
     r = s.receptacle_local
     ET.SubElement(body, "geom", name=f"{s.name}_nozzle", type="cylinder", pos=_fmt([0, r[1], hb - 0.005]),
                   size="0.012 0.005", rgba=NOZZLE, group="1")
-    box(body, s.start_button, s.button_local(), s.button_half, BUTTON)
+    box(body, s.start_button, s.button_local(), s.button_size, BUTTON)
     ET.SubElement(body, "site", name=s.receptacle_site, pos=_fmt(r), size="0.01", rgba="0 1 0 0", group="5")
     return body
 
