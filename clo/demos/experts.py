@@ -14,13 +14,13 @@ TORSO_SCALE = 0.05  # torso metres per unit of action (approximately)
 
 
 def world_to_base(env: KitchenEnv, vec: np.ndarray) -> np.ndarray:
-    rot = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
-    return rot.T @ vec
+    """A task-frame vector in the arm-base (controller) frame."""
+    return env.body_xmat("robot0_base").T @ vec
 
 
 def move_action(env: KitchenEnv, target: np.ndarray, gripper: float, gain: float = 1.0,
                 max_speed: float = 1.0) -> np.ndarray:
-    """Proportional end-effector motion towards a world-frame target."""
+    """Proportional end-effector motion towards a task-frame target."""
     delta = world_to_base(env, np.asarray(target) - env.eef_pos())
     a = neutral_action()
     a[0:3] = np.clip(gain * delta / POS_SCALE, -max_speed, max_speed)
@@ -29,9 +29,9 @@ def move_action(env: KitchenEnv, target: np.ndarray, gripper: float, gain: float
 
 
 def target_rot(env: KitchenEnv, pitch: float, yaw: float = 0.0) -> np.ndarray:
-    """World rotation of the grip site: fingers across the robot (base y), approach axis pointing
-    down and tilted forward (towards base +x) by ``pitch``; then turned by ``yaw`` about world z."""
-    rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
+    """Task-frame rotation of the grip site: fingers across the robot (base y), approach axis
+    pointing down and tilted forward (towards base +x) by ``pitch``; then turned by ``yaw`` about z."""
+    rb = env.body_xmat("robot0_base")
     fwd, lat, up = rb[:, 0], rb[:, 1], np.array([0.0, 0.0, 1.0])
     z = np.sin(pitch) * fwd - np.cos(pitch) * up
     x = lat
@@ -42,10 +42,10 @@ def target_rot(env: KitchenEnv, pitch: float, yaw: float = 0.0) -> np.ndarray:
 
 
 def rot_error(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
-    """Axis-angle (world frame) taking the current grip-site orientation to ``target``."""
+    """Axis-angle (task frame) taking the current grip-site orientation to ``target``."""
     from robosuite.utils import transform_utils as T
 
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    cur = env.eef_xmat()
     return T.quat2axisangle(T.mat2quat(target @ cur.T))
 
 
@@ -64,37 +64,35 @@ def torso_action(env: KitchenEnv, height: float) -> float:
 
 
 def base_xy(env: KitchenEnv) -> np.ndarray:
-    return np.array(env.sim.data.get_body_xpos("mobilebase0_support"))[:2]
+    """The mobile base's (x, y) in the task frame."""
+    return env.body_pos("mobilebase0_support")[:2]
 
 
 HANDLE_CLEARANCE = np.radians(40)  # finger axis at least this far from a mug handle's axis
 
 
 def body_yaw(env: KitchenEnv, name: str) -> float:
-    """Yaw (about world z) of a layout object's body."""
-    idx = [o.name for o in env.layout.objects].index(name)
-    w, x, y, z = env.sim.data.get_body_xquat(env.objects[idx].root_body)
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    """Yaw (about z, task frame) of a layout object's body."""
+    return env.obj_yaw(name)
 
 
 def finger_axis(env: KitchenEnv) -> np.ndarray:
-    """The horizontal unit vector from the right to the left finger."""
-    d = env.sim.data
-    v = np.array(d.get_body_xpos("gripper0_right_leftfinger")) - np.array(d.get_body_xpos("gripper0_right_rightfinger"))
+    """The horizontal unit vector (task frame) from the right to the left finger."""
+    v = env.body_pos("gripper0_right_leftfinger") - env.body_pos("gripper0_right_rightfinger")
     v[2] = 0.0
     return v / (np.linalg.norm(v) + 1e-9)
 
 
 def forward_dir(env: KitchenEnv) -> np.ndarray:
-    """The robot's forward direction in the world (horizontal unit vector)."""
-    x = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:, 0]
+    """The robot's forward direction in the task frame (horizontal unit vector)."""
+    x = env.body_xmat("robot0_base")[:, 0]
     x[2] = 0.0
     return x / np.linalg.norm(x)
 
 
 def finger_axis_clear_of_handle(handle_angle: float, min_sep: float = HANDLE_CLEARANCE) -> np.ndarray:
-    """The finger axis (unit xy) closest to world x that keeps ``min_sep`` from a handle pointing
-    at world angle ``handle_angle``, so neither finger lands on the handle."""
+    """The finger axis (unit xy) closest to the task frame's x that keeps ``min_sep`` from a handle
+    pointing at task-frame angle ``handle_angle``, so neither finger lands on the handle."""
     h = (handle_angle + np.pi / 2) % np.pi - np.pi / 2  # the handle's axis, in [-pi/2, pi/2)
     a = 0.0 if abs(h) >= min_sep else (h - min_sep if h >= 0 else h + min_sep)
     return np.array([np.cos(a), np.sin(a)])

@@ -32,7 +32,7 @@ def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0, tilt_dir=No
 
 
 def _rot_err(env: KitchenEnv, target: np.ndarray) -> np.ndarray:
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    cur = env.eef_xmat()
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, (target @ cur.T).reshape(9))
     if q[0] < 0:
@@ -54,7 +54,7 @@ def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0, tilt_dir=None) 
 
 
 def drive_action(env: KitchenEnv, goal_xy, gripper: float, gain: float = 3.0, max_speed: float = 0.8) -> np.ndarray:
-    """Drive the mobile base towards a world xy goal; the arm holds its pose relative to the base.
+    """Drive the mobile base towards a task-frame xy goal; the arm holds its pose relative to the base.
 
     This stays in arm mode (a[11] = -1): the base follows a[7:10] in either mode, and a base-mode
     action right after ``KitchenEnv.restore`` (whose controller reset leaves robosuite's OSC goal in

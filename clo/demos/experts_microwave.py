@@ -113,7 +113,7 @@ class OpenMicrowaveExpert:
         spec = self.env.microwave
         hinge = self.env.site_pos(spec.hinge_site)
         sg = spec.sign
-        phi = sg * angle  # rotation of the door about world +z
+        phi = sg * angle  # rotation of the door about +z
         local = np.array([sg * radius, -out])
         c, s = np.cos(phi), np.sin(phi)
         xy = hinge[:2] + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
@@ -128,8 +128,8 @@ class OpenMicrowaveExpert:
         """Drive the base so the arm's shoulder stays BASE_STANDOFF behind the hook point and lined
         up with it: the hook comes towards the robot and sideways as the door opens."""
         env = self.env
-        support = np.array(env.sim.data.get_body_xpos("mobilebase0_support"))
-        rb = np.array(env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)
+        support = env.body_pos("mobilebase0_support")
+        rb = env.body_xmat("robot0_base")
         fwd, lat = rb[:, 0], rb[:, 1]
         desired = hook - self.BASE_STANDOFF * fwd
         err = desired - support

@@ -140,7 +140,7 @@ class _PickPlaceExpert(SinkExpertBase):
         raise NotImplementedError
 
     def base_goal_for(self, p: np.ndarray) -> np.ndarray | None:
-        """Base xy to drive to so that world point p is within reach (None: no driving needed).
+        """Base xy to drive to so that task-frame point p is within reach (None: no driving needed).
         The base moves forward (never closer than MAX_BASE_Y) and sideways towards p."""
         b = base_xy(self.env)
         d = p[:2] - b
@@ -152,13 +152,12 @@ class _PickPlaceExpert(SinkExpertBase):
         return np.array([gx, gy])
 
     def grasp_axis(self) -> tuple[float, float]:
-        """Finger axis for the grasp: world x for round objects; for a box, the box axis (x or y)
-        closest to world x whose half-size fits between the fingers."""
+        """Finger axis for the grasp: the task frame's x for round objects; for a box, the box axis (x or y)
+        closest to the task frame's x whose half-size fits between the fingers."""
         if self.spec.shape != "box":
             axis = grasp_finger_axis(self.env, "obj")  # a mug: fingers clear of the handle
             return (1.0, 0.0) if axis is None else (float(axis[0]), float(axis[1]))
-        w, x, y, z = self.env.sim.data.get_body_xquat(self.env.objects[self.env._obj_index("obj")].root_body)
-        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        yaw = self.env.obj_yaw("obj")
         axes = [(np.array([np.cos(yaw), np.sin(yaw)]), self.spec.size[0]),
                 (np.array([-np.sin(yaw), np.cos(yaw)]), self.spec.size[1])]
         axes = [a for a in axes if a[1] <= 0.032] or axes

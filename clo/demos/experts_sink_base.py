@@ -29,7 +29,7 @@ def desired_rotation(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> np.ndarr
 def orient_action(env: KitchenEnv, a: np.ndarray, finger_dir, tilt: float = 0.0, gain: float = 1.0,
                   max_speed: float = 0.6) -> np.ndarray:
     """Fill a[3:6] to turn the gripper towards :func:`desired_rotation`."""
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    cur = env.eef_xmat()
     # The grip site's x axis points opposite the finger axis (left - right finger) and z down.
     err = desired_rotation(env, finger_dir, tilt) @ cur.T
     q = np.zeros(4)
@@ -45,7 +45,7 @@ def orient_action(env: KitchenEnv, a: np.ndarray, finger_dir, tilt: float = 0.0,
 
 def orient_error(env: KitchenEnv, finger_dir, tilt: float = 0.0) -> float:
     """Rotation angle (rad) from the current grip-site rotation to :func:`desired_rotation`."""
-    cur = np.array(env.sim.data.get_site_xmat("gripper0_right_grip_site")).reshape(3, 3)
+    cur = env.eef_xmat()
     err = desired_rotation(env, finger_dir, tilt) @ cur.T
     return float(np.arccos(np.clip((np.trace(err) - 1) / 2, -1.0, 1.0)))
 
@@ -70,7 +70,7 @@ class SinkExpertBase:
         return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
 
     def drive_action(self, goal_xy, gripper: float) -> np.ndarray:
-        """Drive the mobile base towards a world xy goal. The base velocity acts in arm mode too;
+        """Drive the mobile base towards a task-frame xy goal. The base velocity acts in arm mode too;
         arm mode ([11] = -1) is kept so that the arm's goal is re-anchored at its achieved pose every
         step (in base mode the OSC keeps a remembered goal, which a state replay cannot restore)."""
         a = neutral_action()

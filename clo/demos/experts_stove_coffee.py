@@ -26,7 +26,7 @@ REACH = 0.70             # horizontal distance from the base origin the experts 
 
 # ------------------------------------------------------------------ helpers
 def drive_action(env: KitchenEnv, goal_xy, gripper: float) -> np.ndarray:
-    """Base velocity towards a world xy goal, zero arm deltas. Commands below ~0.25 barely move
+    """Base velocity towards a task-frame xy goal, zero arm deltas. Commands below ~0.25 barely move
     the base (wheel friction), so the command magnitude has a floor.
 
     The base moves in arm mode too (a[11] = -1), with the arm carried along. Base mode (a[11] > 0)
@@ -101,10 +101,10 @@ class TurnOnStoveExpert(_Expert):
         self.dir = 1.0 if base_x >= knob[0] else -1.0
 
     def base_goal_for(self, p: np.ndarray):
-        """Base position (world xy) at least MIN_REACH (horizontally) from p, backing straight off
+        """Base position (task-frame xy) at least MIN_REACH (horizontally) from p, backing straight off
         along the robot's heading; None when the base is far enough already."""
         b = base_xy(self.env)
-        fwd = np.array(self.env.sim.data.get_body_xmat("robot0_base")).reshape(3, 3)[:2, 0]
+        fwd = self.env.body_xmat("robot0_base")[:2, 0]
         d = p[:2] - b
         along = float(d @ fwd)
         lat = float(np.linalg.norm(d - along * fwd))
@@ -167,7 +167,7 @@ class CoffeeSetupMugExpert(_Expert):
         self.base_goal = None
 
     def base_goal_for(self, p: np.ndarray):
-        """Base x to drive to so that world point p is within reach (None: no driving needed)."""
+        """Base x to drive to so that task-frame point p is within reach (None: no driving needed)."""
         d = p[:2] - base_xy(self.env)
         if np.hypot(*d) <= REACH:
             return None

@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 import clo.sim.quiet_robosuite  # noqa: E402,F401  (before any robosuite import)
 from clo.sim import fast_step as fast_path  # noqa: E402
 from clo.sim.cases import Case  # noqa: E402
+from clo.sim.frame import IDENTITY, TaskFrame, quat_yaw, yaw_quat  # noqa: E402
 from clo.sim.objects import build_object  # noqa: E402
 from clo.sim.spec import CONTROL_FREQ, ROBOT_CAMERAS, Layout, neutral_action  # noqa: E402
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
@@ -29,6 +30,7 @@ ARM_START_QPOS = np.array([-0.01613, -1.03447, -0.02398, -2.27551, 0.03932, 1.51
 ARM_INIT_NOISE = 0.02
 BODY_PART_ORDERING = ["right", "right_gripper", "base", "torso"]
 SETTLE_STEPS = 10
+EEF_SITE = "gripper0_right_grip_site"
 
 
 class KitchenEnv(ManipulationEnv):
@@ -44,6 +46,7 @@ class KitchenEnv(ManipulationEnv):
         cfg["composite_controller_specific_configs"] = {"body_part_ordering": list(BODY_PART_ORDERING)}
         self.case = case
         self.layout: Layout | None = None
+        self._frame = IDENTITY
         self._init_rng = None
         if case is not None:
             self._sample_case(case)
@@ -85,6 +88,7 @@ class KitchenEnv(ManipulationEnv):
     def _sample_case(self, case: Case) -> None:
         layout_seq, init_seq = np.random.SeedSequence(case.seed).spawn(2)
         self.layout = self.sample_layout(np.random.default_rng(layout_seq))
+        self._frame = TaskFrame.from_pose(self.layout.frame)
         self._init_rng = np.random.default_rng(init_seq)
 
     def reset_to_case(self, case: Case) -> None:
@@ -162,9 +166,8 @@ class KitchenEnv(ManipulationEnv):
         robot.init_torso_qpos = np.array([0.0])
         super()._reset_internal()
         if not self.deterministic_reset:
-            for spec, obj in zip(self.layout.objects, self.objects):
-                quat = np.array([np.cos(spec.yaw / 2), 0, 0, np.sin(spec.yaw / 2)])  # wxyz
-                self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([spec.pos, quat]))
+            for spec in self.layout.objects:
+                self.set_obj_pose(spec.name, spec.pos, spec.yaw, forward=False)
             self.init_articulation(self._init_rng)
         self.sim.forward()
         self.step_count = 0
@@ -211,11 +214,68 @@ class KitchenEnv(ManipulationEnv):
         self.sim.data.set_joint_qpos(name, value)
         self.sim.forward()
 
+    # ---------------------------------------------------------------- the task frame
+    # Experts and task predicates read positions and rotations through these task-frame
+    # accessors (never sim.data's world quantities), so they hold at any world yaw of the kitchen.
+    @property
+    def frame(self) -> TaskFrame:
+        """World pose of the task frame (:mod:`clo.sim.frame`)."""
+        return self._frame
+
+    def to_task(self, vec) -> np.ndarray:
+        """A world direction in the task frame."""
+        return self._frame.to_task(vec)
+
+    def to_world(self, vec) -> np.ndarray:
+        """A task-frame direction in the world."""
+        return self._frame.to_world(vec)
+
     def site_pos(self, name: str) -> np.ndarray:
-        return np.array(self.sim.data.get_site_xpos(name))
+        return self._frame.point_to_task(self.sim.data.get_site_xpos(name))
+
+    def site_xmat(self, name: str) -> np.ndarray:
+        return self._frame.mat_to_task(self.sim.data.get_site_xmat(name))
 
     def eef_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.get_site_xpos("gripper0_right_grip_site"))
+        return self.site_pos(EEF_SITE)
+
+    def eef_xmat(self) -> np.ndarray:
+        return self.site_xmat(EEF_SITE)
+
+    def body_pos(self, name: str) -> np.ndarray:
+        return self._frame.point_to_task(self.sim.data.get_body_xpos(name))
+
+    def body_xmat(self, name: str) -> np.ndarray:
+        return self._frame.mat_to_task(self.sim.data.get_body_xmat(name))
+
+    def body_yaw(self, name: str) -> float:
+        """Yaw of a body about z, in the task frame."""
+        return quat_yaw(self.sim.data.get_body_xquat(name)) - self._frame.yaw
+
+    def geom_pos(self, name: str) -> np.ndarray:
+        return self._frame.point_to_task(self.sim.data.geom_xpos[self.sim.model.geom_name2id(name)])
+
+    # ---------------------------------------------------------------- layout objects (by spec name)
+    def _obj_index(self, name: str) -> int:
+        return [o.name for o in self.layout.objects].index(name)
+
+    def obj_body(self, name: str) -> str:
+        """The root body of the layout object called ``name``."""
+        return self.objects[self._obj_index(name)].root_body
+
+    def obj_pos(self, name: str) -> np.ndarray:
+        return self.body_pos(self.obj_body(name))
+
+    def obj_yaw(self, name: str) -> float:
+        return self.body_yaw(self.obj_body(name))
+
+    def set_obj_pose(self, name: str, pos, yaw: float = 0.0, forward: bool = True) -> None:
+        """Put a free layout object at a task-frame position, turned by ``yaw`` about z."""
+        obj = self.objects[self._obj_index(name)]
+        world = self._frame.point_to_world(pos)
+        self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([world, yaw_quat(self._frame.yaw + yaw)]))
+        if forward:
+            self.sim.forward()
 
     def model_xml(self) -> str:
         """The MJCF source the simulator was compiled from (full precision, unlike a decompile)."""

@@ -78,3 +78,5 @@ class Layout:
     robot_yaw: float
     objects: list[ObjectSpec] = field(default_factory=list)
     meta: dict = field(default_factory=dict)
+    #: world pose of the task frame, ``[x, y, z, yaw]`` (:class:`clo.sim.frame.TaskFrame`)
+    frame: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])

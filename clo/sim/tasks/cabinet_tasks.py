@@ -164,24 +164,12 @@ class CabinetTask(KitchenEnv):
         self.set_joint_qpos(self.cabinet.door(key).joint, float(norm) * self.cabinet.door(key).open_q)
 
     # ---------------------------------------------------------------- objects
-    def _obj_index(self, name: str) -> int:
-        return [o.name for o in self.layout.objects].index(name)
-
-    def obj_pos(self, name: str) -> np.ndarray:
-        return np.array(self.sim.data.get_body_xpos(self.objects[self._obj_index(name)].root_body))
-
     def obj_rot(self, name: str) -> np.ndarray:
-        return np.array(self.sim.data.get_body_xmat(self.objects[self._obj_index(name)].root_body)).reshape(3, 3)
+        return self.body_xmat(self.obj_body(name))
 
     def obj_corners(self, name: str) -> np.ndarray:
         spec = self.layout.objects[self._obj_index(name)]
         return bbox_corners(self.obj_pos(name), self.obj_rot(name), half_extents(spec.shape, spec.size))
-
-    def set_obj_pose(self, name: str, pos, yaw: float = 0.0) -> None:
-        obj = self.objects[self._obj_index(name)]
-        quat = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
-        self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([np.asarray(pos, float), quat]))
-        self.sim.forward()
 
     def task_state(self) -> dict:
         s = self.cabinet

@@ -172,9 +172,6 @@ class MicrowaveTask(KitchenEnv):
     def is_open(self, th: float = OPEN_TH) -> bool:
         return self.door_fraction() >= th
 
-    def geom_pos(self, name: str) -> np.ndarray:
-        return np.array(self.sim.data.geom_xpos[self.sim.model.geom_name2id(name)])
-
     def button_pos(self, which: str) -> np.ndarray:
         return self.geom_pos(self.microwave.start_button if which == "start" else self.microwave.stop_button)
 

@@ -137,13 +137,6 @@ class SinkTask(KitchenEnv):
         self._update_water()
 
     # ---------------------------------------------------------------- contacts and objects
-    def _obj_index(self, name: str) -> int:
-        return [o.name for o in self.layout.objects].index(name)
-
-    def obj_pos(self, name: str) -> np.ndarray:
-        obj = self.objects[self._obj_index(name)]
-        return np.array(self.sim.data.get_body_xpos(obj.root_body))
-
     def _geom_ids(self, names) -> set[int]:
         return {self.sim.model.geom_name2id(g) for g in names}
 

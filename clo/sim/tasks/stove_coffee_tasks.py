@@ -72,13 +72,6 @@ class _CounterScene(KitchenEnv):
         m = self.sim.model
         return {i for i in range(m.ngeom) if (m.geom_id2name(i) or "").startswith(GRIPPER_PREFIX)}
 
-    def geom_pos(self, name: str) -> np.ndarray:
-        return np.array(self.sim.data.geom_xpos[self.sim.model.geom_name2id(name)])
-
-    def obj_pos(self, name: str) -> np.ndarray:
-        idx = [o.name for o in self.layout.objects].index(name)
-        return np.array(self.sim.data.get_body_xpos(self.objects[idx].root_body))
-
 
 # ------------------------------------------------------------------ stove
 class TurnOnStove(_CounterScene):
