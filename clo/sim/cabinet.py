@@ -12,17 +12,20 @@ Joint names follow RoboCasa's hinge cabinets; all hinges turn about +z, damping 
   [-1.57, 0], hinged on the right [0, 1.57];
 - double door: ``{name}_leftdoorhinge`` [-1.57, 0] and ``{name}_rightdoorhinge`` [0, 1.57].
 
-q = 0 is closed; |q| = 1.57 is open 90 degrees towards the robot. Each door carries a vertical bar
-handle near its free edge, low on the door (as on wall cabinets), standing off the door on two
-posts; the bar runs ``handle_overhang`` above its upper post so that a gripper pointing down can
-straddle and grasp its top. Sites: ``{name}_{door}_handle_site`` (the grasp point on the bar, in the
-door body) and ``{name}_{door}_hinge_site`` (on the hinge axis, in the shell), ``{door}`` being
+q = 0 is closed; |q| = 1.57 is open 90 degrees towards the robot. Each door carries a handle
+(``spec.handle``, :mod:`clo.sim.handles`) near its free edge, low on the door (as on wall
+cabinets): a vertical ``bar`` standing off the door on two posts, running ``handle_overhang``
+above its upper post so that a gripper pointing down can straddle and grasp its top; a
+``recessed`` pull (a finger pocket open at the top); or a ``knob`` on a neck. Sites:
+``{name}_{door}_handle_site`` (the grasp point, in the door body: the bar's top, the pocket, the
+knob's neck) and ``{name}_{door}_hinge_site`` (on the hinge axis, in the shell), ``{door}`` being
 ``door`` (single) or ``leftdoor`` / ``rightdoor``.
 
-The interior (no intermediate shelf board) is recorded as an axis-aligned, world-frame region box
-(:meth:`WallCabinetSpec.shelf_region`, its height clipped to z 1.0-1.5 m) for ``obj_inside_of``;
-an invisible box site ``{name}_shelf_region`` (group 5) marks it in the model. Every geom is
-named ``{name}_{part}``.
+The interior (one compartment, no intermediate shelf board) is recorded as an axis-aligned
+region box (:meth:`WallCabinetSpec.shelf_region`) for ``obj_inside_of``; an invisible box site
+``{name}_shelf_region`` (group 5) marks it in the model. RoboCasa counts a cabinet for these
+tasks when it has a shelf surface at z 1.0-1.5 m; here that is the cabinet floor
+(:data:`SHELF_Z_RANGE`, checked by the task's sampler). Every geom is named ``{name}_{part}``.
 """
 from __future__ import annotations
 
@@ -31,12 +34,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clo.sim.fixtures import PANEL, STEEL, _fmt, box, capsule
+from clo.sim import handles
+from clo.sim.primitives import PANEL, STEEL, _fmt, box, capsule
 
 DOOR_GAP = 0.003        # the doors' back faces stand this far in front of the shell (no rubbing)
 SEAM = 0.004            # gap between the two doors of a double-door cabinet
 HINGE_RANGE = 1.57
-SHELF_Z_RANGE = (1.0, 1.5)  # the shelf region is clipped to this world height band
+SHELF_Z_RANGE = (1.0, 1.5)  # RoboCasa: a cabinet shelf surface (here the floor) at this height
+POCKET_WIDTH = 0.08         # a door's recessed pull (along the door) ...
+POCKET_HEIGHT = 0.10        # ... and its block's height
+KNOB_ABOVE = 0.06           # a knob's axis above the door's bottom edge
 INTERIOR = "0.78 0.74 0.68 1"
 
 
@@ -79,6 +86,7 @@ class WallCabinetSpec:
     handle_length: float = 0.18
     handle_overhang: float = 0.06  # bar length above its upper post (grasped from above)
     handle_radius: float = 0.008
+    handle: str = "bar"            # bar | recessed | knob
     damping: float = 2.0
     rgba: str = PANEL
     door_rgba: str = PANEL
@@ -88,6 +96,8 @@ class WallCabinetSpec:
             raise ValueError(f"doors must be 'single' or 'double', not {self.doors!r}")
         if self.hinge not in ("left", "right"):
             raise ValueError(f"hinge must be 'left' or 'right', not {self.hinge!r}")
+        if self.handle not in handles.HANDLE_TYPES:
+            raise ValueError(f"handle must be one of {handles.HANDLE_TYPES}, not {self.handle!r}")
 
     # ------------------------------------------------------------ doors
     @property
@@ -115,19 +125,39 @@ class WallCabinetSpec:
     def hinge_site(self, key: str) -> str:
         return f"{self.name}_{key}_hinge_site"
 
+    def grasp_local(self, d: DoorInfo) -> np.ndarray:
+        """The handle's grasp point in door ``d``'s body frame (origin on the hinge axis)."""
+        x = d.sign * (d.width - self.handle_inset)
+        if self.handle == "bar":
+            return np.array([x, -self.door_thickness - self.handle_offset, self.grasp_height])
+        if self.handle == "knob":
+            return np.array([x, -self.door_thickness - handles.KNOB_NECK / 2 - 0.003, KNOB_ABOVE])
+        y = -self.door_thickness - handles.POCKET_PROUD + handles.POCKET_LIP + handles.POCKET_GAP / 2
+        return np.array([x, y, self.pocket_top - handles.POCKET_DEPTH / 2])
+
+    @property
+    def pinch(self) -> bool:
+        """Whether the grasp closes on the handle (bar, knob) rather than hooking it (recessed)."""
+        return self.handle != "recessed"
+
+    @property
+    def pocket_top(self) -> float:
+        """Local z of a recessed pull's top (door-local, above the door's bottom edge)."""
+        return self.handle_bottom + POCKET_HEIGHT
+
     @property
     def handle_radius_from_hinge(self) -> float:
-        """Distance along the door from the hinge axis to the handle bar."""
+        """Distance along the door from the hinge axis to the handle."""
         return self.door_infos[0].width - self.handle_inset
 
     @property
     def handle_out(self) -> float:
-        """Distance of the bar axis in front of the hinge plane (the doors' back faces)."""
-        return self.door_thickness + self.handle_offset
+        """Distance of the grasp point in front of the hinge plane (the doors' back faces)."""
+        return float(-self.grasp_local(self.door_infos[0])[1])
 
     @property
     def grasp_height(self) -> float:
-        """Local z of the handle's grasp point (the middle of the overhang above the upper post)."""
+        """Local z of a bar handle's grasp point (the middle of the overhang above the upper post)."""
         return self.handle_bottom + self.handle_length - self.handle_overhang / 2 + 0.003
 
     # ------------------------------------------------------------ interior
@@ -144,13 +174,10 @@ class WallCabinetSpec:
         return self.z + self.thickness
 
     def shelf_region(self) -> tuple[list[float], list[float]]:
-        """World (lo, hi) of the shelf region: the cavity, its height clipped to SHELF_Z_RANGE."""
+        """Task-frame (lo, hi) of the shelf region: the cavity."""
         lo, hi = self.interior
         off = np.array([self.x, self.y, self.z])
-        lo, hi = lo + off, hi + off
-        lo[2] = max(lo[2], SHELF_Z_RANGE[0])
-        hi[2] = min(hi[2], SHELF_Z_RANGE[1])
-        return lo.tolist(), hi.tolist()
+        return (lo + off).tolist(), (hi + off).tolist()
 
     def world(self, local) -> np.ndarray:
         return np.asarray(local, dtype=float) + np.array([self.x, self.y, self.z])
@@ -166,18 +193,30 @@ def _door(parent: ET.Element, s: WallCabinetSpec, d: DoorInfo) -> ET.Element:
                   limited="true", damping=_fmt(s.damping), armature="0.01", frictionloss="0.01")
     box(door, f"{s.name}_{d.key}_panel", [sg * dw / 2, -dt / 2, hh], [dw / 2, dt / 2, hh - DOOR_GAP],
         s.door_rgba)
-    # Vertical bar handle near the free edge, low on the door; the bar's top overhangs its upper post.
-    hx = sg * (dw - s.handle_inset)
-    hy = -dt - s.handle_offset
-    z0, z1 = s.handle_bottom, s.handle_bottom + s.handle_length
-    capsule(door, f"{s.name}_{d.key}_handle", [hx, hy, z0], [hx, hy, z1], s.handle_radius, STEEL)
-    for part, z in (("lower", z0 + 0.012), ("upper", z1 - s.handle_overhang)):
-        capsule(door, f"{s.name}_{d.key}_handle_post_{part}", [hx, -dt, z], [hx, hy, z], 0.006, STEEL)
-    ET.SubElement(door, "site", name=s.handle_site(d.key), pos=_fmt([hx, hy, s.grasp_height]), size="0.01",
-                  rgba="0 1 0 0", group="5")
-    ET.SubElement(parent, "site", name=s.hinge_site(d.key), pos=_fmt([d.hinge_x, -DOOR_GAP, s.grasp_height]),
+    grasp = s.grasp_local(d)
+    _handle(door, s, d, grasp)
+    ET.SubElement(door, "site", name=s.handle_site(d.key), pos=_fmt(grasp), size="0.01", rgba="0 1 0 0",
+                  group="5")
+    ET.SubElement(parent, "site", name=s.hinge_site(d.key), pos=_fmt([d.hinge_x, -DOOR_GAP, grasp[2]]),
                   size="0.01", rgba="1 0 0 0", group="5")
     return door
+
+
+def _handle(door: ET.Element, s: WallCabinetSpec, d: DoorInfo, grasp: np.ndarray) -> None:
+    """The door's handle (``s.handle``) near its free edge, low on the door."""
+    prefix, dt, hx = f"{s.name}_{d.key}", s.door_thickness, grasp[0]
+    if s.handle == "knob":
+        handles.knob(door, prefix, hx, -dt, KNOB_ABOVE)
+        return
+    if s.handle == "recessed":
+        handles.pocket(door, prefix, hx, -dt, s.pocket_top, POCKET_WIDTH, POCKET_HEIGHT, STEEL)
+        return
+    # A vertical bar; its top overhangs the upper post (grasped from above).
+    hy = -dt - s.handle_offset
+    z0, z1 = s.handle_bottom, s.handle_bottom + s.handle_length
+    capsule(door, f"{prefix}_handle", [hx, hy, z0], [hx, hy, z1], s.handle_radius, STEEL)
+    for part, z in (("lower", z0 + 0.012), ("upper", z1 - s.handle_overhang)):
+        capsule(door, f"{prefix}_handle_post_{part}", [hx, -dt, z], [hx, hy, z], 0.006, STEEL)
 
 
 def wall_cabinet(spec: WallCabinetSpec) -> ET.Element:

@@ -12,24 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-WOOD = "0.62 0.47 0.33 1"
-PANEL = "0.86 0.84 0.80 1"
-STEEL = "0.55 0.56 0.58 1"
-STONE = "0.35 0.35 0.37 1"
-
-
-def _fmt(v) -> str:
-    return " ".join(f"{float(x):.6g}" for x in np.atleast_1d(v))
-
-
-def box(parent: ET.Element, name: str, center, half, rgba: str, **attrib) -> ET.Element:
-    return ET.SubElement(parent, "geom", name=name, type="box", pos=_fmt(center), size=_fmt(half),
-                         rgba=rgba, group="1", **attrib)
-
-
-def capsule(parent: ET.Element, name: str, p0, p1, radius: float, rgba: str) -> ET.Element:
-    return ET.SubElement(parent, "geom", name=name, type="capsule", fromto=_fmt(np.r_[p0, p1]),
-                         size=_fmt(radius), rgba=rgba, group="1")
+from clo.sim import handles
+from clo.sim.primitives import PANEL, STEEL, STONE, WOOD, _fmt, box, capsule  # noqa: F401 (fixture modules import them from here)
 
 
 @dataclass(frozen=True)
@@ -45,8 +29,13 @@ class DrawerCabinetSpec:
     drawer_height: float = 0.14
     thickness: float = 0.02
     handle_offset: float = 0.055  # bar centre distance in front of the drawer face
-    handle_length: float = 0.20
+    handle_length: float = 0.20   # bar length; a recessed pull's block is POCKET_WIDTH wide
+    handle: str = "bar"           # bar | recessed | knob (clo.sim.handles)
     rgba: str = PANEL
+
+    def __post_init__(self):
+        if self.handle not in handles.HANDLE_TYPES:
+            raise ValueError(f"handle must be bar, recessed or knob, not {self.handle!r}")
 
     @property
     def drawer_depth(self) -> float:
@@ -55,6 +44,25 @@ class DrawerCabinetSpec:
     @property
     def drawer_bottom(self) -> float:
         return self.drawer_top - self.drawer_height
+
+    @property
+    def handle_z(self) -> float:
+        """Height of the handle above the drawer's bottom edge (drawer-local z)."""
+        return self.drawer_height * 0.6
+
+    @property
+    def hook_offset(self) -> np.ndarray:
+        """From the handle site to where the fingertips (the grip site) go: behind a bar (closed
+        fingers hook it), in a recessed pull's pocket (closed), round a knob's neck (open, then
+        pinched)."""
+        if self.handle == "bar":
+            return np.array([0.0, self.handle_offset / 2 - 0.004, -0.018])
+        return np.zeros(3)
+
+    @property
+    def pinch(self) -> bool:
+        """Whether the handle is pinched (open fingers, closed on it) rather than hooked."""
+        return self.handle == "knob"
 
     @property
     def joint_name(self) -> str:
@@ -96,17 +104,28 @@ def drawer_cabinet(spec: DrawerCabinetSpec) -> ET.Element:
     box(drawer, f"{s.name}_drawer_left", [-dw / 2 + t / 4, dd / 2, dh / 2], [t / 4, dd / 2, dh / 2], WOOD)
     box(drawer, f"{s.name}_drawer_right", [dw / 2 - t / 4, dd / 2, dh / 2], [t / 4, dd / 2, dh / 2], WOOD)
     box(drawer, f"{s.name}_drawer_back", [0, dd - t / 4, dh / 2], [dw / 2, t / 4, dh / 2], WOOD)
-    hz = s.drawer_height * 0.6
-    hy = -t - s.handle_offset
-    hl = s.handle_length / 2
-    capsule(drawer, f"{s.name}_handle_bar", [-hl, hy, hz], [hl, hy, hz], 0.009, STEEL)
-    for side, x in (("left", -hl + 0.01), ("right", hl - 0.01)):
-        capsule(drawer, f"{s.name}_handle_post_{side}", [x, -t, hz], [x, hy, hz], 0.007, STEEL)
-    ET.SubElement(drawer, "site", name=spec.handle_site, pos=_fmt([0, hy, hz]), size="0.01",
-                  rgba="0 1 0 0", group="5")
+    _drawer_handle(drawer, s)
     ET.SubElement(drawer, "site", name=spec.interior_site, pos=_fmt([0, dd / 2, t]), size="0.01",
                   rgba="0 0 1 0", group="5")
     return body
+
+
+def _drawer_handle(drawer: ET.Element, s: DrawerCabinetSpec) -> None:
+    """The drawer front's handle (``s.handle``) and ``handle_site``: on the bar's axis, in a
+    recessed pull's pocket, at the middle of a knob's neck."""
+    t, hz = s.thickness, s.handle_z
+    if s.handle == "bar":
+        hy, hl = -t - s.handle_offset, s.handle_length / 2
+        capsule(drawer, f"{s.name}_handle_bar", [-hl, hy, hz], [hl, hy, hz], 0.009, STEEL)
+        for side, x in (("left", -hl + 0.01), ("right", hl - 0.01)):
+            capsule(drawer, f"{s.name}_handle_post_{side}", [x, -t, hz], [x, hy, hz], 0.007, STEEL)
+        site = np.array([0.0, hy, hz])
+    elif s.handle == "knob":
+        site = handles.knob(drawer, s.name, 0.0, -t, hz)
+    else:
+        site = handles.pocket(drawer, s.name, 0.0, -t, hz + handles.POCKET_DEPTH / 2 + 0.005,
+                              handles.POCKET_WIDTH, handles.POCKET_HEIGHT, STEEL)
+    ET.SubElement(drawer, "site", name=s.handle_site, pos=_fmt(site), size="0.01", rgba="0 1 0 0", group="5")
 
 
 def counter_block(name: str, x0: float, x1: float, depth: float = 0.60, height: float = 0.90,
