@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import mujoco
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from PIL import Image
 
 from clo.sim.__main__ import main
-from clo.sim.contact_sheet import FRONT_AZIMUTH_OFFSET, front_camera, sheet_size
+from clo.sim.contact_sheet import FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, front_camera, sheet_size
 from clo.sim.cases import make_case
 from clo.sim.variation_stats import MissingPiece, case_variation, count_variations, layout_for
 
@@ -49,21 +50,20 @@ def test_stats_unknown_task_is_a_clear_error(capsys):
     assert "unknown task 'NoSuchTask'" in capsys.readouterr().err
 
 
-class _Sim:
-    """Just enough of a robosuite env for front_camera: sim.data._data with a robot0_base body."""
-
-    def __init__(self, yaw: float):
-        xml = ("<mujoco><compiler angle='radian'/><worldbody>"
-               f"<body name='robot0_base' pos='1 2 0' euler='0 0 {yaw}'><geom size='0.1'/></body>"
-               "</worldbody></mujoco>")
-        m = mujoco.MjModel.from_xml_string(xml)
-        self._data = mujoco.MjData(m)
-        mujoco.mj_forward(m, self._data)
-
-
 class _Env:
-    def __init__(self, yaw: float):
-        self.sim = type("S", (), {"data": _Sim(yaw)})()
+    """Just enough of a robosuite env for front_camera: a robot0_base body (with a geom of its own
+    on the camera ray) at (1, 2) turned by ``yaw``, and optionally a wall 1 m behind the robot."""
+
+    def __init__(self, yaw: float, wall: bool = False):
+        wall_xml = (f"<body pos='{1 - np.cos(yaw)} {2 - np.sin(yaw)} 1' euler='0 0 {yaw}'>"
+                    "<geom type='box' size='0.05 3 3'/></body>") if wall else ""
+        xml = ("<mujoco><compiler angle='radian'/><worldbody>"
+               f"<body name='robot0_base' pos='1 2 0' euler='0 0 {yaw}'><geom size='0.1' pos='-0.335 0.366 1.4'/></body>"
+               f"{wall_xml}</worldbody></mujoco>")
+        m = mujoco.MjModel.from_xml_string(xml)
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        self.sim = SimpleNamespace(model=SimpleNamespace(_model=m), data=SimpleNamespace(_data=d))
 
 
 @pytest.mark.parametrize("yaw", [0.0, np.pi / 2, 2.5, -2.0])
@@ -73,6 +73,12 @@ def test_front_view_follows_the_robot_heading(yaw):
     ahead = np.asarray(cam.lookat[:2]) - np.array([1.0, 2.0])
     assert np.dot(ahead, heading) > 0.3 and abs(np.cross(heading, ahead)) < 1e-6
     assert np.isclose((cam.azimuth - FRONT_AZIMUTH_OFFSET - np.degrees(yaw) + 180) % 360, 180)
+    assert cam.distance == FRONT_DISTANCE   # the robot's own geoms do not pull the camera in
+
+
+def test_front_view_stays_in_front_of_a_wall_behind_the_robot():
+    cam = front_camera(_Env(0.3, wall=True))
+    assert 1.0 < cam.distance < FRONT_DISTANCE
 
 
 def test_grid_writes_a_contact_sheet_of_the_expected_size(tmp_path, capsys):

@@ -27,6 +27,8 @@ FRONT_LOOKAT_Z = 0.9         # ... at about worktop height
 FRONT_DISTANCE = 2.3
 FRONT_ELEVATION = -30.0      # degrees
 FRONT_AZIMUTH_OFFSET = -25.0  # degrees off the robot's heading, so the arm does not hide the fixture
+CAMERA_MARGIN = 0.15         # the camera stays this far in front of a geom behind the robot
+MIN_CAMERA_DISTANCE = 0.6
 LABEL_WIDTH_TILES = 1.4      # the label column is this many tiles wide
 BACKGROUND = (255, 255, 255)
 INK = (20, 20, 20)
@@ -41,15 +43,38 @@ def base_heading(env) -> tuple[np.ndarray, float]:
 
 
 def front_camera(env) -> mujoco.MjvCamera:
-    """A free camera behind and above the robot, looking over it at the fixture it faces."""
+    """A free camera behind and above the robot, looking over it at the fixture it faces.
+
+    It is pulled in front of anything behind the robot (the facing run of a galley, a wall).
+    """
     pos, yaw = base_heading(env)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = [pos[0] + FRONT_LOOKAHEAD * np.cos(yaw), pos[1] + FRONT_LOOKAHEAD * np.sin(yaw),
                      FRONT_LOOKAT_Z]
-    cam.distance, cam.elevation = FRONT_DISTANCE, FRONT_ELEVATION
+    cam.elevation = FRONT_ELEVATION
     cam.azimuth = float(np.degrees(yaw)) + FRONT_AZIMUTH_OFFSET
+    az, el = np.radians(cam.azimuth), np.radians(cam.elevation)
+    back = -np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])  # lookat -> camera
+    cam.distance = clear_distance(env.sim.model._model, env.sim.data._data, np.array(cam.lookat), back)
     return cam
+
+
+def clear_distance(m, d, start: np.ndarray, direction: np.ndarray) -> float:
+    """How far the camera may sit from ``start`` along ``direction``: up to :data:`FRONT_DISTANCE`,
+    stopping :data:`CAMERA_MARGIN` short of the first geom that is not part of the robot."""
+    robot_root = m.body_rootid[m.body(ROBOT_BASE).id]
+    geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)  # collision and visual geoms
+    geom_id = np.zeros(1, dtype=np.int32)
+    travelled = 0.0
+    while True:
+        hit = mujoco.mj_ray(m, d, start + travelled * direction, direction, geomgroup, 1, -1, geom_id)
+        if hit < 0 or travelled + hit >= FRONT_DISTANCE + CAMERA_MARGIN:
+            return FRONT_DISTANCE
+        travelled += hit
+        if m.body_rootid[m.geom_bodyid[geom_id[0]]] != robot_root:
+            return max(MIN_CAMERA_DISTANCE, travelled - CAMERA_MARGIN)
+        travelled += 1e-3   # through the robot's geom and on
 
 
 def render_views(env, size: int, views=VIEWS) -> dict[str, np.ndarray]:
