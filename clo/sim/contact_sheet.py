@@ -29,6 +29,7 @@ FRONT_ELEVATION = -30.0      # degrees
 FRONT_AZIMUTH_OFFSET = -25.0  # degrees off the robot's heading, so the arm does not hide the fixture
 CAMERA_MARGIN = 0.15         # the camera stays this far in front of a geom behind the robot
 MIN_CAMERA_DISTANCE = 0.6
+NEAR_LOOKAT = 0.5            # geoms this close to the lookat point belong to the view, not in its way
 LABEL_WIDTH_TILES = 1.4      # the label column is this many tiles wide
 BACKGROUND = (255, 255, 255)
 INK = (20, 20, 20)
@@ -62,7 +63,8 @@ def front_camera(env) -> mujoco.MjvCamera:
 
 def clear_distance(m, d, start: np.ndarray, direction: np.ndarray) -> float:
     """How far the camera may sit from ``start`` along ``direction``: up to :data:`FRONT_DISTANCE`,
-    stopping :data:`CAMERA_MARGIN` short of the first geom that is not part of the robot."""
+    stopping :data:`CAMERA_MARGIN` short of the first geom that is neither part of the robot nor
+    within :data:`NEAR_LOOKAT` of the start (the worktop the view looks at)."""
     robot_root = m.body_rootid[m.body(ROBOT_BASE).id]
     geomgroup = np.array([1, 1, 0, 0, 0, 0], dtype=np.uint8)  # collision and visual geoms
     geom_id = np.zeros(1, dtype=np.int32)
@@ -72,9 +74,9 @@ def clear_distance(m, d, start: np.ndarray, direction: np.ndarray) -> float:
         if hit < 0 or travelled + hit >= FRONT_DISTANCE + CAMERA_MARGIN:
             return FRONT_DISTANCE
         travelled += hit
-        if m.body_rootid[m.geom_bodyid[geom_id[0]]] != robot_root:
+        if travelled > NEAR_LOOKAT and m.body_rootid[m.geom_bodyid[geom_id[0]]] != robot_root:
             return max(MIN_CAMERA_DISTANCE, travelled - CAMERA_MARGIN)
-        travelled += 1e-3   # through the robot's geom and on
+        travelled += 1e-3   # through the robot (or the fixture at the lookat point) and on
 
 
 def render_views(env, size: int, views=VIEWS) -> dict[str, np.ndarray]:
