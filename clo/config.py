@@ -113,7 +113,7 @@ class ClientConfig:
 @dataclass
 class ModelConfig:
     name: str = "synth"
-    backend: str = "synth"       # synth (embedded, offline) | litellm
+    backend: str = "synth"       # synth (embedded, offline) | replay (embedded probe) | litellm
     model: Optional[str] = None  # litellm model string
     api_key_env: Optional[str] = None
     api_base: Optional[str] = None
@@ -155,7 +155,7 @@ class IterativeMethodConfig(MethodConfig):
     reads_references: ClassVar[bool] = True
 
     def runs_trusted_code_only(self, model_name: str) -> bool:
-        return model_name == "synth"  # the embedded agent writes the policies
+        return model_name in ("synth", "replay")  # clo's embedded agents write the policies
 
 
 @dataclass
@@ -235,7 +235,9 @@ class AgentConfig:
     def check(self, job: CloConfig) -> None:
         """Each model= option selects its agent; an explicit agent= may not contradict it."""
         if self.model_backend and self.model_backend != job.model.backend:
-            models = ("model=synth" if self.model_backend == "synth"
+            models = (f"model={self.option}" if self.model_backend != "litellm"
+    #: its policies may become archived references (initial4/best4) for other tasks
+    archives_its_policies: ClassVar[bool] = True
                       else "an LLM model= (openai|anthropic|gemini|ollama|openai_compatible)")
             raise ConfigError(f"agent={self.option} works with {models}, not model={job.model.name}; every "
                               f"model= option selects its agent itself: drop agent={self.option}, or choose "
@@ -255,6 +257,21 @@ class ToolLoopAgentConfig(AgentConfig):
     """agent=tools: the tool-using loop over the workspace, driven by an LLM ``model=``."""
     _target_: str = "clo.agents.tools.agent.ToolLoopAgent"
     tool_calling: bool = True          # offer tools (False: the text protocol, a ```python answer)
+@dataclass
+class ReplayAgentConfig(AgentConfig):
+    """agent=replay: the difficulty probe (needs model=replay; no options). Replays the nearest
+    demo open-loop; an engineered baseline, not a model, so its packages are never archived."""
+    _target_: str = "clo.agents.replay.agent.ReplayAgent"
+    option: ClassVar[str] = "replay"
+    model_backend: ClassVar[str] = "replay"
+    archives_its_policies: ClassVar[bool] = False
+
+    def check(self, job: CloConfig) -> None:
+        super().check(job)
+        if job.ref.reads_archive:
+            raise ConfigError(f"model=replay reads no references; use ref=none, not ref={job.ref.name}")
+
+
     max_turns: int = 40                # model turns per session (budget.api_calls caps it too)
     python_timeout_s: float = 60.0     # run_python wall-clock limit
     max_tool_output_chars: int = 12000 # longest tool result shown to the model
@@ -300,3 +317,4 @@ def job_config(cfg: DictConfig) -> CloConfig:
     def typed(value: Any) -> Any:
         return OmegaConf.to_object(value) if isinstance(value, DictConfig) else value
     return CloConfig(**{f.name: typed(cfg[f.name]) for f in fields(CloConfig)})
+    cs.store(group="agent", name="replay_schema", node=ReplayAgentConfig)

@@ -1,4 +1,5 @@
-"""Coding agents: ``synth`` (the embedded synthesizer) and ``tools`` (the LLM tool loop).
+"""Coding agents: ``synth`` (the embedded synthesizer), ``replay`` (the open-loop difficulty probe,
+not a model) and ``tools`` (the LLM tool loop).
 
 An agent is built from its ``agent=`` option (``conf/agent/``): ``_target_`` names the class, the
 option's typed fields are its constructor's options, and ``build_agent`` adds the runtime pieces

@@ -11,8 +11,8 @@ def validate(job: CloConfig) -> None:
     if job.task.name not in TASKS:
         raise ConfigError(f"task.name={job.task.name!r} is not a known task; known: "
                           + ", ".join(f"{n} (task={config_name(n)})" for n in sorted(TASKS)))
-    if job.model.backend not in ("synth", "litellm"):
-        raise ConfigError(f"model.backend={job.model.backend!r} is unknown; use synth or litellm")
+    if job.model.backend not in ("synth", "replay", "litellm"):
+        raise ConfigError(f"model.backend={job.model.backend!r} is unknown; use synth, replay or litellm")
     if job.runtime.workers < 1:
         raise ConfigError("runtime.workers must be >= 1")
     job.agent.check(job)

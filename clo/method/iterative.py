@@ -279,7 +279,8 @@ def no_executable_result(ctx: RunContext, candidates: list[Candidate]) -> dict:
 def export_to_archive(ctx: RunContext, first: Candidate, selected: Candidate) -> dict:
     """Source runs under the paper's reference conditions (Full, no reference) feed initial4/best4."""
     cfg = ctx.cfg
-    if not (cfg.export_archive and cfg.task.role == "source" and cfg.obs.option == "full" and not cfg.ref.reads_archive):
+    if not (cfg.export_archive and cfg.agent.archives_its_policies and cfg.task.role == "source"
+            and cfg.obs.option == "full" and not cfg.ref.reads_archive):
         return {}
     out = {}
     for kind, cand in (("initial4", first), ("best4", selected)):
