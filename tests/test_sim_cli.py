@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from clo.sim import kitchen_env
 from clo.sim.__main__ import main
 from clo.sim.contact_sheet import FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, front_camera, sheet_size
 from clo.sim.cases import make_case
@@ -27,12 +28,16 @@ def test_count_variations_counts_list_elements_and_keeps_key_order():
     }
 
 
-def test_stats_prints_one_json_object_whose_scalar_counts_sum_to_n(capsys):
+def test_stats_prints_one_json_object_whose_scalar_counts_sum_to_n(capsys, monkeypatch):
     n = 12
     try:  # until issue 16's layout_for (H1) and appearance (H2) land
         case_variation(make_case(TASK, "train", 0), layout_for(make_case(TASK, "train", 0)))
     except MissingPiece as err:
         pytest.skip(str(err))
+    def no_simulator(*args, **kwargs):
+        raise AssertionError("stats built the simulator")
+
+    monkeypatch.setattr(kitchen_env.ManipulationEnv, "__init__", no_simulator)
     assert main(["stats", TASK, "--cases", str(n)]) == 0
     report = json.loads(capsys.readouterr().out)
     assert (report["split"], report["start"], report["cases"]) == ("train", 0, n)
