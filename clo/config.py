@@ -59,12 +59,17 @@ class SplitConfig:
     train: int = MISSING         # Train cases (= demos, one per Train case, same initial states)
     val: int = MISSING
     test: int = MISSING
-    seed_base: int = 0           # changes every case of every split at once
+    family: str = "dev"          # case family: dev (development, tests) | report (the presets)
 
     def __post_init__(self) -> None:
+        from clo.sim.cases import FAMILY_BASES
+
         for name in ("train", "val", "test"):
             if _given(getattr(self, name)) and getattr(self, name) < 0:
                 raise ConfigError(f"split.{name} must be >= 0")
+        if self.family not in FAMILY_BASES:
+            raise ConfigError(f"split.family={self.family!r} is unknown; choose one of "
+                              f"{', '.join(FAMILY_BASES)} (report is for the experiment= presets)")
 
 
 @dataclass
@@ -231,13 +236,13 @@ class AgentConfig:
     #: the conf/agent option and the model backend it works with (model=synth implies agent=synth)
     option: ClassVar[str] = ""
     model_backend: ClassVar[str] = ""
+    #: its policies may become archived references (initial4/best4) for other tasks
+    archives_its_policies: ClassVar[bool] = True
 
     def check(self, job: CloConfig) -> None:
         """Each model= option selects its agent; an explicit agent= may not contradict it."""
         if self.model_backend and self.model_backend != job.model.backend:
             models = (f"model={self.option}" if self.model_backend != "litellm"
-    #: its policies may become archived references (initial4/best4) for other tasks
-    archives_its_policies: ClassVar[bool] = True
                       else "an LLM model= (openai|anthropic|gemini|ollama|openai_compatible)")
             raise ConfigError(f"agent={self.option} works with {models}, not model={job.model.name}; every "
                               f"model= option selects its agent itself: drop agent={self.option}, or choose "
@@ -253,11 +258,6 @@ class SynthAgentConfig(AgentConfig):
 
 
 @dataclass
-class ToolLoopAgentConfig(AgentConfig):
-    """agent=tools: the tool-using loop over the workspace, driven by an LLM ``model=``."""
-    _target_: str = "clo.agents.tools.agent.ToolLoopAgent"
-    tool_calling: bool = True          # offer tools (False: the text protocol, a ```python answer)
-@dataclass
 class ReplayAgentConfig(AgentConfig):
     """agent=replay: the difficulty probe (needs model=replay; no options). Replays the nearest
     demo open-loop; an engineered baseline, not a model, so its packages are never archived."""
@@ -272,6 +272,11 @@ class ReplayAgentConfig(AgentConfig):
             raise ConfigError(f"model=replay reads no references; use ref=none, not ref={job.ref.name}")
 
 
+@dataclass
+class ToolLoopAgentConfig(AgentConfig):
+    """agent=tools: the tool-using loop over the workspace, driven by an LLM ``model=``."""
+    _target_: str = "clo.agents.tools.agent.ToolLoopAgent"
+    tool_calling: bool = True          # offer tools (False: the text protocol, a ```python answer)
     max_turns: int = 40                # model turns per session (budget.api_calls caps it too)
     python_timeout_s: float = 60.0     # run_python wall-clock limit
     max_tool_output_chars: int = 12000 # longest tool result shown to the model
@@ -296,15 +301,26 @@ class CloConfig:
     policy: Optional[str] = None           # method=evaluate: the policy package to score
     split_name: str = "test"               # method=evaluate: which split to score
     archive_root: str = "outputs/archives" # where source runs export initial4/ and best4/
+    #: the archive version of this replicate: source replicate r exports to it, transfer replicate r
+    #: reads it (ref=initial4|best4 point into it), so replicates never share a source run
+    archive_dir: str = "${archive_root}/r${replicate}"
     export_archive: bool = True            # source runs with ref=none and obs=full export to archive_root
     archive_autobuild: bool = True         # ref=initial4|best4 with no archive: run the source tasks first
     resume: bool = True
+
+    @property
+    def seed_base(self) -> int:
+        """The seed base of this job's cases: its case family and replicate."""
+        from clo.sim.cases import family_seed_base
+
+        return family_seed_base(self.split.family, self.replicate)
 
 
 def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="clo_schema", node=CloConfig)
     cs.store(group="agent", name="synth_schema", node=SynthAgentConfig)
+    cs.store(group="agent", name="replay_schema", node=ReplayAgentConfig)
     cs.store(group="agent", name="tools_schema", node=ToolLoopAgentConfig)
     for name, node in (("iterative", IterativeMethodConfig), ("online", OnlineMethodConfig),
                        ("evaluate", EvaluateMethodConfig)):
@@ -317,4 +333,3 @@ def job_config(cfg: DictConfig) -> CloConfig:
     def typed(value: Any) -> Any:
         return OmegaConf.to_object(value) if isinstance(value, DictConfig) else value
     return CloConfig(**{f.name: typed(cfg[f.name]) for f in fields(CloConfig)})
-    cs.store(group="agent", name="replay_schema", node=ReplayAgentConfig)

@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from clo.sim.cases import SPLITS, case_seed, make_case, make_cases
 
@@ -56,3 +57,18 @@ def test_initial_state_is_the_same_in_a_fresh_process(drawer_env, tmp_path):
     out = tmp_path / "state.npy"
     subprocess.run([sys.executable, "-c", code, str(out)], check=True, timeout=120)
     assert np.array_equal(np.load(out), state)
+
+
+def test_case_families_are_disjoint_and_replicates_draw_their_own_cases():
+    from clo.sim.cases import FAMILY_BASES, MAX_REPLICATES, family_seed_base
+    dev = {family_seed_base("dev", r) for r in range(50)}
+    report = {family_seed_base("report", r) for r in range(50)}
+    assert not dev & report and family_seed_base("dev", 0) == 0
+    assert min(FAMILY_BASES["report"] - b for b in dev) > 0
+    assert max(FAMILY_BASES.values()) - min(FAMILY_BASES.values()) >= MAX_REPLICATES
+    seeds = {fam: {c.seed for r in range(3) for s in SPLITS
+                   for c in make_cases("OpenDrawer", s, 30, seed_base=family_seed_base(fam, r))}
+             for fam in FAMILY_BASES}
+    assert not seeds["dev"] & seeds["report"] and all(len(v) == 3 * 3 * 30 for v in seeds.values())
+    with pytest.raises(ValueError, match="unknown case family 'test'"):
+        family_seed_base("test", 0)

@@ -78,7 +78,36 @@ def test_the_users_sweep_line_composes(compose):
             cfg = compose([f"obs={obs}", f"ref={ref}"])
             assert cfg.obs.option == obs and cfg.ref.name == ref
             if ref != "none":
-                assert cfg.ref.archive.endswith(f"archives/{ref}")
+                assert cfg.ref.archive.endswith(f"archives/r0/{ref}")
+
+
+def test_the_archive_version_and_the_cases_follow_the_replicate(compose):
+    """Transfer replicate r reads the archive source replicate r exports, and draws its own cases."""
+    from clo.config import job_config
+    from clo.sim.cases import family_seed_base
+    jobs = [job_config(compose([f"replicate={r}", "ref=best4"])) for r in (0, 1, 2)]
+    assert [j.ref.archive for j in jobs] == [f"outputs/archives/r{r}/best4" for r in (0, 1, 2)]
+    assert [j.archive_dir for j in jobs] == [f"outputs/archives/r{r}" for r in (0, 1, 2)]
+    assert len({j.seed_base for j in jobs}) == 3
+    assert jobs[0].seed_base == family_seed_base("dev", 0) == 0  # today's dev cases
+
+
+@pytest.mark.parametrize("preset", ["table1_source", "table2_ablation", "table3_transfer"])
+def test_the_report_presets_run_on_the_report_family(compose, preset):
+    from clo.sim.cases import FAMILY_BASES, family_seed_base
+    cfg = compose([f"experiment={preset}"])
+    assert cfg.split.family == "report"
+    assert family_seed_base(cfg.split.family, cfg.replicate) == FAMILY_BASES["report"]
+    assert compose(["experiment=smoke"]).split.family == "dev"  # the test suite's preset stays dev
+
+
+def test_an_unknown_family_or_replicate_is_refused(compose):
+    from clo.config import ConfigError, job_config
+    from clo.job.validate import validate
+    with pytest.raises(ConfigError, match="split.family='holdout' is unknown; choose one of dev, report"):
+        job_config(compose(["split.family=holdout"]))
+    with pytest.raises(ConfigError, match="replicate=-1 is out of range"):
+        validate(job_config(compose(["replicate=-1"])))
 
 
 def test_sweep_callback_reads_swept_refs():
@@ -121,7 +150,7 @@ def test_preset_paths_follow_a_moved_sweep(conf_dir, tmp_path, preset, key, unde
     HydraConfig.instance().set_config(cfg)
     assert OmegaConf.select(cfg, key) == f"{moved}/{under}"
     if preset == "smoke":
-        assert cfg.ref.archive == f"{moved}/archives/best4"
+        assert cfg.ref.archive == f"{moved}/archives/r0/best4"
 
 
 def test_each_method_option_has_its_own_typed_schema(compose):
@@ -150,4 +179,6 @@ def test_archive_source_runs_are_composed(compose):
     src = job_config(source_config(cfg, "OpenDrawer"))
     assert (src.task.name, src.obs.option, src.ref.name, src.method.name) == ("OpenDrawer", "full", "none", "iterative")
     assert (src.split.name, src.budget.generations, src.runtime.workers) == ("ablation", 2, 2)
-    assert (src.experiment, src.replicate, src.export_archive) == ("archive_build", 0, True)
+    # replicate 2's archive is built from replicate 2's source cases, into its own version
+    assert (src.experiment, src.replicate, src.export_archive) == ("archive_build", 2, True)
+    assert src.archive_dir == job_config(cfg).archive_dir == "outputs/archives/r2"

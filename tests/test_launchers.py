@@ -34,7 +34,7 @@ def test_two_job_sweep(tmp_path, launcher):
     (policy / "policy.py").write_text(POLICY)
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "clo", "-m", *launcher, "method=evaluate", f"policy={policy}", "split_name=val",
-           "split.val=1", "task.horizon=5", "runtime.progress=false", "split.seed_base=0,1",
+           "split.val=1", "task.horizon=5", "runtime.progress=false", "replicate=0,1",
            f"hydra.sweep.dir={sweep}"]
     done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
@@ -46,7 +46,7 @@ def test_two_job_sweep(tmp_path, launcher):
         df = read_results(run / "results.parquet")
         assert len(df) == 1 and df.split.iloc[0] == "val"
         seeds.add(int(df.seed.iloc[0]))
-    assert len(seeds) == 2  # different seed bases -> different cases
+    assert len(seeds) == 2  # replicates draw their own cases
 
 
 def test_slurm_template_composes(conf_dir):

@@ -50,7 +50,7 @@ def test_sigkill_then_resume(tmp_path):
     again = subprocess.run(clo(run, f"archive_root={tmp_path / 'arch'}"), cwd=tmp_path, env=env,
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "already done" in again.stdout + again.stderr
-    other = subprocess.run(clo(run, f"archive_root={tmp_path / 'arch'}", "split.seed_base=7"), cwd=tmp_path,
+    other = subprocess.run(clo(run, f"archive_root={tmp_path / 'arch'}", "replicate=7"), cwd=tmp_path,
                            env=env, capture_output=True, text=True, timeout=300)
     assert other.returncode != 0 and "different config" in other.stdout + other.stderr
 

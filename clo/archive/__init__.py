@@ -1,8 +1,9 @@
 """The software archive: frozen implementations from source tasks, read-only for later agents.
 
-``<archive_root>/initial4/`` holds the first executable policy of each source task and
-``<archive_root>/best4/`` the Validation-selected one; each has ``manifest.json`` and
-``<Task>/policy/``. Exports are serialised with a file lock so parallel sweep jobs can share it.
+An archive version is one replicate's: ``<archive_root>/r<replicate>/`` (``archive_dir``). Its
+``initial4/`` holds the first executable policy of each source task and ``best4/`` the
+Validation-selected one; each has ``manifest.json`` and ``<Task>/policy/``. Source replicate r
+exports to version r and transfer replicate r reads it, so transfer replicates are independent. Exports are serialised with a file lock so parallel sweep jobs can share it.
 """
 from __future__ import annotations
 

@@ -56,13 +56,14 @@ def source_config(cfg: DictConfig, task: str) -> DictConfig:
     for key in cfg:
         if key not in (*SOURCE_CONDITIONS, "hydra"):  # a sweep callback's config carries Hydra's node
             src[key] = cfg[key]
-    src.merge_with({"experiment": "archive_build", "replicate": 0, "export_archive": True})
+    src.merge_with({"experiment": "archive_build", "export_archive": True})  # cfg's replicate: its archive
     return src
 
 
 def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
-    """Run the source tasks the archives under ``archive_root`` lack (or say how, without autobuild)."""
-    root = absolute(cfg.archive_root, original_cwd)
+    """Run the source tasks that this replicate's archive version (``archive_dir``) lacks, on this
+    replicate's cases (or say how, without autobuild)."""
+    root = absolute(cfg.archive_dir, original_cwd)
     todo = missing_tasks(root)
     if not todo:
         return

@@ -36,6 +36,10 @@ class ArchiveCallback(Callback):
 
         HydraConfig.instance().set_config(config)  # presets derive paths from ${hydra:sweep.dir}
         job = job_config(config)
-        if job.method.reads_references:
-            validate(job)
-            ensure_archive(config, Path(config.hydra.runtime.cwd))
+        if not job.method.reads_references:
+            return
+        validate(job)
+        for replicate in sorted(int(r) for r in swept_values(config, "replicate") or {config.replicate}):
+            cfg = config.copy()
+            cfg.replicate = replicate  # archive_dir and the cases follow the replicate
+            ensure_archive(cfg, Path(config.hydra.runtime.cwd))

@@ -1,6 +1,6 @@
 """Record scripted-expert demonstrations to HDF5 (RoboCasa legacy layout), resumably.
 
-    python -m clo.demos TASK OUT.hdf5 [--split train] [--n 10] [--start 0] [--seed-base 0] [--check-replay]
+    python -m clo.demos TASK OUT.hdf5 [--split train] [--n 10] [--start 0] [--family dev] [--replicate 0] [--check-replay]
 
 Case ids are (split, start..start+n-1); demos already in OUT.hdf5 for the same cases are kept.
 """
@@ -14,7 +14,7 @@ import h5py
 from rich.progress import Progress
 
 from clo.demos.hdf5 import record_demos, replay_demo
-from clo.sim.cases import make_cases
+from clo.sim.cases import FAMILY_BASES, family_seed_base, make_cases
 from clo.sim.registry import get_task, make_env
 
 
@@ -25,7 +25,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", default="train", choices=["train", "val", "test"])
     ap.add_argument("--n", type=int, default=10)
     ap.add_argument("--start", type=int, default=0)
-    ap.add_argument("--seed-base", type=int, default=0)
+    ap.add_argument("--family", default="dev", choices=sorted(FAMILY_BASES),
+                    help="case family (dev: development; report: the experiment= presets)")
+    ap.add_argument("--replicate", type=int, default=0)
     ap.add_argument("--height", type=int, default=128)
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--check-replay", action="store_true", help="replay every demo and report its outcome")
@@ -35,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyError as err:
         print(err.args[0], file=sys.stderr)
         return 2
-    cases = make_cases(args.task, args.split, args.n, seed_base=args.seed_base, start=args.start)
+    cases = make_cases(args.task, args.split, args.n, seed_base=family_seed_base(args.family, args.replicate), start=args.start)
     env = make_env(args.task, cases[0])
     with Progress() as bar:
         tid = bar.add_task(f"{args.task} demos", total=len(cases))

@@ -4,6 +4,7 @@ to fix it. Each field's own checks live in its dataclass (``clo.config``); a met
 from __future__ import annotations
 
 from clo.config import CloConfig, ConfigError
+from clo.sim.cases import MAX_REPLICATES
 from clo.sim.registry import TASKS, config_name
 
 
@@ -15,5 +16,7 @@ def validate(job: CloConfig) -> None:
         raise ConfigError(f"model.backend={job.model.backend!r} is unknown; use synth, replay or litellm")
     if job.runtime.workers < 1:
         raise ConfigError("runtime.workers must be >= 1")
+    if not 0 <= job.replicate < MAX_REPLICATES:
+        raise ConfigError(f"replicate={job.replicate} is out of range; use 0 .. {MAX_REPLICATES - 1}")
     job.agent.check(job)
     job.method.check(job)

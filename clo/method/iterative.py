@@ -288,7 +288,7 @@ def export_to_archive(ctx: RunContext, first: Candidate, selected: Candidate) ->
                   "val_successes": cand.val_successes, "val_episodes": cand.val_episodes,
                   "train_successes": cand.train_successes, "train_episodes": cand.train_episodes,
                   "model": cfg.model.name}
-        manifest = archive.export(ctx.archive_root / kind, cfg.task.name,
+        manifest = archive.export(ctx.archive_dir / kind, cfg.task.name,
                                   generation_dir(ctx.run_dir, cand.generation) / "policy", record)
-        out[kind] = {"path": str(ctx.archive_root / kind), "version": manifest["version"]}
+        out[kind] = {"path": str(ctx.archive_dir / kind), "version": manifest["version"]}
     return out

@@ -32,7 +32,7 @@ class RunContext:
     cfg: CloConfig
     run_dir: Path
     run_id: str
-    archive_root: Path
+    archive_dir: Path  # this replicate's archive version (clo.config.CloConfig.archive_dir)
     recorder: RunRecorder
     workspace: Workspace
     evaluator: Evaluator
@@ -99,14 +99,14 @@ def make_context(job: CloConfig, run_dir: Path, run_id: str, config_digest: str,
     # before anything is simulated: refuses LLM-written code where nothing isolates the filesystem
     sandbox = sandbox_for_run(job.runtime.sandbox, trusted_code=job.method.runs_trusted_code_only(job.model.name))
     task = get_task(job.task.name)
-    cases = {s: make_cases(task.name, s, getattr(job.split, s), seed_base=job.split.seed_base) for s in SPLITS}
+    cases = {s: make_cases(task.name, s, getattr(job.split, s), seed_base=job.seed_base) for s in SPLITS}
     info = {"task_role": job.task.role, "generations": job.budget.generations, "config_digest": config_digest,
             "split": job.split.name, "budget": job.budget.name, "cases": {s: len(c) for s, c in cases.items()},
-            "sandbox": sandbox}
+            "case_family": job.split.family, "seed_base": job.seed_base, "sandbox": sandbox}
     recorder = RunRecorder(run_dir, identity(job, run_id), info, resume=job.resume)
     interface = interface_dict(*interface_args(job.task, job.obs))
     evaluator = Evaluator(task.name, job.task.horizon, job.obs, job.runtime, run_dir / "scratch")
-    ctx = RunContext(job, run_dir, run_id, absolute(job.archive_root, original_cwd), recorder,
+    ctx = RunContext(job, run_dir, run_id, absolute(job.archive_dir, original_cwd), recorder,
                      Workspace(run_dir / "workspace"), evaluator, interface, cases)
     if job.method.uses_model:  # the model gets the demonstrations (and the references it may read)
         prepare_workspace(ctx, job.task, job.obs, job.runtime.progress)
@@ -138,7 +138,7 @@ def prepare_workspace(ctx: RunContext, task: TaskConfig, obs: ObsConfig, progres
     demos_full = ctx.run_dir / "demos" / "demos_full.hdf5"
     with Progress(disable=not progress) as bar:
         tid = bar.add_task("demos (scripted expert)", total=len(train))
-        records = record_demos(ctx.evaluator.env(train[0]), train, demos_full, seed_base=ctx.cfg.split.seed_base,
+        records = record_demos(ctx.evaluator.env(train[0]), train, demos_full, seed_base=ctx.cfg.seed_base,
                                builder_kw={"height": obs.height, "width": obs.width}, progress=lambda: bar.advance(tid))
     train = ctx.cases["train"] = [r.case for r in records]
     replaced = replaced_cases(records)
@@ -157,7 +157,8 @@ def give_references(ctx: RunContext, ref: RefConfig, ref_dir: Path) -> None:
     """Link the archive ``ref`` reads into the workspace; run.json records which version it read."""
     manifest = archive.require(ref_dir, ref.name, source_tasks())
     link_archive(ctx.workspace, ref_dir)
-    ctx.recorder.write_run_json(archive_read={"path": str(ref_dir), "version": manifest.get("version"),
+    ctx.recorder.write_run_json(archive_read={"path": str(ref_dir), "replicate": ctx.cfg.replicate,
+                                              "version": manifest.get("version"),
                                               "tasks": sorted(manifest["tasks"])})
 
 

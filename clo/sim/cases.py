@@ -12,6 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 
 SPLITS = ("train", "val", "test")
+#: Case families. ``dev``: development, tuning and the test suite; ``report``: the ``experiment=``
+#: presets, whose numbers go into tables. Never change tasks, experts, agents or thresholds because
+#: of a ``report`` result. Replicate r of a family draws every case (demos, Train, Validation,
+#: Test) from ``family_seed_base(family, r)``; conditions within a replicate share them.
+FAMILY_BASES = {"dev": 0, "report": 1_000_000}
+MAX_REPLICATES = 1_000_000  # bases are this far apart, so the families never share a seed_base
 SPLIT_OFFSET = {"train": 0, "val": 100_000, "test": 200_000}
 MAX_CASES_PER_SPLIT = 100_000
 
@@ -26,6 +32,15 @@ class Case:
 
     def rng(self) -> np.random.Generator:
         return np.random.default_rng(self.seed)
+
+
+def family_seed_base(family: str, replicate: int = 0) -> int:
+    """The ``seed_base`` of replicate ``replicate`` of a case family (dev replicate 0 is 0)."""
+    if family not in FAMILY_BASES:
+        raise ValueError(f"unknown case family {family!r}; choose one of {sorted(FAMILY_BASES)}")
+    if not 0 <= replicate < MAX_REPLICATES:
+        raise ValueError(f"replicate {replicate} out of range [0, {MAX_REPLICATES})")
+    return FAMILY_BASES[family] + replicate
 
 
 def case_seed(task: str, case_id: int, seed_base: int) -> int:

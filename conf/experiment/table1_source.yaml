@@ -9,6 +9,8 @@ defaults:
   - override /ref: none
 
 experiment: table1_source
+split:
+  family: report   # the report case family (never used by development or tests)
 
 hydra:
   sweep:
@@ -16,3 +18,4 @@ hydra:
   sweeper:
     params:
       task: turn_off_sink_faucet,open_drawer,pick_place_counter_to_sink,turn_on_microwave
+      replicate: 0,1,2   # each its own cases and its own archive version (read by table3_transfer's replicate)

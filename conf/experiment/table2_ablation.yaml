@@ -7,6 +7,8 @@ defaults:
   - override /ref: none
 
 experiment: table2_ablation
+split:
+  family: report   # the report case family (never used by development or tests)
 export_archive: false   # the archives come from table1_source
 
 hydra:

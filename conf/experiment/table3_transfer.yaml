@@ -1,6 +1,6 @@
 # @package _global_
 # Table III: nine target tasks x {none, initial4, best4} x 3 replicates; 5 demos and Train
-# rollouts, no Validation, 10 shared Test cases; initial + 1 improvement + error repair.
+# rollouts, no Validation, 10 Test cases shared by the conditions of a replicate; initial + 1 improvement + error repair.
 # Reads the archives that `clo -m experiment=table1_source` writes (built first if missing).
 #   clo -m experiment=table3_transfer
 defaults:
@@ -9,9 +9,11 @@ defaults:
   - override /obs: full
 
 experiment: table3_transfer
+split:
+  family: report   # the report case family (never used by development or tests)
 export_archive: false
-# synth under Full is deterministic and its replicates write byte-identical packages; this shares
-# their episodes (and those of a reference condition that changed nothing) instead of re-simulating
+# replicate r draws its own cases and reads archive version r (table1_source's replicate r); within a
+# replicate, a reference condition whose package is byte-identical to another's shares its episodes
 runtime:
   episode_cache: ${hydra:sweep.dir}/episode_cache
 

@@ -1,3 +1,3 @@
 # The Validation-selected policies of the source tasks (read-only). Built by source runs.
 name: best4
-archive: ${archive_root}/best4
+archive: ${archive_dir}/best4
