@@ -53,6 +53,15 @@ OBS_CHECKS: dict[str, tuple[bool, ...]] = {
     for option, removed in ABLATIONS.items()
 }
 
+# Engineered offline probes: ``model=`` options that are not coding models. Each gets a Table I row
+# of its own, labelled as a probe (never a model's result), and stays out of Fig. 3 and Tables II-III.
+PROBES: dict[str, str] = {
+    "replay": "Nearest-demo open-loop replay (probe, not a model)",
+}
+PROBE_NOTE = ("Probe rows are engineered offline baselines, not coding models. Nearest-demo open-loop "
+              "replay sends the actions of the demonstration whose initial robot state is nearest, "
+              "without perception and never revised: a task it solves does not need closed-loop code.")
+
 REF_ORDER: tuple[str, ...] = ("none", "initial4", "best4")
 REF_LABELS: dict[str, str] = {"none": "No reference", "initial4": "Initial4", "best4": "Best4"}
 

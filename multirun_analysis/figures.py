@@ -10,14 +10,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .catalog import source_first
-from .selection import source_candidates
+from .selection import source_candidates, without_probes
 
 SPLITS: dict[str, str] = {"train": "Train", "val": "Validation"}
 
 
 def train_validation(df: pd.DataFrame) -> pd.DataFrame:
     """Per task, split (train/val) and generation: successes, n, pct pooled over runs."""
-    rows = source_candidates(df, "iterative")
+    rows = without_probes(source_candidates(df, "iterative"))
     rows = rows[rows["split"].isin(list(SPLITS))]
     if rows.empty:
         return pd.DataFrame(columns=["task", "split", "generation", "successes", "n", "pct"])

@@ -8,7 +8,7 @@ import pandas as pd
 
 from clo.job.records import NO_EXECUTABLE
 
-from .catalog import TABLE_EXPERIMENTS
+from .catalog import PROBES, TABLE_EXPERIMENTS
 from .render import pct
 
 Counts = dict[str, tuple[int, int]]  # task -> (successes, n)
@@ -30,6 +30,11 @@ def prefer_source(df: pd.DataFrame) -> pd.DataFrame:
     references keeps those out of Tables I and II), else all rows."""
     mask = df["task_role"] == "source"
     return df[mask] if mask.any() else df
+
+
+def without_probes(df: pd.DataFrame) -> pd.DataFrame:
+    """The rows of coding models only (the probes' runs are Table I rows of their own)."""
+    return df[~df["model"].isin(list(PROBES))]
 
 
 def source_candidates(df: pd.DataFrame, method: str = "iterative") -> pd.DataFrame:

@@ -8,14 +8,15 @@ from dataclasses import dataclass
 import pandas as pd
 
 from .catalog import (
-    OBS_CHECK_KEYS, OBS_CHECKS, OBS_GROUPS, OBS_LABELS, OBS_ORDER, OTHER_GROUP, REF_LABELS, REF_ORDER,
-    SOURCE_TASKS, TABLE_EXPERIMENTS, TARGET_GROUPS, ordered, source_first, task_order,
+    OBS_CHECK_KEYS, OBS_CHECKS, OBS_GROUPS, OBS_LABELS, OBS_ORDER, OTHER_GROUP, PROBE_NOTE, PROBES,
+    REF_LABELS, REF_ORDER, SOURCE_TASKS, TABLE_EXPERIMENTS, TARGET_GROUPS, ordered, source_first,
+    task_order,
 )
 from .render import CHECK, Table, fmt_count, fmt_delta, fmt_pct, fmt_pct_count, pct
 from .reported import REPORTED_N, TABLE1_REPORTED
 from .selection import (
     Counts, count_columns, int_columns, macro, per_run_counts, pooled, prefer_experiment,
-    prefer_source, source_candidates,
+    prefer_source, source_candidates, without_probes,
 )
 
 
@@ -25,7 +26,7 @@ class MethodRow:
     """One row of Table I: pooled Test counts per task of one method (ours or the paper's)."""
 
     label: str
-    source: str          # "ours" | "reported"
+    source: str          # "ours" | "probe" | "reported"
     model: str
     counts: Counts
     calls: float = math.nan  # LLM calls per Test episode (online rows)
@@ -42,7 +43,7 @@ def _online_row(runs: pd.DataFrame, suffix: str, model: str,
 
 def _our_rows(it: pd.DataFrame, on: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
     """Selected and first-executable rows of the iterative runs, and the online row, per model."""
-    models = sorted(set(it["model"]) | set(on["model"]))
+    models = sorted((set(it["model"]) | set(on["model"])) - set(PROBES))
     rows: list[MethodRow] = []
     for model in models:
         sfx = f" [{model}]" if len(models) > 1 else ""
@@ -55,6 +56,12 @@ def _our_rows(it: pd.DataFrame, on: pd.DataFrame, notes: list[str] | None) -> li
         if not onm.empty:
             rows.append(_online_row(onm, sfx, model, notes))
     return rows
+
+
+def _probe_rows(it: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
+    """One row per probe present: its (only) package's Test successes, labelled as a probe."""
+    return [MethodRow(label, "probe", model, pooled(per_run_counts(it[it["model"] == model], "selected", notes)))
+            for model, label in PROBES.items() if (it["model"] == model).any()]
 
 
 def _reported_rows(tasks: list[str]) -> list[MethodRow]:
@@ -76,14 +83,16 @@ def _table1_record(row: MethodRow, tasks: list[str], mean: float) -> dict[str, o
     return rec
 
 
-def _table1_notes(spec: list[MethodRow], tasks: list[str], n_ours: int) -> list[str]:
+def _table1_notes(spec: list[MethodRow], tasks: list[str]) -> list[str]:
     notes = ["Cells: Test success rate (%) with successes/cases, pooled over runs "
              "(replicates); Mean: macro-average of the task percentages."]
-    if any(r.source == "ours" and any(t not in r.counts for t in tasks) for r in spec):
+    if any(r.source != "reported" and any(t not in r.counts for t in tasks) for r in spec):
         notes.append("A row's Mean averages only the task columns it has.")
     notes += [f"{r.label}: {r.calls:.1f} LLM calls per Test episode on average."
               for r in spec if not math.isnan(r.calls)]
-    if n_ours < len(spec):
+    if any(r.source == "probe" for r in spec):
+        notes.append(PROBE_NOTE)
+    if any(r.source == "reported" for r in spec):
         notes.append(f"Rows marked (reported) are the paper's Table I "
                      f"({REPORTED_N} Test cases per task), shown for comparison.")
     return notes
@@ -97,8 +106,7 @@ def table1(df: pd.DataFrame, reported: bool = True,
     if it.empty and on.empty:
         return None
     tasks = source_first(set(it["task"]) | set(on["task"]))
-    spec = _our_rows(it, on, notes)
-    n_ours = len(spec)
+    spec = _our_rows(without_probes(it), without_probes(on), notes) + _probe_rows(it, notes)
     if reported:
         spec += _reported_rows(tasks)
     rows, records = [], []
@@ -114,8 +122,8 @@ def table1(df: pd.DataFrame, reported: bool = True,
         header=["Method", *tasks, "Mean"],
         rows=rows,
         data=int_columns(pd.DataFrame(records)),
-        rules_before={n_ours} if n_ours < len(spec) else set(),
-        notes=_table1_notes(spec, tasks, n_ours),
+        rules_before={i for i in range(1, len(spec)) if spec[i].source != spec[i - 1].source},
+        notes=_table1_notes(spec, tasks),
     )
 
 
@@ -158,7 +166,7 @@ def table2(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
 
     Returns None unless at least two obs options are present among iterative ref-none runs.
     """
-    cand = df[(df["method"] == "iterative") & (df["ref"] == "none")]
+    cand = without_probes(df[(df["method"] == "iterative") & (df["ref"] == "none")])
     cand = prefer_source(prefer_experiment(cand, TABLE_EXPERIMENTS["table2"]))
     obs_opts = ordered(set(cand["obs"]), OBS_ORDER)
     if len(obs_opts) < 2:
@@ -204,8 +212,8 @@ def _fmt_mean_std(mean: float, std: float, s: int, n: int) -> str:
 
 def transfer_replicates(df: pd.DataFrame, notes: list[str] | None = None) -> pd.DataFrame:
     """Per (task, ref, replicate): final-policy Test successes, n and pct (target tasks)."""
-    cand = df[(df["task_role"] == "target") & (df["method"] == "iterative")
-              & (df["obs"] == "full")]
+    cand = without_probes(df[(df["task_role"] == "target") & (df["method"] == "iterative")
+                             & (df["obs"] == "full")])
     cand = prefer_experiment(cand, TABLE_EXPERIMENTS["table3"])
     runs = per_run_counts(cand, "selected", notes)
     if runs.empty:
