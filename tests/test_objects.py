@@ -61,7 +61,7 @@ def test_every_category_builds_and_loads_in_mujoco():
     for s in specs:
         bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, roots[s.name])
         sim_mass = float(m.body_subtreemass[bid])
-        assert sim_mass == pytest.approx(ob.mass(s), rel=0.25 if s.handle is not None else 0.02), s.category
+        assert sim_mass == pytest.approx(ob.mass(s), rel=0.02), s.category
 
 
 def test_masses_frictions_and_graspable_sizes_are_sane():
@@ -80,9 +80,73 @@ def test_masses_frictions_and_graspable_sizes_are_sane():
         rng = np.random.default_rng(1)
         for _ in range(200):
             s = ob.sample_object(rng, key, **fit)
-            h = ob.half_extents(s.shape, s.size)
-            assert min(h[0], h[1]) <= ob.GRIPPER_OPENING / 2 - 0.006, (key, s.category, s.size)
+            assert ob.graspable_width(s) <= ob.GRIPPER_OPENING - 0.012, (key, s.category, s.size)
             assert 0.03 <= ob.mass(s) <= 0.25, (key, s.category, ob.mass(s))
+
+
+def test_at_least_40_categories_with_yaw_dependent_and_composite_shapes():
+    assert len(ob.CATEGORIES) >= 40
+    recipes = {c.recipe for c in ob.CATEGORIES.values()} - {None}
+    assert {"bottle", "bottle_lying", "carton", "kettle", "coffee_cup", "spray"} <= recipes
+    picks = set(ob.resolve("graspable")) | set(ob.resolve("washable"))
+    lying = {c for c in picks if ob.CATEGORIES[c].recipe == "bottle_lying"}
+    boxes = {c for c in picks if ob.CATEGORIES[c].shape == "box" and ob.CATEGORIES[c].recipe != "bottle_lying"}
+    assert len(lying) >= 2 and len(boxes) >= 3 and "mug" in picks
+
+
+def test_mug_handles_point_anywhere():
+    rng = np.random.default_rng(0)
+    angles = np.array([ob.sample_object(rng, "mug").handle for _ in range(400)])
+    assert angles.min() >= -np.pi and angles.max() < np.pi
+    counts = np.histogram(angles, bins=8, range=(-np.pi, np.pi))[0]
+    assert counts.min() > 25, counts
+
+
+def test_colours_are_shared_across_categories_of_different_kinds():
+    kinds = {}
+    for c in ob.CATEGORIES.values():
+        for colour in c.palette:
+            kinds.setdefault(colour, set()).add(c.kind)
+    assert set(kinds) == set(ob.COLOURS)
+    assert all(len(k) >= 2 for k in kinds.values()), {c: k for c, k in kinds.items() if len(k) < 2}
+
+
+def _settle(specs, yaws, kick: float = 0.0, seconds: float = 1.0):
+    """Drop the specs (turned by yaws) on a floor, optionally pushed sideways at ``kick`` m/s
+    along their own y (across a lying bottle's axis); their final speed, tilt and drift."""
+    m, roots = model_of(specs)
+    d = mujoco.MjData(m)
+    bids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, roots[s.name]) for s in specs]
+    for b, yaw in zip(bids, yaws):
+        qa, qv = m.jnt_qposadr[m.body_jntadr[b]], m.jnt_dofadr[m.body_jntadr[b]]
+        d.qpos[qa + 3:qa + 7] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+        d.qvel[qv:qv + 2] = kick * np.array([-np.sin(yaw), np.cos(yaw)])
+    mujoco.mj_forward(m, d)
+    start = d.xpos[bids].copy()
+    for _ in range(int(seconds / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    out = []
+    for i, b in enumerate(bids):
+        qv = m.jnt_dofadr[m.body_jntadr[b]]
+        out.append((float(np.linalg.norm(d.qvel[qv:qv + 6])), float(d.xmat[b].reshape(3, 3)[2, 2]),
+                    float(np.linalg.norm(d.xpos[b, :2] - start[i, :2]))))
+    return out
+
+
+def test_every_category_rests_stably_where_placed():
+    specs = specs_of_every_category(2)
+    yaws = np.linspace(0, np.pi, len(specs))
+    for s, (speed, up, drift) in zip(specs, _settle(specs, yaws)):
+        assert speed < 0.01 and up > 0.999 and drift < 0.005, (s.category, speed, up, drift)
+
+
+def test_flat_based_objects_stop_when_pushed():
+    """A sideways push (0.15 m/s) slides anything without a round base to a stop, upright; a lying
+    bottle is pushed across its axis and must not roll away."""
+    specs = [s for s in specs_of_every_category(3) if s.shape != "ball" and s.recipe != "pear"]
+    yaws = np.linspace(-np.pi / 4, np.pi / 4, len(specs))
+    for s, (speed, up, drift) in zip(specs, _settle(specs, yaws, kick=0.15, seconds=1.5)):
+        assert speed < 0.01 and up > 0.99 and drift < 0.05, (s.category, speed, up, drift)
 
 
 def test_sampling_is_deterministic_per_seed_and_varies_across_seeds():
@@ -94,7 +158,7 @@ def test_sampling_is_deterministic_per_seed_and_varies_across_seeds():
     assert draw(3) == draw(3)
     assert draw(3) != draw(4)
     rng = np.random.default_rng(0)
-    cats = {ob.sample_object(rng, "distractor").category for _ in range(100)}
+    cats = {ob.sample_object(rng, "distractor").category for _ in range(400)}
     assert cats == set(ob.resolve("distractor"))
     sizes = {tuple(ob.sample_object(rng, "apple").size) for _ in range(10)}
     assert len(sizes) == 10

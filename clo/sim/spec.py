@@ -42,7 +42,9 @@ def neutral_action() -> np.ndarray:
 
 @dataclass
 class ObjectSpec:
-    """A free object built from one primitive (a mug: a cylinder plus a box handle).
+    """A free object: its envelope primitive (``shape``, ``size``: what placement and fits read),
+    filled by one primitive or by a named shape ``recipe`` of several (a bottle with a neck and
+    cap, a lying bottle, a kettle; :mod:`clo.sim.object_parts`); a mug adds a box handle.
 
     Specs come from :func:`clo.sim.objects.sample_object`; :func:`clo.sim.objects.build_object`
     turns one into a robosuite object.
@@ -50,7 +52,7 @@ class ObjectSpec:
 
     name: str
     category: str
-    shape: str  # box | cylinder | ball
+    shape: str  # box | cylinder | ball (the envelope)
     size: list[float]
     rgba: list[float]
     pos: list[float]
@@ -58,6 +60,7 @@ class ObjectSpec:
     density: float = 500.0
     friction: list[float] = field(default_factory=lambda: list(DEFAULT_FRICTION))
     handle: float | None = None   # a mug's box handle: its angle in the object frame (rad)
+    recipe: str | None = None     # a composite's shape recipe (None: the single primitive ``shape``)
 
     @property
     def half_height(self) -> float:
