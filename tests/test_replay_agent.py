@@ -5,6 +5,7 @@ import json
 import h5py
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from clo.agents import build_agent
 from clo.agents.replay.agent import DATA_FILE, ReplayAgent
@@ -121,3 +122,13 @@ def test_real_run_replays_each_train_case_own_demo(compose, tmp_path):
         np.testing.assert_allclose(sent, np.round(demo_actions[case_id][:len(sent)], 4), atol=1e-12)
     episodes = json.loads((run / "generations" / "g01" / "train_episodes.json").read_text())
     assert all(e["success"] for e in episodes)  # open-loop replay of its own demo repeats it
+
+
+def test_table1_preset_sweeps_replay_beside_synth(compose, conf_dir):
+    """experiment=table1_source has a replay job per task and replicate; each composes and validates
+    (its ref=none suits the probe) and none exports an archive."""
+    preset = OmegaConf.load(conf_dir / "experiment" / "table1_source.yaml")
+    assert preset.hydra.sweeper.params.model.split(",") == ["synth", "replay"]
+    job = job_config(compose(["experiment=table1_source", "model=replay", "task=open_drawer", "replicate=1"]))
+    validate(job)
+    assert isinstance(build_agent(job.agent), ReplayAgent) and not job.agent.archives_its_policies
