@@ -6,12 +6,20 @@ body at counter height). The box has a cavity on the hinge side and a control pa
 side. Names follow RoboCasa: the door hinge is ``{name}_microjoint`` (about z, range
 [-pi/2, 0], q = 0 closed, q = -pi/2 open 90 degrees towards the robot), the control panel carries
 box geoms ``{name}_start_button`` and ``{name}_stop_button``, and ``{name}_tray`` is a
-non-colliding region box inside the cavity (RoboCasa's ``tray`` region). The handle
-``{name}_door_handle`` is a horizontal bar on two posts across the lower door front (a
-downward-pointing gripper hooks its closed fingertips into the slot behind it); the start button
+non-colliding region box inside the cavity (RoboCasa's ``tray`` region). The start button
 sits above the stop button on the panel, both protruding from the front face. Sites (group 5):
-``{name}_handle_site`` (hook point on the bar), ``{name}_hinge_site`` (on the hinge axis). Every
-geom is named ``{name}_{part}``.
+``{name}_handle_site`` (the point a gripper pulls the door by), ``{name}_hinge_site`` (on the
+hinge axis). Every geom is named ``{name}_{part}``.
+
+Handles (``handle``), each with a real gap for the Panda's fingers:
+
+- ``bar``: ``{name}_door_handle``, a horizontal bar on two posts across the lower door front; a
+  downward-pointing gripper hooks its closed fingertips into the slot behind it;
+- ``knob``: ``{name}_door_handle``, a disc on a neck near the door's free edge, standing far
+  enough off the door that open fingers straddle the neck and pinch it;
+- ``recess``: a flush pull, a pocket cut down from the top edge of a thicker door near its free
+  edge; the door's front skin before it is the lip (``{name}_door_handle``), so closed fingertips
+  that drop into the pocket from above hook it.
 
 RoboCasa's microwaves are left-hinged (the joint value is negated "as micro joints are left door
 hinges"); ``hinge="right"`` mirrors the fixture (axis -z, so the range stays [-pi/2, 0]).
@@ -34,6 +42,11 @@ START_GREEN = "0.15 0.65 0.25 1"
 STOP_RED = "0.80 0.15 0.12 1"
 HANDLE = "0.70 0.71 0.73 1"
 DOOR_GAP = 0.003
+HANDLE_TYPES = ("bar", "recess", "knob")
+EDGE_INSET = 0.05       # knob axis / recess centre from the door's free edge
+KNOB_NECK = (0.008, 0.055)   # neck radius, length (the fingers straddle it)
+KNOB_DISC = (0.022, 0.008)   # disc radius, half thickness
+RECESS = dict(half_width=0.032, drop=0.05, skin=0.010, back=0.006, depth=0.030)  # pocket in the top edge
 
 
 @dataclass(frozen=True)
@@ -54,6 +67,7 @@ class MicrowaveSpec:
     handle_offset: float = 0.075  # bar centre in front of the door's front face
     handle_height: float = 0.35   # bar height as a fraction of the microwave height
     handle_radius: float = 0.009
+    handle: str = "bar"           # bar | recess | knob (HANDLE_TYPES)
     button_half: tuple = (0.035, 0.011, 0.016)  # half sizes (x, protrusion / 2, z)
     damping: float = 1.0
     rgba: str = BODY_WHITE
@@ -70,6 +84,28 @@ class MicrowaveSpec:
     @property
     def door_width(self) -> float:
         return self.width - self.panel_width
+
+    @property
+    def door_depth(self) -> float:
+        """Door thickness: a recessed pull needs room for its pocket behind the front skin."""
+        if self.handle not in HANDLE_TYPES:
+            raise ValueError(f"handle must be one of {HANDLE_TYPES}, not {self.handle!r}")
+        if self.handle == "recess":
+            return max(self.door_thickness, RECESS["back"] + RECESS["depth"] + RECESS["skin"])
+        return self.door_thickness
+
+    @property
+    def hook(self) -> tuple[float, float, float]:
+        """The handle site in door terms: (distance from the hinge axis along the door, distance in
+        front of the door's back face, height above the microwave's bottom): on the bar, in the
+        middle of the knob's neck, in the recess's pocket just above its floor."""
+        dt = self.door_depth
+        if self.handle == "bar":
+            return self.hook_radius, dt + self.handle_offset, self.handle_height * self.height
+        if self.handle == "knob":
+            return self.door_width - EDGE_INSET, dt + KNOB_NECK[1] / 2, 0.5 * self.height
+        r = RECESS
+        return self.door_width - EDGE_INSET, r["back"] + r["depth"] / 2, self.height - 0.003 - r["drop"] + 0.012
 
     @property
     def hinge_x(self) -> float:
@@ -147,8 +183,15 @@ class MicrowaveSpec:
     def world(self, local) -> np.ndarray:
         return np.asarray(local, dtype=float) + np.array([self.x, self.y, self.z])
 
-    def button_local(self, which: str) -> np.ndarray:
+    @property
+    def button_size(self) -> tuple[float, float, float]:
+        """Button half sizes: a button stands at least as far out as the door's front face (a
+        thicker door would otherwise keep the pressing hand off it)."""
         bx, by, bz = self.button_half
+        return bx, max(by, (self.door_depth + 0.002) / 2), bz
+
+    def button_local(self, which: str) -> np.ndarray:
+        bx, by, bz = self.button_size
         zc = {"start": 0.74, "stop": 0.50}[which] * self.height
         return np.array([self.panel_x, -by, zc])
 
@@ -173,15 +216,22 @@ def microwave(spec: MicrowaveSpec) -> ET.Element:
     # Control panel: a display and the two buttons, protruding from the front face.
     box(body, f"{s.name}_display", [s.panel_x, -0.002, s.height - w - 0.02],
         [s.panel_width / 2 - 0.02, 0.002, 0.013], "0.05 0.15 0.10 1", contype="0", conaffinity="0")
-    bh = s.button_half
+    bh = s.button_size
     box(body, s.start_button, s.button_local("start"), bh, START_GREEN)
     box(body, s.stop_button, s.button_local("stop"), bh, STOP_RED)
     # The tray region: a non-colliding, invisible box in the lower cavity.
     tc, th = s.tray_box
     box(body, s.tray, tc, th, "0 1 0 0", contype="0", conaffinity="0").set("group", "5")
 
-    # The door: hinge on the outer edge of the cavity side, door in front of the face (y < 0).
-    dw, dt = s.door_width, s.door_thickness
+    _door(body, s)
+    ET.SubElement(body, "site", name=s.hinge_site, pos=_fmt([s.hinge_x, -DOOR_GAP, 0.80 * s.height]),
+                  size="0.01", rgba="1 0 0 0", group="5")
+    return body
+
+
+def _door(body: ET.Element, s: MicrowaveSpec) -> None:
+    """The door: hinge on the outer edge of the cavity side, door in front of the face (y < 0)."""
+    sg, dw, dt, hh = s.sign, s.door_width, s.door_depth, s.height / 2
     # The door's back face stands DOOR_GAP in front of the shell: the door body's parent is static,
     # so MuJoCo's parent filter does not apply and touching faces would rub.
     door = ET.SubElement(body, "body", name=s.door_body, pos=_fmt([s.hinge_x, -DOOR_GAP, 0.0]))
@@ -190,20 +240,57 @@ def microwave(spec: MicrowaveSpec) -> ET.Element:
     ET.SubElement(door, "joint", name=s.joint_name, type="hinge", axis=_fmt([0, 0, sg]),
                   range=_fmt([-np.pi / 2, 0.0]), limited="true", damping=_fmt(s.damping),
                   armature="0.01", frictionloss="0.02")
-    box(door, f"{s.name}_door_panel", [sg * dw / 2, -dt / 2, hh], [dw / 2 - 0.002, dt / 2, hh - 0.003],
-        s.rgba)
+    if s.handle == "recess":
+        _recess_panel(door, s)
+    else:
+        box(door, f"{s.name}_door_panel", [sg * dw / 2, -dt / 2, hh], [dw / 2 - 0.002, dt / 2, hh - 0.003],
+            s.rgba)
     box(door, f"{s.name}_door_window", [sg * (dw / 2 - 0.02), -dt - 0.001, hh],
         [dw / 2 - 0.06, 0.001, hh - 0.05], s.door_rgba, contype="0", conaffinity="0")
-    # Handle: a horizontal bar across the lower door front, standing off on two posts; the
-    # closed fingertips hook into the slot between the bar and the door from above.
+    {"bar": _bar, "knob": _knob, "recess": lambda door, s: None}[s.handle](door, s)
+    r, out, z = s.hook
+    ET.SubElement(door, "site", name=s.handle_site, pos=_fmt([sg * r, -out, z]), size="0.01",
+                  rgba="0 1 0 0", group="5")
+
+
+def _bar(door: ET.Element, s: MicrowaveSpec) -> None:
+    """A horizontal bar across the lower door front, standing off on two posts; the closed
+    fingertips hook into the slot between the bar and the door from above."""
+    sg, dt = s.sign, s.door_depth
     hy = -dt - s.handle_offset
     hz = s.handle_height * s.height
     r0, r1 = s.handle_span
     capsule(door, f"{s.name}_door_handle", [sg * r0, hy, hz], [sg * r1, hy, hz], s.handle_radius, HANDLE)
     for part, r in (("inner", r0 + 0.01), ("outer", r1 - 0.01)):
         capsule(door, f"{s.name}_handle_post_{part}", [sg * r, -dt, hz], [sg * r, hy, hz], 0.007, HANDLE)
-    ET.SubElement(door, "site", name=s.handle_site, pos=_fmt([sg * s.hook_radius, hy, hz]), size="0.01",
-                  rgba="0 1 0 0", group="5")
-    ET.SubElement(body, "site", name=s.hinge_site, pos=_fmt([s.hinge_x, -DOOR_GAP, 0.80 * s.height]),
-                  size="0.01", rgba="1 0 0 0", group="5")
-    return body
+
+
+def _knob(door: ET.Element, s: MicrowaveSpec) -> None:
+    """A disc on a neck near the free edge, its axis normal to the door."""
+    x, dt, z = s.sign * (s.door_width - EDGE_INSET), s.door_depth, 0.5 * s.height
+    (nr, nl), (kr, kt) = KNOB_NECK, KNOB_DISC
+    ET.SubElement(door, "geom", name=f"{s.name}_handle_neck", type="cylinder",
+                  fromto=_fmt([x, -dt + 0.002, z, x, -dt - nl, z]), size=_fmt(nr), rgba=HANDLE, group="1")
+    ET.SubElement(door, "geom", name=f"{s.name}_door_handle", type="cylinder",
+                  fromto=_fmt([x, -dt - nl, z, x, -dt - nl - 2 * kt, z]), size=_fmt(kr), rgba=HANDLE,
+                  group="1")
+
+
+def _recess_panel(door: ET.Element, s: MicrowaveSpec) -> None:
+    """The door slab of a recessed pull: full-depth columns beside and below a pocket cut down
+    from the door's top edge; in front of the pocket the door's front skin is the lip
+    (``{name}_door_handle``), behind it a thin back wall."""
+    r, sg, dw, dt = RECESS, s.sign, s.door_width, s.door_depth
+    xc, hw = dw - EDGE_INSET, r["half_width"]
+    top = s.height - 0.003
+    z0 = top - r["drop"]                       # the pocket's floor
+
+    def part(name, u0, u1, z_lo, z_hi, y0, y1):
+        box(door, f"{s.name}_{name}", [sg * (u0 + u1) / 2, -(y0 + y1) / 2, (z_lo + z_hi) / 2],
+            [(u1 - u0) / 2, (y1 - y0) / 2, (z_hi - z_lo) / 2], s.rgba)
+
+    part("door_panel", 0.002, xc - hw, 0.003, top, 0.0, dt)
+    part("door_free_side", xc + hw, dw - 0.002, 0.003, top, 0.0, dt)
+    part("door_below_pull", xc - hw, xc + hw, 0.003, z0, 0.0, dt)
+    part("door_pull_back", xc - hw, xc + hw, z0, top, 0.0, r["back"])
+    part("door_handle", xc - hw, xc + hw, z0, top, dt - r["skin"], dt)

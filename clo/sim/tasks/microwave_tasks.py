@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import microwave as mw
+from clo.sim import microwave_housing as mwh
 from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import sample_object
 from clo.sim.scene import COUNTER_TOP, KitchenScene
@@ -32,6 +33,32 @@ GRIPPER_PREFIX = "gripper0_"
 DOOR_KEEP_OUT = 0.08       # distractor footprints stay this far beside the microwave (door swing)
 PLATE_FIT = dict(fit_max=(0.08, 0.08, 0.008))  # a plate that fits on the turntable
 BODY_COLOURS = [mw.BODY_WHITE, mw.BODY_BLACK, mw.BODY_STEEL]
+FIXTURE_VARIANTS = ("counter", "stack_drawers", "stack_oven")
+HINGE_SIDES = ("left", "right")
+#: microwave bottom (the housing shelf's top) per stack: above a drawer stack, above an oven
+STACK_SHELF_Z = {"stack_drawers": (0.90, 0.95), "stack_oven": (1.20, 1.27)}
+
+
+def sample_microwave(rng: np.random.Generator, variant: str, x: float, hinge: str, handle: str):
+    """(MicrowaveSpec, HousingSpec or None): a countertop microwave (sizes of our counter models),
+    or a built-in one of RoboCasa's stack size (0.70-0.76 m wide) in a housing flush with the
+    counter front."""
+    rgba = BODY_COLOURS[rng.integers(len(BODY_COLOURS))]
+    if variant == "counter":
+        width, depth = float(rng.uniform(0.50, 0.58)), float(rng.uniform(0.36, 0.40))
+        height, panel = float(rng.uniform(0.28, 0.32)), float(rng.uniform(0.12, 0.14))
+        setback = float(rng.uniform(0.08, 0.14))   # front face behind the counter front
+        spec = mw.MicrowaveSpec("microwave", x=x, y=setback, z=COUNTER_TOP, width=width, depth=depth,
+                                height=height, panel_width=panel, hinge=hinge, handle=handle, rgba=rgba)
+        return spec, None
+    width, depth = float(rng.uniform(0.70, 0.76)), float(rng.uniform(0.42, 0.50))
+    height, panel = float(rng.uniform(0.36, 0.42)), float(rng.uniform(0.14, 0.17))
+    shelf_z = float(rng.uniform(*STACK_SHELF_Z[variant]))
+    stack = mwh.HousingSpec(x=x, depth=float(rng.uniform(0.60, 0.78)), shelf_z=shelf_z, inner_width=width + 0.01,
+                            below="oven" if variant == "stack_oven" else "drawers")
+    spec = mw.MicrowaveSpec("microwave", x=x, y=0.0, z=shelf_z, width=width, depth=depth, height=height,
+                            panel_width=panel, hinge=hinge, handle=handle, rgba=rgba)
+    return spec, stack
 
 
 # ---------------------------------------------------------------- pure predicates
@@ -82,43 +109,51 @@ class MicrowaveTask(KitchenEnv):
 
     # ------------------------------------------------------------ layout
     def sample_layout(self, rng: np.random.Generator) -> Layout:
+        variant = FIXTURE_VARIANTS[rng.integers(len(FIXTURE_VARIANTS))]
+        hinge = HINGE_SIDES[rng.integers(len(HINGE_SIDES))]
+        handle = mw.HANDLE_TYPES[rng.integers(len(mw.HANDLE_TYPES))]
         sx = float(rng.uniform(-0.6, 0.6))        # where along the counter run the microwave stands
-        width = float(rng.uniform(0.50, 0.58))
-        depth = float(rng.uniform(0.36, 0.40))
-        height = float(rng.uniform(0.28, 0.32))
-        panel = float(rng.uniform(0.12, 0.14))
-        setback = float(rng.uniform(0.08, 0.14))   # microwave front face behind the counter front
-        rgba = BODY_COLOURS[rng.integers(len(BODY_COLOURS))]
-        spec = mw.MicrowaveSpec("microwave", x=sx, y=setback, z=COUNTER_TOP, width=width, depth=depth,
-                                height=height, panel_width=panel, hinge="left", rgba=rgba)
+        spec, stack = sample_microwave(rng, variant, sx, hinge=hinge, handle=handle)
         self.microwave = spec
         scene = KitchenScene(rng, sx)
         scene.add_fixture(mw.microwave(spec), "microwave")
-        scene.counter_run()
+        if stack is None:
+            scene.counter_run()
+        else:
+            scene.add_fixture(mwh.housing(stack), "housing_cabinet")
+            scene.counter_run(gap=(sx - stack.width / 2, sx + stack.width / 2), built_in=True)
         # Robot: 0.20 m out from the counter front, lined up with the microwave, facing it.
         scene.place_robot()
+        plate, obj = self._food_on_plate(rng, scene, spec)
+        # 1-3 distractors on the counter, clear of the microwave (its stack) and of the door's swing.
+        scene.keep_out_fixture(sx, (spec.width if stack is None else stack.width) / 2, DOOR_KEEP_OUT)
+        scene.add_distractors()
+        layout = scene.layout({
+            "microwave_x": sx, "microwave_front_y": spec.y, "microwave_z": spec.z,
+            "microwave_width": spec.width, "microwave_depth": spec.depth, "microwave_height": spec.height,
+            "microwave_panel_width": spec.panel_width, "microwave_hinge": spec.hinge,
+            "microwave_handle": spec.handle, "door_width": spec.door_width,
+            "microwave_joint": spec.joint_name, "obj": obj.name, "container": plate.name,
+            "fixture_refs": {"microwave": "microwave"}})
+        layout.meta.setdefault("variation", {}).update(
+            {"fixture_variant": variant, "hinge_side": hinge, "handle_type": handle})
+        return layout
 
-        # A container (plate) on the turntable, the object on it.
-        c, ch = spec.cavity
-        floor_top = COUNTER_TOP + spec.wall + 0.008
+    @staticmethod
+    def _food_on_plate(rng: np.random.Generator, scene: KitchenScene, spec: mw.MicrowaveSpec):
+        """A container (plate) on the turntable, the object on it."""
+        c, _ = spec.cavity
+        floor_top = spec.z + spec.wall + 0.008
         plate = sample_object(rng, "plate", name="container_plate", yaw=0.0, **PLATE_FIT)
-        cx = sx + c[0] + float(rng.uniform(-0.03, 0.03))
-        cy = setback + c[1] + float(rng.uniform(-0.03, 0.03))
+        cx = spec.x + c[0] + float(rng.uniform(-0.03, 0.03))
+        cy = spec.y + c[1] + float(rng.uniform(-0.03, 0.03))
         plate.pos = [cx, cy, floor_top + plate.half_height + 0.002]
         obj = sample_object(rng, "microwavable")
         obj.pos = [cx + float(rng.uniform(-0.015, 0.015)), cy + float(rng.uniform(-0.015, 0.015)),
                    floor_top + 2 * plate.half_height + obj.half_height + 0.004]
         scene.add(plate, footprint=False)
         scene.add(obj, footprint=False)
-        # 1-3 distractors on the counter, clear of the microwave and of the door's swing.
-        scene.keep_out_fixture(sx, width / 2, DOOR_KEEP_OUT)
-        scene.add_distractors()
-        return scene.layout({
-            "microwave_x": sx, "microwave_front_y": setback, "microwave_width": width,
-            "microwave_depth": depth, "microwave_height": height, "microwave_panel_width": panel,
-            "microwave_hinge": spec.hinge, "door_width": spec.door_width,
-            "microwave_joint": spec.joint_name, "obj": obj.name, "container": plate.name,
-            "fixture_refs": {"microwave": "microwave"}})
+        return plate, obj
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         self.set_joint_qpos(self.microwave.joint_name, 0.0)
