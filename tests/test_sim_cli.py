@@ -11,7 +11,8 @@ from PIL import Image
 
 from clo.sim import kitchen_env
 from clo.sim.__main__ import main
-from clo.sim.contact_sheet import FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, front_camera, sheet_size
+from clo.sim.contact_sheet import (FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, FRONT_ELEVATIONS, camera_ray, front_camera,
+                                   sheet_size)
 from clo.sim.cases import make_case
 from clo.sim.variation_stats import MissingPiece, case_variation, count_variations, layout_for
 
@@ -82,8 +83,13 @@ def test_front_view_follows_the_robot_heading(yaw):
 
 
 def test_front_view_stays_in_front_of_a_wall_behind_the_robot():
-    cam = front_camera(_Env(0.3, wall=True))
-    assert 1.0 < cam.distance < FRONT_DISTANCE
+    yaw = 0.3
+    heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    assert front_camera(_Env(yaw)).elevation == FRONT_ELEVATIONS[0]
+    cam = front_camera(_Env(yaw, wall=True))   # its face 0.95 m behind the base at (1, 2)
+    camera = np.asarray(cam.lookat) + cam.distance * camera_ray(cam.azimuth, cam.elevation)
+    assert np.dot(camera - np.array([1.0, 2.0, 0.0]), heading) > -0.95
+    assert cam.elevation < FRONT_ELEVATIONS[0]
 
 
 def test_grid_writes_a_contact_sheet_of_the_expected_size(tmp_path, capsys):

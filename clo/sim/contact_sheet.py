@@ -25,7 +25,7 @@ ROBOT_BASE = "robot0_base"
 FRONT_LOOKAHEAD = 0.45       # lookat point this far ahead of the base (m), ...
 FRONT_LOOKAT_Z = 0.9         # ... at about worktop height
 FRONT_DISTANCE = 2.3
-FRONT_ELEVATION = -30.0      # degrees
+FRONT_ELEVATIONS = (-30.0, -45.0, -60.0, -75.0)   # degrees, the first that is clear
 FRONT_AZIMUTH_OFFSET = -25.0  # degrees off the robot's heading, so the arm does not hide the fixture
 CAMERA_MARGIN = 0.15         # the camera stays this far in front of a geom behind the robot
 MIN_CAMERA_DISTANCE = 0.6
@@ -46,19 +46,30 @@ def base_heading(env) -> tuple[np.ndarray, float]:
 def front_camera(env) -> mujoco.MjvCamera:
     """A free camera behind and above the robot, looking over it at the fixture it faces.
 
-    It is pulled in front of anything behind the robot (the facing run of a galley, a wall).
+    Where something stands behind the robot (a wall, the facing run of a galley) the camera would
+    sit in it: it then looks down more steeply (:data:`FRONT_ELEVATIONS`, the first with
+    :data:`FRONT_DISTANCE` clear, else the clearest) and stays in front of the obstacle.
     """
     pos, yaw = base_heading(env)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = [pos[0] + FRONT_LOOKAHEAD * np.cos(yaw), pos[1] + FRONT_LOOKAHEAD * np.sin(yaw),
                      FRONT_LOOKAT_Z]
-    cam.elevation = FRONT_ELEVATION
     cam.azimuth = float(np.degrees(yaw)) + FRONT_AZIMUTH_OFFSET
-    az, el = np.radians(cam.azimuth), np.radians(cam.elevation)
-    back = -np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])  # lookat -> camera
-    cam.distance = clear_distance(env.sim.model._model, env.sim.data._data, np.array(cam.lookat), back)
+    m, d = env.sim.model._model, env.sim.data._data
+    best = (-1.0, FRONT_ELEVATIONS[0])
+    for elevation in FRONT_ELEVATIONS:
+        best = max(best, (clear_distance(m, d, np.array(cam.lookat), camera_ray(cam.azimuth, elevation)), elevation))
+        if best[0] >= FRONT_DISTANCE:
+            break
+    cam.distance, cam.elevation = best
     return cam
+
+
+def camera_ray(azimuth: float, elevation: float) -> np.ndarray:
+    """The unit direction from a free camera's lookat point to the camera (angles in degrees)."""
+    az, el = np.radians(azimuth), np.radians(elevation)
+    return -np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
 
 
 def clear_distance(m, d, start: np.ndarray, direction: np.ndarray) -> float:
