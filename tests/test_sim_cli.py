@@ -11,8 +11,8 @@ from PIL import Image
 
 from clo.sim import kitchen_env
 from clo.sim.__main__ import main
-from clo.sim.contact_sheet import (FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, FRONT_ELEVATIONS, camera_ray, front_camera,
-                                   sheet_size)
+from clo.sim.contact_sheet import (FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, FRONT_ELEVATIONS, VIEWS, camera_ray,
+                                   front_camera, label_lines, sheet_row, sheet_size)
 from clo.sim.cases import make_case
 from clo.sim.variation_stats import MissingPiece, case_variation, count_variations, layout_for
 
@@ -92,6 +92,20 @@ def test_front_view_stays_in_front_of_a_wall_behind_the_robot():
     assert cam.elevation < FRONT_ELEVATIONS[0]
 
 
+def test_a_sheet_row_is_its_label_then_one_tile_per_view():
+    size, case = 48, make_case(TASK, "train", 3)
+    variation = {"layout_family": "galley", "object_category": ["mug", "apple"]}
+    assert label_lines(case, variation) == ["train 3", "layout_family: galley", "object_category: mug, apple"]
+    images = {name: np.full((size, size, 3), 10 * i, np.uint8) for i, name in enumerate(VIEWS)}
+    row = np.asarray(sheet_row(case, variation, images, size))
+    width, _ = sheet_size(1, size)
+    assert row.shape == (size, width, 3)
+    label_w = width - len(VIEWS) * size
+    for i in range(len(VIEWS)):
+        assert (row[:, label_w + i * size:label_w + (i + 1) * size] == 10 * i).all()
+
+
+@pytest.mark.slow
 def test_grid_writes_a_contact_sheet_of_the_expected_size(tmp_path, capsys):
     out, size = tmp_path / "sheet.png", 64
     assert main([TASK, "--grid", "2", "--size", str(size), "--out", str(out)]) == 0
