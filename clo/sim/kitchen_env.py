@@ -17,10 +17,13 @@ import numpy as np  # noqa: E402
 
 import clo.sim.quiet_robosuite  # noqa: E402,F401  (before any robosuite import)
 from clo.sim import fast_step as fast_path  # noqa: E402
+from clo.sim import textures  # noqa: E402
+from clo.sim.appearance import draw_style  # noqa: E402
 from clo.sim.cases import Case  # noqa: E402
 from clo.sim.frame import IDENTITY, TaskFrame, quat_yaw, yaw_quat  # noqa: E402
 from clo.sim.objects import build_object  # noqa: E402
 from clo.sim.spec import CONTROL_FREQ, ROBOT_CAMERAS, Layout, neutral_action  # noqa: E402
+from clo.sim.styling import apply_style  # noqa: E402
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import EmptyArena  # noqa: E402
@@ -120,7 +123,7 @@ class KitchenEnv(ManipulationEnv):
         self.case = case
         self._sample_case(case)
         self._load_model()  # the python-side model must match the XML for robosuite's id maps
-        self.reset_from_xml_string(model_xml)
+        self.reset_from_xml_string(textures.localize(model_xml))  # this machine's texture bank
         self.sim.set_state_from_flattened(np.asarray(state))
         self.sim.forward()
         self.robots[0].composite_controller.reset()
@@ -158,6 +161,10 @@ class KitchenEnv(ManipulationEnv):
         self.objects = [build_object(o) for o in lay.objects]
         self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot],
                                       mujoco_objects=self.objects or None)
+        style = draw_style(self.case)   # materials and lights only: the physics is unchanged
+        anchor_x = float(self.frame.point_to_task([lay.robot_pos[0], lay.robot_pos[1], 0.0])[0])
+        apply_style(self.model, style, lay.fixture_classes, self.frame, anchor_x)
+        lay.meta.setdefault("variation", {}).update(style.variation())
 
     def _reset_internal(self):
         robot = self.robots[0]
