@@ -12,9 +12,9 @@ from clo.sim import microwave as mw
 from clo.sim.cases import make_case, make_cases
 from clo.sim.registry import get_task
 from clo.sim.spec import neutral_action
-from clo.sim.tasks.microwave_tasks import (OPEN_TH, OpenMicrowave, TurnOffMicrowave, TurnOnMicrowave,
-                                           door_open_fraction, is_open, next_latch, open_success,
-                                           turn_off_success, turn_on_success)
+from clo.sim.tasks.microwave_tasks import (FIXTURE_VARIANTS, OPEN_TH, OpenMicrowave, TurnOffMicrowave,
+                                           TurnOnMicrowave, door_open_fraction, is_open, next_latch,
+                                           open_success, turn_off_success, turn_on_success)
 from clo.sim.tasks.predicates import BUTTON_FAR_TH, joint_norm
 
 TASKS = {"TurnOnMicrowave": TurnOnMicrowave, "TurnOffMicrowave": TurnOffMicrowave,
@@ -68,22 +68,55 @@ def test_latch_rule_follows_robocasa():
     assert next_latch(True, False, False, 0.89) is True
 
 
-def test_right_hinged_builder_swings_towards_the_robot():
+@pytest.mark.parametrize("handle", mw.HANDLE_TYPES)
+def test_every_hinge_and_handle_builds_and_swings_towards_the_robot(handle):
     for hinge in ("left", "right"):
-        spec = mw.MicrowaveSpec(hinge=hinge)
+        spec = mw.MicrowaveSpec(hinge=hinge, handle=handle)
         body = mw.microwave(spec)
         joint = body.find(f".//joint[@name='{spec.joint_name}']")
         assert joint.get("range") == "-1.5708 0"
-        names = {g.get("name") for g in body.iter("geom")}
-        assert {spec.start_button, spec.stop_button, spec.tray, f"{spec.name}_door_handle"} <= names
+        names = [g.get("name") for g in body.iter("geom")]
+        assert len(names) == len(set(names))
+        assert {spec.start_button, spec.stop_button, spec.tray, f"{spec.name}_door_handle"} <= set(names)
         assert all(g.get("group") in ("1", "5") for g in body.iter("geom"))
+        # the buttons stand at least as far out as the door's front face
+        assert 2 * spec.button_size[1] >= spec.door_depth
         # the handle site, rotated about the joint axis by q = -pi/2, ends up in front (y < 0)
         site = np.array([float(v) for v in body.find(f".//site[@name='{spec.handle_site}']").get("pos").split()])
         axis = np.array([float(v) for v in joint.get("axis").split()])
         phi = axis[2] * -np.pi / 2
         x, y = site[0], site[1]
         y_open = np.sin(phi) * x + np.cos(phi) * y
-        assert y_open < -0.1, (hinge, y_open)
+        assert y_open < -0.1, (hinge, handle, y_open)
+
+
+def test_handles_leave_room_for_the_fingers():
+    """A recess is a real pocket (closed fingertips fit in it), a knob's neck is long enough for
+    open fingers to straddle it behind the disc."""
+    r = mw.RECESS
+    assert r["depth"] >= 0.028 and 2 * r["half_width"] >= 0.06 and r["drop"] >= 0.04
+    spec = mw.MicrowaveSpec(handle="recess")
+    assert spec.door_depth == pytest.approx(r["back"] + r["depth"] + r["skin"])
+    (neck_r, neck_len), (disc_r, _) = mw.KNOB_NECK, mw.KNOB_DISC
+    assert neck_len >= 0.05 and disc_r >= 2.5 * neck_r
+    with pytest.raises(ValueError):
+        _ = mw.MicrowaveSpec(handle="lever").door_depth
+
+
+def test_variants_are_recorded_and_all_drawn():
+    seen = {k: set() for k in ("fixture_variant", "hinge_side", "handle_type")}
+    for i in range(30):
+        lay = TurnOnMicrowave.layout_for(make_case("TurnOnMicrowave", "train", i))
+        var = lay.meta["variation"]
+        for k in seen:
+            seen[k].add(var[k])
+        assert var["hinge_side"] == lay.meta["microwave_hinge"] and var["handle_type"] == lay.meta["microwave_handle"]
+        stacked = var["fixture_variant"] != "counter"
+        assert ("housing_cabinet" in lay.fixture_classes.values()) == stacked
+        z = lay.meta["microwave_z"]
+        assert 1.20 <= z <= 1.27 if var["fixture_variant"] == "stack_oven" else z <= 0.95
+    assert seen == {"fixture_variant": set(FIXTURE_VARIANTS), "hinge_side": {"left", "right"},
+                    "handle_type": set(mw.HANDLE_TYPES)}
 
 
 # ---------------------------------------------------------------- env: success and latch
@@ -109,15 +142,16 @@ def test_initial_state_of_each_task(envs):
         assert env.door_fraction() < 0.005 and not env.check_success()
         assert get_task(env.task_name).horizon == horizon and env.instruction() == text
         meta = env.ep_meta
-        assert meta["fixture_refs"] == {"microwave": "microwave"} and meta["microwave_hinge"] == "left"
+        assert meta["fixture_refs"] == {"microwave": "microwave"}
+        assert meta["microwave_hinge"] == meta["variation"]["hinge_side"]
         # object on its container, inside the microwave tray region (partial check: body centre)
         centre, half = env.microwave.tray_box
         centre = env.microwave.world(centre)
         for obj in (meta["obj"], meta["container"]):
-            p = env.sim.data.get_body_xpos(f"{obj}_main")
+            p = env.obj_pos(obj)
             assert np.all(np.abs(p - centre) <= half + 0.05), (obj, p, centre, half)
         # robot 0.20 m out from the counter front (base footprint reaches 0.15 m ahead of its origin)
-        rx, ry = env.layout.robot_pos
+        rx, ry = env.body_pos("robot0_base")[:2]
         assert -0.40 <= ry <= -0.30 and abs(rx - meta["microwave_x"]) <= 0.15
 
 
@@ -208,11 +242,15 @@ def test_demo_stores_the_latch_and_replays_to_success(envs, tmp_path, with_exper
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_expert_succeeds_on_fresh_cases(envs, name):
-    env, wins = envs(name), 0
-    for i in range(20):
-        env.reset_to_case(make_case(name, "test", 1000 + i))
+    """>= 90% on 20 dev Train cases the experts were not tuned on, with every variant drawn."""
+    env, wins, seen = envs(name), 0, set()
+    for i in range(20, 40):
+        env.reset_to_case(make_case(name, "train", i))
+        seen |= {v for k, v in env.layout.meta["variation"].items()
+                 if k in ("fixture_variant", "hinge_side", "handle_type")}
         expert = MICROWAVE_EXPERTS[name](env)
         wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
+    assert seen == {*FIXTURE_VARIANTS, "left", "right", *mw.HANDLE_TYPES}
     assert wins >= 18, f"{name}: expert succeeded on {wins}/20"
 
 

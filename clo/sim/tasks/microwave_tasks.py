@@ -7,14 +7,19 @@ otherwise the gripper touching ``{name}_start_button`` turns it on and touching
 ``{name}_stop_button`` turns it off. It is not part of the MuJoCo state; ``latch_state()``
 returns ``{"turned_on": bool}`` so demos and episodes store it and replays restore it.
 
+Variants per case (``layout.meta["variation"]``): ``fixture_variant`` ``counter`` (our
+countertop sizes, set back 0.08-0.14 m), ``stack_drawers`` or ``stack_oven`` (built into a
+cabinet stack as in RoboCasa's wall stacks, :mod:`clo.sim.microwave_housing`, the microwave at
+0.90-0.95 m or 1.20-1.27 m, flush with the counter front); ``hinge_side`` left or right;
+``handle_type`` bar, recess or knob (:mod:`clo.sim.microwave`).
+
 Deviations from RoboCasa, by necessity: the microwave is a procedural box (no meshes) with a
-side control panel carrying two box buttons (start above stop) and a horizontal bar handle on
-the lower door front, shaped so a downward-pointing Panda gripper can hook it; it always stands
-on one straight counter run (:class:`clo.sim.scene.KitchenScene`; RoboCasa samples kitchen
-layouts and microwave models, some mounted above the counter); the container (a plate) and the
-object on it come from the primitive library :mod:`clo.sim.objects` (RoboCasa category names). The microwave is left-hinged as RoboCasa's are (``MicrowaveSpec(hinge="right")``
-builds the mirror image, but the tasks do not sample it). The latch follows RoboCasa v1.0's
-``update_state`` (door ``is_open(0.90)`` turns it off; older RoboCasa used ``door > 0.005``).
+side control panel carrying two box buttons (start above stop) and handles shaped so a Panda
+gripper can hook or pinch them; RoboCasa's microwaves are all left-hinged, ours are mirrored
+half the time for variety; the container (a plate) and the object on it come from the
+primitive library :mod:`clo.sim.objects` (RoboCasa category names). The latch follows RoboCasa
+v1.0's ``update_state`` (door ``is_open(0.90)`` turns it off; older RoboCasa used
+``door > 0.005``).
 """
 from __future__ import annotations
 
