@@ -88,11 +88,21 @@ class KitchenEnv(ManipulationEnv):
         return {}
 
     # ---------------------------------------------------------------- cases
-    def _sample_case(self, case: Case) -> None:
+    @staticmethod
+    def _case_rngs(case: Case) -> tuple[np.random.Generator, np.random.Generator]:
+        """The case's two streams: the layout's and the initial state's."""
         layout_seq, init_seq = np.random.SeedSequence(case.seed).spawn(2)
-        self.layout = self.sample_layout(np.random.default_rng(layout_seq))
-        self._frame = TaskFrame.from_pose(self.layout.frame)
-        self._init_rng = np.random.default_rng(init_seq)
+        return np.random.default_rng(layout_seq), np.random.default_rng(init_seq)
+
+    @classmethod
+    def layout_for(cls, case: Case) -> Layout:
+        """The case's Layout without building the simulator (the same one the env builds)."""
+        return cls.__new__(cls).sample_layout(cls._case_rngs(case)[0])
+
+    def _sample_case(self, case: Case) -> None:
+        layout_rng, self._init_rng = self._case_rngs(case)
+        self.layout = self.sample_layout(layout_rng)
+        self._frame = self.layout.task_frame
 
     def reset_to_case(self, case: Case) -> None:
         """Build the case's scene, place everything, settle, and leave the env at step 0."""
@@ -136,7 +146,7 @@ class KitchenEnv(ManipulationEnv):
         lay = self.layout
         return {
             "task": self.task_name, "case": vars(self.case), "instruction": self.instruction(),
-            "robot_base_pos": lay.robot_pos, "robot_base_yaw": lay.robot_yaw,
+            "robot_base_pos": lay.robot_pos, "robot_base_yaw": lay.robot_yaw, "task_frame": lay.frame,
             "object_cfgs": [vars(o) for o in lay.objects], "fixture_classes": lay.fixture_classes,
             "controller_state": getattr(self, "start_controller_state", {}),
             **lay.meta,

@@ -1,12 +1,13 @@
-"""The kitchen scene builder: fixtures along one counter run, the robot, objects on free counter space.
+"""The kitchen scene builder: the task's counter run in a whole kitchen, the robot, objects on free counter space.
 
-Every task family builds its scene with one :class:`KitchenScene`:
+Every task family builds its scene with one :class:`KitchenScene`, in the task frame
+(:mod:`clo.sim.frame`: x along the run, the fixture's front face at y = 0, the run's back at
+y = depth):
 
-1. ``KitchenScene(rng, ref_x)`` for a counter run of ``2 * COUNTER_RUN`` along x centred on the
-   reference fixture at ``ref_x`` (the kitchen is one straight run with the wall behind, y = depth);
-2. ``add_fixture`` the task's fixture(s) and ``counter_run`` the base cabinets and worktop around
-   them (free-standing on the worktop, under it like a drawer cabinet, or built into it like a
-   sink or a cooktop); ``add_wall`` for wall cabinets;
+1. ``KitchenScene(rng, ref_x)`` for a counter run through the reference fixture at ``ref_x``;
+2. ``add_fixture`` the task's fixture(s) (the first one is the reference) and ``counter_run``
+   the base cabinets and worktop around them (free-standing on the worktop, under it like a
+   drawer cabinet, or built into it like a sink or a cooktop); ``add_wall`` for wall cabinets;
 3. ``place_robot`` (tasks.md: base 0.20 m out from the fixture's front face, lined up sideways with
    the reference, jitter U(+-0.15 m) sideways and U(+-0.05 m) in depth, facing the counter);
 4. ``keep_out`` boxes of worktop (fixture footprints, door swings, where the arm works, regions a
@@ -14,15 +15,25 @@ Every task family builds its scene with one :class:`KitchenScene`:
    ``add_distractors``: 1-3 objects from :mod:`clo.sim.objects` on free worktop, every footprint
    clear of every keep-out box and at least ``MIN_GAP`` from every other footprint;
 5. ``layout(meta)`` -> :class:`~clo.sim.spec.Layout` (``meta["counter_keep_out"]`` records
-   the keep-out boxes).
+   the keep-out boxes, ``meta["variation"]`` the layout family, the counter segment and the
+   object categories, ``meta["kitchen"]`` the plan).
 
-Everything random is drawn from the ``rng`` handed in (the case seed).
+The kitchen (:mod:`clo.sim.layouts`) is drawn when the run's ends are first needed (the first
+``x0``/``x1``, at the latest in ``layout``): a family after RoboCasa's blueprints, the segment
+the run is, and how far the run reaches either way before a corner, a side wall or its end, all
+outside the working span (the robot's footprint with room to drive, every keep-out box and task
+object). ``layout`` then builds the counter run and the other segments in the task frame, wraps
+every fixture in one static body at the task frame's world pose and gives the robot's pose in
+the world. Everything random is drawn from the ``rng`` handed in (the case seed).
 """
 from __future__ import annotations
 
 import numpy as np
 
+import xml.etree.ElementTree as ET
+
 from clo.sim import fixtures as fx
+from clo.sim import layouts
 from clo.sim.objects import footprint_radius, sample_object
 from clo.sim.spec import Layout, ObjectSpec
 
@@ -30,7 +41,11 @@ BASE_CLEARANCE = 0.20        # base front 0.20 m out from the fixture front face
 BASE_FRONT_EXTENT = 0.15     # the Omron footprint reaches 0.15 m in front of its origin
 ROBOT_LATERAL_JITTER = 0.15
 ROBOT_DEPTH_JITTER = 0.05
-COUNTER_RUN = 1.6            # counter length on each side of the reference fixture's centre
+BASE_HALF_WIDTH = 0.25      # the Omron footprint's half width (its box: 0.55 m behind to 0.15 m in front)
+BASE_BACK_EXTENT = 0.55
+DRIVE_ROOM = 0.30            # the working span reaches this far beside the robot's footprint
+ARM_ROOM = 0.15              # ... and beside every task object's footprint
+UNPLACED_SPAN = 0.90         # the span's half width around the reference before the robot is placed
 COUNTER_DEPTH = 0.60
 COUNTER_TOP = 0.93           # worktop surface (counter_top at z 0.90 + 0.03)
 ROBOT_YAW = float(np.pi / 2)  # facing the counter (+y)
@@ -74,23 +89,50 @@ class KitchenScene:
     """One scene under construction (see the module docstring for the order of calls)."""
 
     def __init__(self, rng: np.random.Generator, ref_x: float, depth: float = COUNTER_DEPTH,
-                 run: float = COUNTER_RUN, top_z: float = COUNTER_TOP):
-        self.rng, self.ref_x, self.depth, self.run, self.top_z = rng, float(ref_x), depth, run, top_z
+                 top_z: float = COUNTER_TOP):
+        self.rng, self.ref_x, self.depth, self.top_z = rng, float(ref_x), depth, top_z
         self.fixtures: list = []
         self.classes: dict[str, str] = {}
         self.objects: list[ObjectSpec] = []
         self.keep_outs: list[tuple[float, float, float, float]] = []
         self.footprints: list[tuple[list[float], float]] = []
         self.robot_pos: list[float] | None = None
+        self._run: tuple | None = None        # counter_run's arguments, built in layout()
+        self._wall_top: float | None = None   # add_wall's request
+        self._plan: layouts.KitchenPlan | None = None
 
-    # ------------------------------------------------------------ fixtures
+    # ------------------------------------------------------------ the kitchen
+    @property
+    def plan(self) -> layouts.KitchenPlan:
+        """The kitchen around the run, drawn on first use (see the module docstring)."""
+        if self._plan is None:
+            classes = list(self.classes.values())
+            kind = layouts.fixture_kind(classes[0]) if classes else "drawer"
+            self._plan = layouts.draw_plan(self.rng, kind, self.ref_x, self.working_span(), self.depth)
+        return self._plan
+
+    def working_span(self) -> tuple[float, float]:
+        """The x interval no corner run, side wall or run end may come into."""
+        if self.robot_pos is None:
+            lo, hi = self.ref_x - UNPLACED_SPAN, self.ref_x + UNPLACED_SPAN
+        else:
+            room = BASE_HALF_WIDTH + DRIVE_ROOM
+            lo, hi = self.robot_pos[0] - room, self.robot_pos[0] + room
+        spans = [(b[0], b[1]) for b in self.keep_outs]
+        spans += [(p[0] - r - ARM_ROOM, p[0] + r + ARM_ROOM) for p, r in self.footprints]
+        if self._run is not None and self._run[0] is not None:
+            spans.append(self._run[0])
+        for a, b in spans:
+            lo, hi = min(lo, a), max(hi, b)
+        return float(lo), float(hi)
+
     @property
     def x0(self) -> float:
-        return self.ref_x - self.run
+        return self.plan.x0
 
     @property
     def x1(self) -> float:
-        return self.ref_x + self.run
+        return self.plan.x1
 
     def add_fixture(self, element, cls: str) -> None:
         self.fixtures.append(element)
@@ -104,6 +146,10 @@ class KitchenScene:
         a fixture under the worktop (a drawer cabinet): one ``countertop``; with ``built_in`` the
         worktop is split too (``countertop_left``/``countertop_right``), for a sink or a cooktop.
         """
+        self._run = (gap, built_in)
+
+    def _counter_elements(self) -> None:
+        gap, built_in = self._run
         d, x0, x1 = self.depth, self.x0, self.x1
         if gap is None:
             self.add_fixture(fx.counter_block("counter", x0, x1, depth=d), "counter")
@@ -118,13 +164,9 @@ class KitchenScene:
         else:
             self.add_fixture(fx.counter_top("countertop", x0, x1, depth=d + 0.02), "counter")
 
-    def add_wall(self, height: float = 1.0, rgba: str = "0.92 0.91 0.88 1") -> None:
-        """A plain wall behind the worktop (for wall cabinets)."""
-        wall = fx.counter_block("wall", self.x0, self.x1, depth=0.02, height=height)
-        wall.set("pos", fx._fmt([self.ref_x, self.depth, self.top_z]))
-        for g in wall.iter("geom"):
-            g.set("rgba", rgba)
-        self.add_fixture(wall, "wall")
+    def add_wall(self, height: float = 1.0) -> None:
+        """A wall behind the run (for wall cabinets), reaching at least ``height`` above the worktop."""
+        self._wall_top = max(self._wall_top or 0.0, self.top_z + height)
 
     # ------------------------------------------------------------ robot
     def place_robot(self, x: float | None = None, depth_offset: float = 0.0) -> list[float]:
@@ -176,11 +218,33 @@ class KitchenScene:
         return out
 
     # ------------------------------------------------------------ result
+    def _kitchen_elements(self) -> None:
+        plan, span = self.plan, self.working_span()
+        if self._run is not None:
+            self._counter_elements()
+        wall_top = None if not (self._wall_top or plan.segment.wall) else max(self._wall_top or 0.0, layouts.WALL_HEIGHT)
+        for element, cls in (layouts.run_elements(plan, self.depth, self.top_z, span, wall_top)
+                             + layouts.corner_elements(plan, self.depth, self.top_z)
+                             + layouts.behind_elements(plan, self.top_z)):
+            self.add_fixture(element, cls)
+
+    def variation(self) -> dict:
+        """This scene's part of the case's variation record (contract 2 of issue 16)."""
+        return {"layout_family": self.plan.family, "counter_segment": self.plan.segment.name,
+                "object_category": sorted({o.category for o in self.objects})}
+
     def layout(self, meta: dict) -> Layout:
         if self.robot_pos is None:
             raise RuntimeError("place_robot() before layout()")
-        meta = {**meta, "counter_keep_out": [list(b) for b in self.keep_outs]}
-        return Layout(fixtures=list(self.fixtures), fixture_classes=dict(self.classes),
-                      robot_pos=list(self.robot_pos), robot_yaw=ROBOT_YAW, objects=list(self.objects),
-                      meta=meta)
+        self._kitchen_elements()
+        frame = self.plan.frame()
+        kitchen = ET.Element("body", name="kitchen", pos=fx._fmt(frame.pos),
+                             quat=fx._fmt([np.cos(frame.yaw / 2), 0, 0, np.sin(frame.yaw / 2)]))
+        kitchen.extend(self.fixtures)
+        variation = {**meta.get("variation", {}), **self.variation()}
+        meta = {**meta, "counter_keep_out": [list(b) for b in self.keep_outs], "variation": variation,
+                "kitchen": self.plan.record()}
+        return Layout(fixtures=[kitchen], fixture_classes=dict(self.classes),
+                      robot_pos=frame.xy_to_world(self.robot_pos), robot_yaw=ROBOT_YAW + frame.yaw,
+                      objects=list(self.objects), meta=meta, frame=frame.pose())
 

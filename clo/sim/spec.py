@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from clo.sim.frame import TaskFrame
+
 CONTROL_FREQ = 20   # control steps per second
 ACTION_DIM = 12     # PandaOmron composite controller: arm, gripper, base, torso, mode
 ACTION_LAYOUT = [
@@ -81,5 +83,15 @@ class Layout:
     robot_yaw: float
     objects: list[ObjectSpec] = field(default_factory=list)
     meta: dict = field(default_factory=dict)
-    #: world pose of the task frame, ``[x, y, z, yaw]`` (:class:`clo.sim.frame.TaskFrame`)
+    #: world pose of the task frame, ``[x, y, z, yaw]`` (:class:`clo.sim.frame.TaskFrame`);
+    #: ``robot_pos``/``robot_yaw`` are world values, object specs and fixtures are task-frame ones
     frame: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+
+    @property
+    def task_frame(self) -> TaskFrame:
+        return TaskFrame.from_pose(self.frame)
+
+    def robot_task_pos(self) -> list[float]:
+        """The robot base's (x, y) in the task frame."""
+        p = self.task_frame.point_to_task([self.robot_pos[0], self.robot_pos[1], 0.0])
+        return [float(p[0]), float(p[1])]
