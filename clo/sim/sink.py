@@ -67,6 +67,7 @@ class SinkSpec:
     handle_type: str = "lever"     # one of HANDLE_TYPES
     knob_side: float = 1.0         # knob handle: -1 left of the column, +1 right
     knob_offset: float = 0.10      # knob handle: axis distance from the column along x
+    knob_forward: float = 0.015    # knob handle: axis this far in front of the column (towards -y)
     knob_neck: float = 0.045       # knob handle: cap bottom above the worktop
     cap_radius: float = 0.021      # knob handle: the cap the fingers pinch
     cap_half: float = 0.014        # knob handle: half height of the cap
@@ -97,7 +98,8 @@ class SinkSpec:
     def pivot_local(self) -> np.ndarray:
         """The handle's hinge point (local frame): the lever's pivot, or the knob axis's foot."""
         if self.handle_type == "knob":
-            return np.array([self.faucet_x + self.knob_side * self.knob_offset, self.faucet_y, self.top_z])
+            x = self.faucet_x + self.knob_side * self.knob_offset
+            return np.array([x, self.faucet_y - self.knob_forward, self.top_z])
         return np.array([self.faucet_x - 0.03, self.faucet_y, self.top_z + self.handle_z])
 
     @property
@@ -276,7 +278,7 @@ def _knob(faucet: ET.Element, s: SinkSpec) -> None:
     ET.SubElement(collar, "joint", name=s.temp_joint, type="hinge", axis="0 0 1", range=_fmt(TEMP_RANGE),
                   limited="true", damping="2", frictionloss="0.5", armature="0.01")
     ET.SubElement(collar, "geom", name=f"{s.name}_handle_collar", type="cylinder", pos="0 0 0.005",
-                  size="0.03 0.005", rgba=s.faucet_rgba, group="1")
+                  size="0.026 0.005", rgba=s.faucet_rgba, group="1")
     handle = ET.SubElement(faucet, "body", name=f"{s.name}_handle", pos=_fmt(pv))
     ET.SubElement(handle, "inertial", pos=_fmt([0, 0, s.cap_z]), mass="0.05", diaginertia="2e-5 2e-5 2e-5")
     ET.SubElement(handle, "joint", name=s.handle_joint, type="hinge", axis="0 0 1", range=_fmt(HANDLE_RANGE),

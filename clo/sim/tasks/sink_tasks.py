@@ -2,11 +2,12 @@
 PickPlaceSinkToCounter, rebuilt from MJCF primitives.
 
 Common deviations from RoboCasa, by necessity: the sink is the procedural fixture of
-:mod:`clo.sim.sink` (a single basin, one lever faucet; no meshes); the kitchen is one straight
-counter run (base cabinets and worktop left and right of the sink, :class:`clo.sim.scene.KitchenScene`);
-objects come from the primitive library :mod:`clo.sim.objects` (RoboCasa category names; a mug
-has a box handle); the water is a site whose alpha is
-set to 1 when on (RoboCasa uses 0.5 and also scales its radius with the pressure).
+:mod:`clo.sim.sink` (a single basin; a faucet with a lever or a knob handle, drawn per case,
+``Layout.meta["variation"]["handle_type"]``; no meshes); the sink's counter run has base
+cabinets and worktop left and right of the sink (:class:`clo.sim.scene.KitchenScene`); objects
+come from the primitive library :mod:`clo.sim.objects` (RoboCasa category names; a mug has a box
+handle); the water is a site whose alpha is set to 1 when on (RoboCasa uses 0.5 and also
+scales its radius with the pressure).
 
 The success predicates are small pure functions (:func:`water_on`, :func:`point_in_region`,
 :func:`obj_in_receptacle`; :func:`gripper_obj_far` is shared, from :mod:`clo.sim.tasks.predicates`)
@@ -87,7 +88,15 @@ class SinkTask(KitchenEnv):
             faucet_x=float(rng.uniform(-0.03, 0.03)), faucet_gap=faucet_gap,
             column_height=float(rng.uniform(0.42, 0.48)), spout_reach=spout_reach,
             handle_z=float(rng.uniform(0.10, 0.13)), lever_length=float(rng.uniform(0.09, 0.11)),
-            rgba=fixture_rgba(rng))
+            rgba=fixture_rgba(rng), **self._sample_handle_type(rng))
+
+    @staticmethod
+    def _sample_handle_type(rng: np.random.Generator) -> dict:
+        """The faucet's handle: a lever or a knob beside the column (either side), half each."""
+        handle_type = str(sk.HANDLE_TYPES[rng.integers(len(sk.HANDLE_TYPES))])
+        side = float(rng.choice([-1.0, 1.0]))
+        return {"handle_type": handle_type, "knob_side": side, "knob_offset": float(rng.uniform(0.10, 0.12)),
+                "knob_neck": float(rng.uniform(0.040, 0.050))}
 
     def _scene(self, rng: np.random.Generator) -> KitchenScene:
         spec = self._sample_sink(rng)
@@ -104,7 +113,8 @@ class SinkTask(KitchenEnv):
         s = self.sink
         lo, hi = s.basin_region()
         return {"sink_x": s.x, "sink_width": s.width, "basin_region": {"lo": lo, "hi": hi},
-                "basin_floor_z": s.floor_z, "counter_top_z": s.top_z,
+                "basin_floor_z": s.floor_z, "counter_top_z": s.top_z, "handle_type": s.handle_type,
+                "variation": {"fixture_variant": f"{s.handle_type}_faucet", "handle_type": s.handle_type},
                 "fixture_refs": {"sink": "sink", "counter": "countertop_left"}}
 
     def _counter_region(self, side: float, radius: float, size=(0.30, 0.40)) -> tuple[float, float, float, float]:
@@ -174,11 +184,13 @@ class _FaucetTask(SinkTask):
 
 
 class TurnOffSinkFaucet(_FaucetTask):
-    """TurnOffSinkFaucet (RoboCasa source task): the water runs; push the lever down.
+    """TurnOffSinkFaucet (RoboCasa source task): the water runs; push the lever down or turn the
+    knob back (clockwise seen from above).
 
     Initial handle q ~ U(0.40, 0.50) (RoboCasa set_handle_state "on"); success = not water_on with
-    water_on = 0.40 < (q mod 2pi) < pi. Deviations: procedural lever faucet (lever along -x,
-    knob at its end); the temperature and spout joints start at 0; 1-3 counter distractors.
+    water_on = 0.40 < (q mod 2pi) < pi. Deviations: procedural faucet (a lever along -x with a
+    ball at its end, or a knob on a neck beside the column); the temperature and spout joints
+    start at 0; 1-3 counter distractors.
     """
 
     task_name = "TurnOffSinkFaucet"
@@ -195,7 +207,8 @@ class TurnOffSinkFaucet(_FaucetTask):
 
 
 class TurnOnSinkFaucet(_FaucetTask):
-    """TurnOnSinkFaucet (RoboCasa): the water is off (q = 0); lift the lever until water_on.
+    """TurnOnSinkFaucet (RoboCasa): the water is off (q = 0); lift the lever (or turn the knob
+    counter-clockwise) until water_on.
 
     Deviations as for :class:`TurnOffSinkFaucet`.
     """

@@ -77,13 +77,15 @@ class _CounterScene(KitchenEnv):
 class TurnOnStove(_CounterScene):
     """RoboCasa TurnOnStove (target task).
 
-    A six-burner cooktop is built into the counter run, the robot in front of it. The target
-    knob is sampled from the seed (``Layout.meta["knob"]``) and set off (q = 0); the other knobs
+    A cooktop with 4, 5 or 6 burners and its knobs on the front face or on top of the slab
+    (``Layout.meta["variation"]["fixture_variant"]``, e.g. ``5_burner_top_knobs``) is built into
+    the counter run, the robot in front of it. The target knob is sampled from the seed among the
+    stove's burners (``Layout.meta["knob"]``) and set off (q = 0); the other knobs
     are off too. Cookware (a pan or a pot) stands on the target burner with p = 0.5, else on a
     random burner. Success: ``0.35 <= abs(q mod 2pi) <= 2pi - 0.35`` for the target knob; the
     flame sites' alpha follows the knobs after every control step.
 
-    Deviations: procedural cooktop with front-face lever knobs (:mod:`clo.sim.stove`); the
+    Deviations: procedural cooktop with lever-fin knobs (:mod:`clo.sim.stove`); the
     cookware is one flat cylinder; RoboCasa does not place distractors for this task but the
     project's common protocol adds 1-3 on the counter.
     """
@@ -91,33 +93,47 @@ class TurnOnStove(_CounterScene):
     task_name = "TurnOnStove"
 
     def sample_layout(self, rng: np.random.Generator) -> Layout:
-        sx = float(rng.uniform(-0.6, 0.6))
-        width = float(rng.uniform(0.76, 0.90))
-        spec = st.StoveSpec("stove", x=sx, width=width, depth=COUNTER_DEPTH,
-                            knob_z=float(rng.uniform(0.835, 0.855)),
-                            knob_pitch=float(rng.uniform(0.09, 0.10)),
-                            burner_x=float(width * rng.uniform(0.30, 0.33)),
-                            burner_radius=float(rng.uniform(0.075, 0.09)), rgba=fixture_rgba(rng))
+        spec = self._sample_stove(rng)
         self.stove = spec
-        hw = width / 2
+        sx, hw = spec.x, spec.width / 2
         scene = KitchenScene(rng, sx)
         scene.add_fixture(st.stove(spec), "stove")
         scene.counter_run(gap=(sx - hw, sx + hw), built_in=True)
         scene.place_robot()
-        knob = str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
+        locs = spec.burners
+        knob = str(locs[rng.integers(len(locs))])
         on_target = bool(rng.random() < 0.5)
-        pan_loc = knob if on_target else str(st.BURNER_LOCS[rng.integers(len(st.BURNER_LOCS))])
+        pan_loc = knob if on_target else str(locs[rng.integers(len(locs))])
         pan = sample_object(rng, "cookware", name="obj_cookware")
         c = spec.burner_local(pan_loc)
         pan.pos = [sx + float(c[0]), float(c[1]), spec.top_z + pan.half_height + 0.002]
         scene.add(pan, footprint=False)  # on the cooktop
         scene.keep_out_fixture(sx, hw, STOVE_KEEP_OUT)
         scene.add_distractors()
+        variant = f"{len(locs)}_burner_{spec.knob_panel}_knobs"
         return scene.layout({
-            "stove_x": sx, "stove_width": width, "knob": knob, "knob_joint": spec.joint_name(knob),
-            "knob_order": list(st.KNOB_ORDER), "cookware_loc": pan_loc, "cookware_category": pan.category,
-            "cookware_on_target": pan_loc == knob,
-            "fixture_refs": {"stove": "stove", "counter": "countertop_left"}})
+            "stove_x": sx, "stove_width": spec.width, "knob": knob, "knob_joint": spec.joint_name(knob),
+            "knob_order": list(spec.knob_order), "knob_panel": spec.knob_panel, "burners": list(locs),
+            "cookware_loc": pan_loc, "cookware_category": pan.category, "cookware_on_target": pan_loc == knob,
+            "fixture_refs": {"stove": "stove", "counter": "countertop_left"},
+            "variation": {"fixture_variant": variant}})
+
+    @staticmethod
+    def _sample_stove(rng: np.random.Generator) -> st.StoveSpec:
+        """4, 5 or 6 burners (4: a 0.60-0.76 m cooktop, else 0.76-0.90 m), knobs on the front
+        face or on top (top: the burners move back to leave a knob strip at the front)."""
+        n = int(rng.choice(sorted(st.BURNER_SETS)))
+        panel = str(st.KNOB_PANELS[rng.integers(len(st.KNOB_PANELS))])
+        sx = float(rng.uniform(-0.6, 0.6))
+        width = float(rng.uniform(0.60, 0.76) if n == 4 else rng.uniform(0.76, 0.90))
+        rows = ({"burner_front_y": float(rng.uniform(0.22, 0.24)), "burner_rear_y": float(rng.uniform(0.44, 0.46)),
+                 "knob_top_y": float(rng.uniform(0.05, 0.06))} if panel == "top" else {})
+        return st.StoveSpec("stove", x=sx, width=width, depth=COUNTER_DEPTH,
+                            knob_z=float(rng.uniform(0.835, 0.855)),
+                            knob_pitch=float(rng.uniform(0.09, 0.10)),
+                            burner_x=float(width * rng.uniform(0.30, 0.33)),
+                            burner_radius=float(rng.uniform(0.075, 0.09)), rgba=fixture_rgba(rng),
+                            burners=st.BURNER_SETS[n], knob_panel=panel, **rows)
 
     @property
     def knob(self) -> str:
@@ -128,12 +144,12 @@ class TurnOnStove(_CounterScene):
 
     def _update_flames(self) -> None:
         m = self.sim.model
-        for loc in st.BURNER_LOCS:
+        for loc in self.stove.burners:
             sid = m.site_name2id(self.stove.flame_site(loc))
             m.site_rgba[sid][3] = st.flame_alpha(self.knob_q(loc))
 
     def init_articulation(self, rng: np.random.Generator) -> None:
-        for loc in st.BURNER_LOCS:
+        for loc in self.stove.burners:
             self.sim.data.set_joint_qpos(self.stove.joint_name(loc), 0.0)
         self.sim.forward()
         self._update_flames()
@@ -159,15 +175,21 @@ class TurnOnStove(_CounterScene):
 
 # ------------------------------------------------------------------ coffee machine
 class _CoffeeTask(_CounterScene):
-    """A coffee machine standing on the counter, the robot in front of it."""
+    """A coffee machine standing on the counter, the robot in front of it. The machine's model
+    (:data:`clo.sim.coffee.COFFEE_MODELS`: compact, standard, tall) and its button placement are
+    drawn per case (``Layout.meta["variation"]["fixture_variant"]``, e.g. ``tall_top_button``)."""
 
     def _machine(self, rng) -> tuple[cf.CoffeeMachineSpec, KitchenScene]:
         sx = float(rng.uniform(-0.6, 0.6))
+        model = str(sorted(cf.COFFEE_MODELS)[rng.integers(len(cf.COFFEE_MODELS))])
+        sizes = {k: float(rng.uniform(*r)) for k, r in cf.COFFEE_MODELS[model].items()}
         spec = cf.CoffeeMachineSpec(
-            "coffee_machine", x=sx, y=float(rng.uniform(0.10, 0.14)), z=COUNTER_TOP,
-            width=float(rng.uniform(0.20, 0.24)), depth=float(rng.uniform(0.30, 0.34)),
-            height=float(rng.uniform(0.38, 0.42)), rgba=cf.BODY_COLOURS[rng.integers(len(cf.BODY_COLOURS))])
+            "coffee_machine", x=sx, y=float(rng.uniform(0.10, 0.14)), z=COUNTER_TOP, **sizes,
+            rgba=cf.BODY_COLOURS[rng.integers(len(cf.BODY_COLOURS))],
+            button_place=str(cf.BUTTON_PLACES[rng.integers(len(cf.BUTTON_PLACES))]),
+            button_side=float(rng.choice([-1.0, 1.0])))
         self.coffee_machine = spec
+        self.coffee_model = model
         scene = KitchenScene(rng, sx)
         scene.add_fixture(cf.coffee_machine(spec), "coffee_machine")
         scene.counter_run()
@@ -178,8 +200,9 @@ class _CoffeeTask(_CounterScene):
         s = self.coffee_machine
         return {"coffee_machine_x": s.x, "coffee_machine_front_y": s.y, "coffee_machine_width": s.width,
                 "coffee_machine_height": s.height, "receptacle_site": s.receptacle_site,
-                "start_buttons": [s.start_button],
-                "fixture_refs": {"coffee_machine": "coffee_machine", "counter": "countertop"}}
+                "start_buttons": [s.start_button], "button_place": s.button_place,
+                "fixture_refs": {"coffee_machine": "coffee_machine", "counter": "countertop"},
+                "variation": {"fixture_variant": f"{self.coffee_model}_{s.button_place}_button"}}
 
     def mug_pos(self) -> np.ndarray:
         return self.obj_pos("obj_mug")
@@ -252,7 +275,8 @@ class StartCoffeeMachine(_CoffeeTask):
     turned_on and the gripper > 0.15 m from every start button. ``latch_state()`` returns
     ``{"turned_on": bool}``; demos store it and replays restore it.
 
-    Deviations: one box start button on the dispenser head's front face.
+    Deviations: one box start button, on the dispenser head's front face or on its top, left or
+    right of the nozzle (``Layout.meta["button_place"]``).
     """
 
     task_name = "StartCoffeeMachine"
