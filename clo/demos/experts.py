@@ -107,7 +107,8 @@ def grasp_finger_axis(env: KitchenEnv, name: str) -> np.ndarray | None:
 
 
 class OpenDrawerExpert:
-    """Hook the closed gripper behind the handle bar and pull the drawer straight out.
+    """Hook the closed gripper behind the handle (a bar, or the lip of a recessed pull), or pinch a
+    knob's neck with the open fingers, and pull the drawer straight out.
 
     The gripper keeps the orientation it starts with, except after a descent that stalls short
     of the hook depth: on a low drawer to the robot's right the wrist (the Panda's joint-6
@@ -117,52 +118,80 @@ class OpenDrawerExpert:
 
     RETRY_PITCH = 0.45    # rad: fingertips tilted forward on the second descent
     SHORT = 0.005         # a stall this far above the hook's exit depth is a blocked descent
+    CLOSE_STEPS = 10      # closing on a knob's neck
+    HOOK_DEPTH = 0.012    # the hook's descent ends this far above the hook point ...
+    PINCH_DEPTH = 0.004   # ... a pinch's this far above the neck's axis
+    RETRIES = 3           # new grasps after a stalled pull
 
     def __init__(self, env: KitchenEnv):
         self.env = env
         self.phase = "approach"
         self._recent: list[np.ndarray] = []
         self._rot: np.ndarray | None = None  # held grip orientation (set for the retry only)
+        self._closing = 0
+        self._pull_z: float | None = None
+        self._retries = 0
+        self.pinch = env.drawer.pinch
 
     def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
         """True when the end effector has moved less than tol over the last window steps."""
         self._recent = (self._recent + [eef])[-window:]
         return len(self._recent) == window and np.linalg.norm(self._recent[-1] - self._recent[0]) < tol
 
-    def move(self, target, gain: float = 1.0, max_speed: float = 1.0) -> np.ndarray:
-        a = move_action(self.env, target, gripper=1.0, gain=gain, max_speed=max_speed)
+    def move(self, target, gain: float = 1.0, max_speed: float = 1.0, gripper: float = 1.0) -> np.ndarray:
+        a = move_action(self.env, target, gripper=gripper, gain=gain, max_speed=max_speed)
         return a if self._rot is None else orient(self.env, a, self._rot)
 
     def act(self) -> np.ndarray:
         env = self.env
-        handle = env.site_pos(env.drawer.handle_site)
-        face_y = handle[1] + env.drawer.handle_offset  # drawer face plane (moves with the drawer)
-        hook = np.array([handle[0], (handle[1] + face_y) / 2 - 0.004, handle[2] - 0.018])
+        hook = env.site_pos(env.drawer.handle_site) + env.drawer.hook_offset
         above = hook + np.array([0.0, 0.0, 0.10])
         eef = env.eef_pos()
+        open_hand = -1.0 if self.pinch else 1.0  # gripper on the way down
         if self.phase == "approach":
             turned = self._rot is None or np.linalg.norm(rot_error(env, self._rot)) < 0.1
             if np.linalg.norm(eef - above) < 0.02 and turned:
                 self.phase = "descend"
-            return self.move(above, gain=1.5)
+            return self.move(above, gain=1.5, gripper=open_hand)
         if self.phase == "descend":
-            depth = hook[2] + 0.012
-            if eef[2] < depth:
+            self._descend_step(eef, hook)
+            return self.move(hook, gain=1.2, max_speed=0.6, gripper=open_hand)
+        if self.phase == "close":
+            self._closing += 1
+            if self._closing >= self.CLOSE_STEPS:
+                self._pull_z = eef[2]  # pull level with the pinch: pressing down jams the slide
                 self.phase = "pull"
-            elif self.stalled(eef):
-                if eef[2] > depth + self.SHORT and self._rot is None:
-                    self._rot = target_rot(env, self.RETRY_PITCH)  # blocked high: lift, pitch, retry
-                    self._recent = []
-                    self.phase = "approach"
-                else:
-                    self.phase = "pull"
-            return self.move(hook, gain=1.2, max_speed=0.6)
+            return self.move(hook, gain=1.0, max_speed=0.3)
         if self.phase == "pull":
-            if env.task_state()["open_fraction"] >= 0.97:
-                self.phase = "release"
-            target = np.array([hook[0], hook[1] - 0.08, hook[2]])
+            self._pull_step(eef)
+            target = np.array([hook[0], hook[1] - 0.08, hook[2] if self._pull_z is None else self._pull_z])
             return self.move(target, gain=1.0, max_speed=0.5)
         return self.move(eef + np.array([0.0, 0.0, 0.05]))
+
+    def _pull_step(self, eef: np.ndarray) -> None:
+        """Done when open; a pull that stalls short of open (the forearm caught on the worktop's
+        edge, the hand slipped off) lifts, pitches the fingertips forward and grasps again."""
+        if self.env.task_state()["open_fraction"] >= 0.97:
+            self.phase = "release"
+        elif self.stalled(eef, window=25) and self._retries < self.RETRIES:
+            self._retries += 1
+            self._rot = target_rot(self.env, self.RETRY_PITCH)
+            self._recent, self._closing, self._pull_z = [], 0, None
+            self.phase = "approach"
+
+    def _descend_step(self, eef: np.ndarray, hook: np.ndarray) -> None:
+        """Down to the hook depth; a descent blocked high lifts back and retries pitched forward."""
+        grip = "close" if self.pinch else "pull"
+        depth = hook[2] + (self.PINCH_DEPTH if self.pinch else self.HOOK_DEPTH)
+        if eef[2] < depth:
+            self.phase = grip
+        elif self.stalled(eef):
+            if eef[2] > depth + self.SHORT and self._rot is None:
+                self._rot = target_rot(self.env, self.RETRY_PITCH)  # blocked high: lift, pitch, retry
+                self.phase = "approach"
+            else:
+                self.phase = grip
+            self._recent = []
 
 
 EXPERTS = {"OpenDrawer": OpenDrawerExpert}

@@ -11,8 +11,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from clo.demos.experts import base_xy, grasp_finger_axis
+from clo.demos.experts import base_xy
 from clo.demos.experts_cabinet_base import CabinetExpertBase, orient_error, rot_z
+from clo.demos.grasp import plan_grasp
 from clo.sim.kitchen_env import KitchenEnv
 
 
@@ -79,10 +80,16 @@ class OpenCabinetExpert(CabinetExpertBase):
     DONE_NORM = 0.95     # pull until this open (success needs 0.90)
     OPEN_ENOUGH = 0.915  # when the pull stalls beyond this, the door counts as done
     REACH = 0.60         # horizontal base-to-handle distance the hand still grasps from
+    TORSO_REF = 1.26     # handle height the arm reaches with the torso down; higher ones raise it
+    TORSO_MAX = 0.30
 
     def __init__(self, env: KitchenEnv):
         super().__init__(env)
         self.doors = [d.key for d in env.cabinet.door_infos]
+        grasp_z = env.site_pos(env.cabinet.handle_site(self.doors[0]))[2]
+        self.torso = float(np.clip(grasp_z - self.TORSO_REF, 0.0, self.TORSO_MAX))
+        self.hand = -1.0 if env.cabinet.pinch else 1.0  # gripper on the way to the handle: open
+        # to close on a bar or a knob's neck, closed to hook a recessed pull
         self.k = 0
         self._lift_to = None
         self.regrasp = False
@@ -155,12 +162,12 @@ class OpenCabinetExpert(CabinetExpertBase):
         above = now.grasp + np.array([0.0, 0.0, 0.09])
         if np.linalg.norm(now.eef - above) < 0.01 and orient_error(self.env, now.fdir, self.tilt, self.tilt_dir) < 0.06:
             self.goto("descend")
-        return self.move(above, -1.0, now.fdir, gain=1.5)
+        return self.move(above, self.hand, now.fdir, gain=1.5)
 
     def _descend(self, now: _DoorNow) -> np.ndarray:
         if np.linalg.norm(now.eef - now.grasp) < 0.006 or (self._phase_steps > 20 and self.stalled(now.eef)):
             self.goto("close")
-        return self.move(now.grasp, -1.0, now.fdir, gain=1.2, max_speed=0.35)
+        return self.move(now.grasp, self.hand, now.fdir, gain=1.2, max_speed=0.35)
 
     def _close(self, now: _DoorNow) -> np.ndarray:
         if self._phase_steps >= 10:
@@ -227,7 +234,8 @@ class PickPlaceCounterToCabinetExpert(CabinetExpertBase):
     floor, open, back out of the cabinet until well clear of the object."""
 
     CLEAR = 0.05        # object bottom above the cabinet floor while carrying
-    torso = 0.25        # a raised shoulder reaches further forward at cabinet height
+    TORSO_AT_FLOOR = (1.05, 0.25)  # (cabinet floor z, torso): a raised shoulder reaches further
+    TORSO_MAX = 0.34               # forward at cabinet height; higher floors raise it further
     tilt = 0.45         # fingertips lead: the wrist stays out of the cabinet, under its top
     HAND_HALF = 0.115   # the hand's half width along the finger axis (keeps it off the side walls)
     GRASP_BELOW_TOP = 0.028
@@ -242,13 +250,14 @@ class PickPlaceCounterToCabinetExpert(CabinetExpertBase):
         self.radius = float(np.linalg.norm(size[:2]) if self.spec.shape == "box" else size[0])
         self.place = None
         self.offset = None
+        floor, torso = self.TORSO_AT_FLOOR
+        self.torso = float(np.clip(torso + env.cabinet.floor_z - floor, 0.0, self.TORSO_MAX))
 
     def finger_dir(self) -> np.ndarray:
-        if self.spec.shape != "box":
-            axis = grasp_finger_axis(self.env, "obj")  # a mug: fingers clear of the handle
-            return np.array([1.0, 0.0]) if axis is None else axis
-        x = self.env.obj_rot("obj")[:, 0]  # fingers across the box's x extent
-        return x[:2] / (np.linalg.norm(x[:2]) + 1e-9)
+        """The grasp's finger axis (:mod:`clo.demos.grasp`); also keeps its grasp point's xy."""
+        g = plan_grasp(self.env, "obj")
+        self._gxy = g.point[:2]
+        return g.finger_axis
 
     def place_target(self, obj: np.ndarray) -> np.ndarray:
         c = self.env.cabinet
@@ -278,18 +287,18 @@ class PickPlaceCounterToCabinetExpert(CabinetExpertBase):
     # ------------------------------------------------------------ phases (one step each)
     def _approach(self, now: _PickNow) -> np.ndarray:
         obj = now.obj
-        above = np.array([obj[0], obj[1], obj[2] + self.hh + 0.08])
+        above = np.r_[self._gxy, obj[2] + self.hh + 0.08]
         if np.linalg.norm(now.eef - above) < 0.015 and orient_error(self.env, now.fdir, self.tilt) < 0.08:
             self.goto("descend")
         return self.move(above, -1.0, now.fdir, gain=1.5)
 
     def _descend(self, now: _PickNow) -> np.ndarray:
         eef, obj, fdir = now.eef, now.obj, now.fdir
-        target = np.array([obj[0], obj[1], now.grasp_z])
-        if (np.linalg.norm(eef[:2] - obj[:2]) > self.XY_TOL and eef[2] < obj[2] + self.hh + 0.045
+        target = np.r_[self._gxy, now.grasp_z]
+        if (np.linalg.norm(eef[:2] - self._gxy) > self.XY_TOL and eef[2] < obj[2] + self.hh + 0.045
                 and self._phase_steps < 40):
             # fingertips near the top: centre over the object before going lower
-            return self.move(np.array([obj[0], obj[1], eef[2]]), -1.0, fdir, gain=1.2, max_speed=0.6)
+            return self.move(np.r_[self._gxy, eef[2]], -1.0, fdir, gain=1.2, max_speed=0.6)
         if (np.linalg.norm(eef - target) < 0.008 or (self._phase_steps > 15 and self.stalled(eef, window=10))
                 or self._phase_steps > 45):
             self.goto("close")
@@ -299,7 +308,7 @@ class PickPlaceCounterToCabinetExpert(CabinetExpertBase):
         if self._phase_steps >= 12:
             self._grasp_xy = now.eef[:2].copy()
             self.goto("lift")
-        return self.move(np.array([now.obj[0], now.obj[1], now.grasp_z]), 1.0, now.fdir, gain=1.0, max_speed=0.3)
+        return self.move(np.r_[self._gxy, now.grasp_z], 1.0, now.fdir, gain=1.0, max_speed=0.3)
 
     def _lift(self, now: _PickNow) -> np.ndarray:
         """Straight up from the grasp (objects near the robot may stop short)."""

@@ -6,8 +6,13 @@ the kitchen is one straight counter run with a plain wall behind it; the wall ca
 parametric fixture of :mod:`clo.sim.cabinet` (one interior compartment, no shelf board, vertical
 bar handles low on the doors); objects come from the primitive library :mod:`clo.sim.objects`
 (RoboCasa category names; a mug has a box handle) and the scene from :class:`clo.sim.scene.KitchenScene`.
-The wall cabinet hangs lower over the counter than RoboCasa's (underside 1.02-1.08 m, 9-15 cm
-above the worktop) so that its shelf region lies in the spec's height band z 1.0-1.5 m.
+Wall cabinets vary per case: single door (hinged left or right) or double doors, width, depth
+0.32-0.40 m (RoboCasa's are 0.40 m deep), height, handle (bar, recessed pull or knob, see
+:mod:`clo.sim.handles`) and mounting height: the underside at 1.10-1.40 m (RoboCasa's wall
+cabinets hang at ~1.4 m; lower ones within the PandaOmron's reach with its torso raised), so the
+cabinet floor, its shelf surface, lies in RoboCasa's band z 1.0-1.5 m. ``meta["variation"]``
+records ``fixture_variant`` (``single_door``/``double_door``), ``hinge_side`` (``left``/``right``,
+``both`` for double doors) and ``handle_type``.
 
 The success predicates are small pure functions (:func:`drawer_close_success`,
 :func:`doors_open`, :func:`bbox_corners`, :func:`obj_inside_region`,
@@ -19,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from clo.sim import cabinet as cb
+from clo.sim.handles import HANDLE_TYPES
 from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import footprint_radius, half_extents, sample_object
 from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
@@ -35,6 +41,12 @@ DOOR_KEEP_OUT = 0.08        # distractors stay this far beside the cabinet (open
 # open travel (0.55 * depth) of a drawer this deep, so we scale by our depth / this reference.
 ROBOCASA_DRAWER_DEPTH = 0.30 / 0.55
 CLOSE_INIT_Q = (-0.30, -0.27)
+CABINET_BOTTOM = (1.10, 1.40)   # wall cabinet underside (m)
+CABINET_DEPTH = (0.32, 0.40)
+CABINET_HEIGHT = (0.45, 0.70)
+SINGLE_WIDTH = (0.40, 0.55)
+DOUBLE_WIDTH = (0.60, 0.90)
+WALL_ABOVE = 0.05               # the wall reaches this far above the cabinet's top
 
 
 # ------------------------------------------------------------------ pure success predicates
@@ -108,16 +120,17 @@ class CabinetTask(KitchenEnv):
 
     def _sample_cabinet(self, rng: np.random.Generator) -> cb.WallCabinetSpec:
         doors = str(rng.choice(["single", "double"]))
-        width = float(rng.uniform(0.40, 0.55) if doors == "single" else rng.uniform(0.60, 0.80))
-        depth = float(rng.uniform(0.30, 0.34))
-        height = float(rng.uniform(0.40, 0.46))
-        z = float(rng.uniform(1.02, 1.08))
+        width = float(rng.uniform(*(SINGLE_WIDTH if doors == "single" else DOUBLE_WIDTH)))
+        depth = float(rng.uniform(*CABINET_DEPTH))
+        height = float(rng.uniform(*CABINET_HEIGHT))
+        z = float(rng.uniform(*CABINET_BOTTOM))
         hinge = str(rng.choice(["left", "right"]))
+        handle = str(rng.choice(HANDLE_TYPES))
         sx = float(rng.uniform(-0.6, 0.6))  # where along the counter run the cabinet hangs
         rgba = fixture_rgba(rng)
         return cb.WallCabinetSpec("cabinet", x=sx, y=COUNTER_DEPTH - depth, z=z, width=width, depth=depth,
                                   height=height, doors=doors, hinge=hinge if doors == "single" else "left",
-                                  rgba=rgba, door_rgba=rgba)
+                                  handle=handle, rgba=rgba, door_rgba=rgba)
 
     def _scene(self, rng: np.random.Generator) -> KitchenScene:
         spec = self._sample_cabinet(rng)
@@ -125,18 +138,27 @@ class CabinetTask(KitchenEnv):
         scene = KitchenScene(rng, spec.x)
         scene.add_fixture(cb.wall_cabinet(spec), "cabinet")
         scene.counter_run()
-        scene.add_wall()
+        scene.add_wall(height=spec.z + spec.height + WALL_ABOVE - COUNTER_TOP)
         # Robot: 0.20 m out from the counter front, lined up sideways with the cabinet, facing it.
         scene.place_robot()
         scene.keep_out_fixture(spec.x, spec.width / 2, DOOR_KEEP_OUT)
         return scene
+
+    def _layout(self, scene: KitchenScene, meta: dict) -> Layout:
+        """The scene's layout with the cabinet's meta and variation record."""
+        s = self.cabinet
+        layout = scene.layout({**self._cabinet_meta(), **meta})
+        layout.meta.setdefault("variation", {}).update({
+            "fixture_variant": f"{s.doors}_door", "hinge_side": s.hinge if s.doors == "single" else "both",
+            "handle_type": s.handle})
+        return layout
 
     def _cabinet_meta(self) -> dict:
         s = self.cabinet
         lo, hi = s.shelf_region()
         return {"cabinet_x": s.x, "cabinet_front_y": s.y, "cabinet_bottom_z": s.z, "cabinet_width": s.width,
                 "cabinet_depth": s.depth, "cabinet_height": s.height, "cabinet_doors": s.doors,
-                "cabinet_hinge": s.hinge if s.doors == "single" else "both",
+                "cabinet_hinge": s.hinge if s.doors == "single" else "both", "cabinet_handle": s.handle,
                 "door_joints": s.joint_names,
                 "door_ranges": {d.joint: [d.qmin, d.qmax] for d in s.door_infos},
                 "shelf_region": {"lo": lo, "hi": hi}, "shelf_floor_z": s.floor_z,
@@ -199,7 +221,7 @@ class OpenCabinet(CabinetTask):
                    spec.floor_z + obj.half_height + 0.003]
         scene.add(obj, footprint=False)  # on the cabinet floor, above the worktop
         scene.add_distractors()
-        return scene.layout({**self._cabinet_meta(), "obj": obj.name})
+        return self._layout(scene, {"obj": obj.name})
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         for d in self.cabinet.door_infos:
@@ -244,9 +266,9 @@ class PickPlaceCounterToCabinet(CabinetTask):
         scene.add(back, footprint=False)
         scene.add_distractors(n_range=(1, 3))
         norms = {d.key: float(rng.uniform(0.90, 1.00)) for d in spec.door_infos}
-        return scene.layout({**self._cabinet_meta(), "obj": obj.name, "obj_category": obj.category,
-                             "door_init_norms": norms,
-                             "obj_region": {"x0": region[0], "x1": region[1], "y0": region[2], "y1": region[3]}})
+        return self._layout(scene, {"obj": obj.name, "obj_category": obj.category, "door_init_norms": norms,
+                                    "obj_region": {"x0": region[0], "x1": region[1], "y0": region[2],
+                                                   "y1": region[3]}})
 
     def init_articulation(self, rng: np.random.Generator) -> None:
         for d in self.cabinet.door_infos:
