@@ -39,8 +39,8 @@ ALTERNATIVES = {
     "interior": {"wood": 2, "noise": 2, "flat": 1},
     "neutral": {"noise": 1, "flat": 1},
 }
-# Texture repeats per metre (texuniform): about 0.4-1 m of wood or stone per image, tiles of 0.1-0.3 m.
-REPEAT = {"wood": (1.0, 2.0), "marble": (0.8, 1.6), "checker": (1.7, 5.0), "gradient": (0.4, 1.0),
+# Texture repeats per metre (texuniform): about 0.5-1 m of wood or stone per image, tiles of 8-20 cm.
+REPEAT = {"wood": (1.0, 2.0), "marble": (0.8, 1.6), "checker": (2.5, 6.0), "gradient": (0.4, 1.0),
           "noise": (1.0, 3.0), "flat": (1.0, 1.0)}
 REPEAT_SCALE = {"floor": 0.6}   # floor tiles and boards come larger
 # (specular, shininess) ranges per surface.
@@ -154,8 +154,8 @@ def _second_colour(rng: np.random.Generator, family: str, rgb: Rgb) -> Rgb:
     base = np.asarray(rgb)
     if family == "noise":
         return _rgb(base * rng.uniform(0.65, 0.85) if base.mean() > 0.35 else base + rng.uniform(0.12, 0.25))
-    if family == "checker":
-        return _rgb(base * rng.uniform(0.6, 0.85) if base.mean() > 0.3 else base + rng.uniform(0.15, 0.3))
+    if family == "checker":   # tiles a shade apart, not a chessboard
+        return _rgb(base * rng.uniform(0.72, 0.9) if base.mean() > 0.3 else base + rng.uniform(0.08, 0.18))
     return _rgb(base * rng.uniform(0.7, 0.85))
 
 

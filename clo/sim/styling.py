@@ -3,9 +3,9 @@
 :func:`apply_style` works on the assembled model (arena, fixtures, robot, objects): it adds one
 texture and material per surface role, gives every visible fixture geom the material of its
 role (found from the geom's part name, ``{instance}_{part}``, then from the fixture's class; a
-neutral material otherwise), restyles the arena's floor and walls, replaces the arena's lights
-with the style's set-up and sets the headlight. The robot and the free objects keep their own
-colours. Only visual attributes change: the physics is the same.
+neutral material otherwise), restyles the arena's floor and drops its (visual-only) room walls,
+replaces the arena's lights with the style's set-up and sets the headlight. The robot and the
+free objects keep their own colours. Nothing that collides or moves changes: the physics is the same.
 """
 from __future__ import annotations
 
@@ -35,7 +35,8 @@ HARDWARE = re.compile(PART_ROLES[1][0])
 CLASS_ROLES = {"counter": "panel", "drawer": "panel", "cabinet": "panel", "sink": "panel", "stove": "panel",
                "microwave": "appliance", "coffee_machine": "appliance", "wall": "wall"}
 PANEL_CLASSES = ("counter", "drawer", "cabinet")   # whose handles may match the panel
-ARENA_ROLES = {"floor": "floor"}                    # world geoms of the arena; "wall*" -> wall
+ARENA_WALL = re.compile(r"wall_\w+_visual")   # EmptyArena's room walls (visual only)
+FLOOR_HALF = 12.0
 
 
 def _fmt(v) -> str:
@@ -53,17 +54,22 @@ def part_role(part: str, cls: str, matching_handles: bool = False) -> str:
 
 
 def _texture(name: str, s: Surface, kind: str) -> ET.Element | None:
-    """The texture element of a surface (``kind``: "cube" for solids, "2d" for the floor plane)."""
+    """The texture element of a surface (``kind``: "2d" or "cube"; see :func:`add_materials`).
+
+    A cube texture shows one image per face, so a checker there would be four tiles per face
+    (a metre or more each on a counter front): cube variants of checker surfaces are speckled
+    in the same two colours instead, and cube noise is finer since it stretches with the face.
+    """
     attrs = {"name": name, "type": kind}
-    if s.family in textures.IMAGE_FAMILIES:
-        attrs["file"] = str(textures.texture_path(s.family, s.variant))
-    elif s.family == "checker":
-        attrs.update(builtin="checker", rgb1=_fmt(s.rgb), rgb2=_fmt(s.rgb2), width="64", height="64")
-    elif s.family == "gradient":
-        attrs.update(builtin="gradient", rgb1=_fmt(s.rgb), rgb2=_fmt(s.rgb2), width="64", height="64")
-    elif s.family == "noise":
+    family = "noise" if s.family == "checker" and kind == "cube" else s.family
+    if family in textures.IMAGE_FAMILIES:
+        attrs["file"] = str(textures.texture_path(family, s.variant))
+    elif family in ("checker", "gradient"):
+        attrs.update(builtin=family, rgb1=_fmt(s.rgb), rgb2=_fmt(s.rgb2), width="64", height="64")
+    elif family == "noise":
+        px = "512" if kind == "cube" else "128"
         attrs.update(builtin="flat", mark="random", random=_fmt(s.random), rgb1=_fmt(s.rgb),
-                     markrgb=_fmt(s.rgb2), width="128", height="128")
+                     markrgb=_fmt(s.rgb2), width=px, height=px)
     else:
         return None
     return ET.Element("texture", attrs)
@@ -133,12 +139,17 @@ def style_fixtures(worldbody: ET.Element, classes: dict[str, str], style: Style)
 
 
 def style_arena(worldbody: ET.Element) -> None:
-    """The arena's own world geoms: the floor plane and the visual walls."""
+    """The arena's world geoms: the floor plane gets the floor material and is drawn out to
+    ``FLOOR_HALF`` (a plane collides everywhere whatever its size; the size only bounds its
+    drawing), and EmptyArena's visual room walls go: the kitchen layout builds its own walls, and
+    the arena's fixed room would cut through a kitchen placed elsewhere in the world."""
     for geom in worldbody.findall("geom"):
         name = geom.get("name", "")
-        role = ARENA_ROLES.get(name, "wall" if name.startswith("wall") else None)
-        if role is not None:
-            _set_material(geom, role)
+        if name == "floor":
+            _set_material(geom, "floor")
+            geom.set("size", _fmt([FLOOR_HALF, FLOOR_HALF, 0.125]))
+        elif ARENA_WALL.fullmatch(name):
+            worldbody.remove(geom)
 
 
 def _light_element(spec: LightSpec, frame: TaskFrame, anchor_x: float) -> ET.Element:
