@@ -239,17 +239,19 @@ def test_scene_is_deterministic_and_names_fixtures():
     a, b, c = build(5), build(5), build(6)
     assert [vars(o) for o in a.objects] == [vars(o) for o in b.objects] and a.robot_pos == b.robot_pos
     assert a.robot_pos != c.robot_pos
-    assert set(a.fixture_classes) == {"counter_left", "counter_right", "countertop_left", "countertop_right"}
-    assert a.robot_yaw == pytest.approx(np.pi / 2) and a.meta == {"k": 1, "counter_keep_out": []}
-    lat, y = a.robot_pos
+    assert {"counter_left", "counter_right", "countertop_left", "countertop_right"} <= set(a.fixture_classes)
+    assert a.robot_yaw == pytest.approx(np.pi / 2 + a.frame[3])   # the kitchen's world yaw (clo.sim.layouts)
+    assert a.meta["k"] == 1 and a.meta["counter_keep_out"] == []
+    lat, y = a.robot_task_pos()
     assert abs(lat - 0.1) <= sc.ROBOT_LATERAL_JITTER
     assert abs(y + sc.BASE_CLEARANCE + sc.BASE_FRONT_EXTENT) <= sc.ROBOT_DEPTH_JITTER
     rng = np.random.default_rng(0)
     s = sc.KitchenScene(rng, 0.0)
     s.counter_run(gap=(-0.3, 0.3))
-    assert set(s.classes) == {"counter_left", "counter_right", "countertop"}
     with pytest.raises(RuntimeError, match="place_robot"):
         s.layout({})
+    s.place_robot()
+    assert {"counter_left", "counter_right", "countertop"} <= set(s.layout({}).fixture_classes)
 
 
 def test_no_free_spot_is_an_error():

@@ -41,8 +41,8 @@ PENINSULA_AISLE = (2.20, 3.10)
 PENINSULA_LENGTH = (1.90, 2.55)
 CORNER_RUN_LENGTH = (1.10, 3.00)
 ROOM_DEPTH = 3.0              # side walls reach this far out from the back wall's run
-CLEAR = 0.25                  # a corner run's front or a side wall stays this far outside the span
-OPEN_CLEAR = 0.10             # an open run end stays this far outside the span
+CLEAR = 0.25                  # a corner run's front stays this far outside the span (the run goes on under it)
+END_CLEAR = 0.40              # a side wall or an open run end: free worktop for distractors beside the span
 END_SLACK = 0.9               # how much farther than needed an end may be
 WALL_CAB_P = 0.7              # a wall-backed structure has wall cabinets with this probability
 MIN_PIECE = 0.30              # wall cabinets shorter than this are left out
@@ -154,7 +154,7 @@ def _uniform(rng: np.random.Generator, lo_hi) -> float:
 
 def _end(rng, kind: str, need: float) -> float:
     """Distance from the span's edge out to a run end of ``kind`` (a corner: to its front face)."""
-    clear = OPEN_CLEAR if kind == "open" else CLEAR
+    clear = CLEAR if kind == "corner" else END_CLEAR
     return clear + need + float(rng.uniform(0.0, END_SLACK))
 
 
@@ -171,9 +171,9 @@ def draw_plan(rng: np.random.Generator, kind: str, ref_x: float, span: tuple[flo
     plan = KitchenPlan(family, seg, float(ref_x), lo, hi)
     behind = _draw_behind(rng, seg, ref_x)
     if seg.name == "island":
-        need = hi - lo + 2 * OPEN_CLEAR
+        need = hi - lo + 2 * END_CLEAR
         length = max(_uniform(rng, ISLAND_LENGTH), need)
-        plan.x0 = lo - OPEN_CLEAR - float(rng.uniform(0.0, length - need))
+        plan.x0 = lo - END_CLEAR - float(rng.uniform(0.0, length - need))
         plan.x1 = plan.x0 + length
         plan.island_depth = max(_uniform(rng, ISLAND_DEPTH), depth)
     else:
