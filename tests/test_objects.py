@@ -307,3 +307,21 @@ def test_geom_table_labels_mug_parts_with_the_object_and_its_category():
     d = next(o for o in env.layout.objects if o.name == "distr_counter_0")
     r = next(r for r in rows.values() if r["instance"] == "distr_counter_0")
     assert r["class"] == d.category
+
+
+@pytest.mark.parametrize("task,target", [("PickPlaceCounterToSink", "obj"), ("PickPlaceSinkToCounter", "obj"),
+                                         ("PickPlaceCounterToCabinet", "obj"), ("CoffeeSetupMug", "obj_mug")])
+def test_no_pick_target_has_a_colour_of_its_own(task, target):
+    """Over dev cases, each target's colour is also in the palette of another object category."""
+    from clo.sim.cases import make_case
+    from clo.sim.registry import get_task
+
+    by_colour = {}
+    for c in ob.CATEGORIES.values():
+        for colour in c.palette:
+            by_colour.setdefault((*ob.COLOURS[colour], 1.0), set()).add(c.name)
+    cls = get_task(task).env_class()
+    for i in range(30):
+        lay = cls.layout_for(make_case(task, "train", i))
+        spec = next(o for o in lay.objects if o.name == target)
+        assert by_colour[tuple(spec.rgba)] - {spec.category}, (task, i, spec.category, spec.rgba)
