@@ -14,7 +14,7 @@ from clo.sim.__main__ import main
 from clo.sim.contact_sheet import (FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, FRONT_ELEVATIONS, VIEWS, camera_ray,
                                    front_camera, label_lines, sheet_row, sheet_size)
 from clo.sim.cases import make_case
-from clo.sim.variation_stats import MissingPiece, case_variation, count_variations, layout_for
+from clo.sim.variation_stats import count_variations
 
 TASK = "OpenDrawer"
 
@@ -31,10 +31,7 @@ def test_count_variations_counts_list_elements_and_keeps_key_order():
 
 def test_stats_prints_one_json_object_whose_scalar_counts_sum_to_n(capsys, monkeypatch):
     n = 12
-    try:  # until issue 16's layout_for (H1) and appearance (H2) land
-        case_variation(make_case(TASK, "train", 0), layout_for(make_case(TASK, "train", 0)))
-    except MissingPiece as err:
-        pytest.skip(str(err))
+
     def no_simulator(*args, **kwargs):
         raise AssertionError("stats built the simulator")
 
@@ -43,7 +40,8 @@ def test_stats_prints_one_json_object_whose_scalar_counts_sum_to_n(capsys, monke
     report = json.loads(capsys.readouterr().out)
     assert (report["split"], report["start"], report["cases"]) == ("train", 0, n)
     counts = report["tasks"][TASK]
-    for key in ("layout_family", "counter_segment", "object_category", "texture_family", "light_setup"):
+    for key in ("layout_family", "counter_segment", "object_category", "fixture_variant", "handle_type", "style",
+                "texture_family", "light_setup"):
         assert key in counts, key
     for key, values in counts.items():
         if key != "object_category":

@@ -19,7 +19,7 @@ from PIL import Image
 from clo.sim.cases import SPLITS, make_case
 from clo.sim.contact_sheet import VIEWS, contact_sheet, render_views
 from clo.sim.registry import get_task, make_env
-from clo.sim.variation_stats import MissingPiece, resolve_tasks, stats
+from clo.sim.variation_stats import resolve_tasks, stats
 
 SCENE_DIR = Path("outputs/scenes")
 SCENE_SIZE = 256
@@ -78,9 +78,6 @@ def main_stats(argv: list[str]) -> int:
     except KeyError as err:
         print(err.args[0], file=sys.stderr)
         return 2
-    except MissingPiece as err:
-        print(f"stats: {err}", file=sys.stderr)
-        return 3
     print(json.dumps(report, indent=1))
     return 0
 

@@ -184,7 +184,7 @@ def contact_sheet(task: str, split: str, start: int, n: int, size: int) -> Image
         if env is None:
             env = make_env(task, case)
         env.reset_to_case(case)
-        variation = case_variation(case, env.layout, strict=False)
+        variation = case_variation(case, env.layout)
         sheet.paste(sheet_row(case, variation, render_views(env, size), size), (0, top + i * size))
     if env is not None:
         env.close()

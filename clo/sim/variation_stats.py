@@ -2,65 +2,28 @@
 
 A case's variation record is its layout's ``meta["variation"]`` (layout family, counter segment,
 object categories, fixture variant, hinge side, handle type, where they apply) plus the appearance
-dimensions of :func:`clo.sim.appearance.draw_style` (texture family, light set-up). The layout comes
+dimensions of :func:`clo.sim.appearance.draw_style` (style, texture family, light set-up). The layout comes
 from the task's ``KitchenEnv.layout_for(case)``, which samples it from the case seed alone.
 """
 from __future__ import annotations
 
-import importlib
 from collections import Counter
 from collections.abc import Iterable
 
+from clo.sim.appearance import draw_style
 from clo.sim.cases import Case, make_cases
 from clo.sim.registry import TASKS, get_task
 from clo.sim.spec import Layout
 
 
-class MissingPiece(RuntimeError):
-    """A part of the variation contract (issue 16) that this checkout does not have yet."""
-
-
 def layout_for(case: Case) -> Layout:
     """The case's Layout from its task's ``KitchenEnv.layout_for`` (no simulator is built)."""
-    env_class = get_task(case.task).env_class()
-    if not hasattr(env_class, "layout_for"):
-        raise MissingPiece(f"{env_class.__name__}.layout_for is missing: KitchenEnv.layout_for(case) "
-                           "(issue 16, contract 3) is needed to sample a layout without the simulator")
-    return env_class.layout_for(case)
+    return get_task(case.task).env_class().layout_for(case)
 
 
-def appearance_variation(case: Case) -> dict:
-    """The appearance dimensions of the case: ``clo.sim.appearance.draw_style(case).variation()``."""
-    try:
-        appearance = importlib.import_module("clo.sim.appearance")
-    except ModuleNotFoundError as err:
-        if err.name != "clo.sim.appearance":
-            raise
-        raise MissingPiece("clo.sim.appearance is missing: draw_style(case).variation() (issue 16, "
-                           "contract 2) gives a case's texture family and light set-up") from None
-    return dict(appearance.draw_style(case).variation())
-
-
-def layout_variation(case: Case, layout: Layout) -> dict:
-    """The layout's ``meta["variation"]`` (contract 2 of issue 16)."""
-    if "variation" not in layout.meta:
-        raise MissingPiece(f"{case.task}: layout.meta['variation'] is missing (issue 16, contract 2)")
-    return dict(layout.meta["variation"])
-
-
-def case_variation(case: Case, layout: Layout, strict: bool = True) -> dict:
-    """The case's whole variation record: the layout's ``meta["variation"]``, then appearance.
-
-    ``strict=False`` leaves out a part this checkout lacks (a contact sheet labels what there is).
-    """
-    record = {}
-    for part in (lambda: layout_variation(case, layout), lambda: appearance_variation(case)):
-        try:
-            record.update(part())
-        except MissingPiece:
-            if strict:
-                raise
-    return record
+def case_variation(case: Case, layout: Layout) -> dict:
+    """The case's whole variation record: the layout's ``meta["variation"]``, then appearance's."""
+    return {**layout.meta["variation"], **draw_style(case).variation()}
 
 
 def count_variations(records: Iterable[dict]) -> dict[str, dict[str, int]]:
