@@ -49,8 +49,8 @@ def write_sheet(task: str, split: str, start: int, n: int, out: Path | None, siz
 
 
 def _render_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m clo.sim", description=__doc__.split("\n")[0],
-                                 epilog="Counting instead: python -m clo.sim stats TASK --cases N")
+    ap = argparse.ArgumentParser(prog="python -m clo.sim", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("task")
     ap.add_argument("--split", default="train", choices=SPLITS)
     ap.add_argument("--index", type=int, default=0, help="the case to render (without --grid)")
@@ -86,7 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["stats"]:
         return main_stats(argv[1:])
-    args = _render_parser().parse_args(argv)
+    parser = _render_parser()
+    args = parser.parse_args(argv)
+    if args.grid is not None and args.grid < 1:
+        parser.error(f"--grid {args.grid}: a contact sheet needs at least one case")
     try:
         get_task(args.task)
     except KeyError as err:
