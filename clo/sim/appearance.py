@@ -35,7 +35,7 @@ ALTERNATIVES = {
     "floor": {"wood": 3, "checker": 3, "marble": 1, "noise": 2},
     "metal": {"noise": 2, "gradient": 2, "flat": 1},
     "appliance": {"noise": 2, "gradient": 2, "flat": 1},
-    "dark": {"noise": 1, "flat": 1},
+    "dark": {"gradient": 1, "flat": 2},     # glass and black plastic: no speckles
     "interior": {"wood": 2, "noise": 2, "flat": 1},
     "neutral": {"noise": 1, "flat": 1},
 }
