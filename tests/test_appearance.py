@@ -161,3 +161,15 @@ def test_styling_leaves_the_physics_unchanged(styled, monkeypatch):
         assert np.array_equal(final_state(plain), styled_state)
     finally:
         plain.close()
+
+
+def test_policy_cameras_are_neither_black_nor_blown_out(styled):
+    _, env = styled
+    m, d = env.sim.model._model, env.sim.data._data
+    option = mujoco.MjvOption()
+    option.geomgroup[0] = 0
+    with mujoco.Renderer(m, 64, 64) as r:
+        for cam in ("robot0_agentview_left", "robot0_agentview_right"):
+            r.update_scene(d, camera=cam, scene_option=option)
+            img = r.render().astype(float)
+            assert 30 < img.mean() < 220 and (img.max(-1) >= 250).mean() < 0.05
