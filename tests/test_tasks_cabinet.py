@@ -156,7 +156,7 @@ def test_close_drawer_initial_state_and_threshold(envs):
     assert env.instruction() == f"Close the {meta['drawer_side']} drawer." and get_task(env.task_name).horizon == 450
     # the utensil came out with the drawer: it lies over the drawer bottom
     obj = next(o for o in env.objects if o.name.startswith("obj_"))
-    y = env.sim.data.get_body_xpos(obj.root_body)[1]
+    y = env.body_pos(obj.root_body)[1]
     q = env.joint_qpos(env.drawer.joint_name)
     assert q < y < q + env.drawer.drawer_depth
     depth = env.drawer.drawer_depth
@@ -232,7 +232,7 @@ def test_different_seeds_randomise_the_layout():
     def facts(name, i):
         e = layout_of(name, "train", i)
         m = e.layout.meta
-        return e, m, tuple(np.round(e.layout.robot_pos, 4))
+        return e, m, tuple(np.round(e.layout.robot_task_pos(), 4))
 
     cab = [facts("OpenCabinet", i) for i in range(12)]
     assert len({m["cabinet_x"] for _, m, _ in cab}) == 12 and len({r for _, _, r in cab}) == 12

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from clo.sim.cases import make_case, make_cases
+from clo.sim import sink as sk
 from clo.sim.registry import get_task
 from clo.sim.tasks import sink_tasks as st
 from clo.sim.tasks.predicates import gripper_obj_far
@@ -23,9 +24,8 @@ def get_env(task):
 
 
 def set_obj_pose(env, name, pos, yaw=0.0):
-    obj = env.objects[env._obj_index(name)]
-    quat = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
-    env.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([pos, quat]))
+    """Put a layout object at a task-frame pose, at rest."""
+    env.set_obj_pose(name, pos, yaw, forward=False)
     env.sim.data.qvel[:] = 0.0
     env.sim.forward()
 
@@ -78,6 +78,45 @@ def test_faucet_success_by_joint_value(task):
     assert tuple(env.sim.model.jnt_range[jid(env.sink.temp_joint)]) == pytest.approx((-0.785, 0.785))
     assert tuple(env.sim.model.jnt_range[jid(env.sink.spout_joint)]) == pytest.approx((-1.57, 1.57))
     assert get_task(env.task_name).horizon == HORIZONS[task]
+
+
+def _case_with(task, key, value, n=40):
+    """The first dev Train case whose variation record has ``key == value``."""
+    cls = getattr(st, task)
+    return next(c for c in make_cases(task, "train", n) if cls.layout_for(c).meta["variation"][key] == value)
+
+
+def test_faucet_handle_types_are_drawn_and_recorded():
+    for task in ("TurnOnSinkFaucet", "PickPlaceCounterToSink"):
+        cls = getattr(st, task)
+        seen = {cls.layout_for(c).meta["variation"]["handle_type"] for c in make_cases(task, "train", 30)}
+        assert seen == set(sk.HANDLE_TYPES), task
+    lay = st.TurnOnSinkFaucet.layout_for(make_case("TurnOnSinkFaucet", "train", 0))
+    v = lay.meta["variation"]
+    assert v["fixture_variant"] == f"{v['handle_type']}_faucet" and lay.meta["handle_type"] == v["handle_type"]
+
+
+@pytest.mark.parametrize("handle", sk.HANDLE_TYPES)
+def test_faucet_handle_joints_and_water_by_handle_type(handle):
+    """Both handle types keep RoboCasa's joint names and ranges; a knob turns about z, and its
+    cap has a neck below it (the fingertips fit under the cap's rim)."""
+    task = "TurnOnSinkFaucet"
+    env = get_env(task)
+    env.reset_to_case(_case_with(task, "handle_type", handle))
+    m, s = env.sim.model, env.sink
+    assert s.handle_type == handle and not env.water_on()
+    jid = m.joint_name2id(s.handle_joint)
+    assert tuple(m.jnt_range[jid]) == pytest.approx(sk.HANDLE_RANGE)
+    assert tuple(m.jnt_range[m.joint_name2id(s.temp_joint)]) == pytest.approx(sk.TEMP_RANGE)
+    axis = env.to_task(env.sim.data.xaxis[jid])
+    assert np.allclose(np.abs(axis), [0, 0, 1] if handle == "knob" else [0, 1, 0], atol=1e-6)
+    for q, on in ((0.39, False), (0.45, True)):
+        env.set_joint_qpos(s.handle_joint, q)
+        assert env.water_on() is on and env.check_success() is on
+    if handle == "knob":
+        knob = env.site_pos(s.knob_site)
+        assert knob[2] - s.top_z == pytest.approx(s.cap_z) and s.knob_neck >= 0.04
+        assert abs(knob[0] - (s.x + s.faucet_x)) >= 0.10  # beside the column, room for the hand
 
 
 def test_faucet_initial_states():
@@ -186,12 +225,15 @@ def sink_experts(monkeypatch):
 @pytest.mark.slow
 @pytest.mark.parametrize("task", TASKS)
 def test_expert_succeeds_on_fresh_cases(task, sink_experts):
-    env, wins = get_env(task), 0
-    for i in range(20):
-        env.reset_to_case(make_case(task, "test", 1000 + i))
+    """>= 90% on dev Train 20-39 (cases the experts were not tuned on first), both handle types drawn."""
+    env, wins, handles = get_env(task), 0, set()
+    for i in range(20, 40):
+        env.reset_to_case(make_case(task, "train", i))
+        handles.add(env.layout.meta["variation"]["handle_type"])
         expert = sink_experts.make_expert(env)
         wins += any(env.step_action(np.clip(expert.act(), -1, 1)) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"{task}: expert succeeded on {wins}/20"
+    assert handles == set(sk.HANDLE_TYPES)
 
 
 @pytest.mark.slow
