@@ -12,8 +12,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from clo.demos.experts import base_xy, grasp_finger_axis
+from clo.demos.experts import base_xy
 from clo.demos.experts_sink_base import SinkExpertBase, orient_error
+from clo.demos.grasp import plan_grasp
 from clo.sim.kitchen_env import KitchenEnv
 
 FAUCET_REACH = 0.72      # the faucet experts drive forward until the knob is this far ahead (y)
@@ -152,17 +153,14 @@ class _PickPlaceExpert(SinkExpertBase):
         return np.array([gx, gy])
 
     def grasp_axis(self) -> tuple[float, float]:
-        """Finger axis for the grasp: the task frame's x for round objects; for a box, the box axis (x or y)
-        closest to the task frame's x whose half-size fits between the fingers."""
-        if self.spec.shape != "box":
-            axis = grasp_finger_axis(self.env, "obj")  # a mug: fingers clear of the handle
-            return (1.0, 0.0) if axis is None else (float(axis[0]), float(axis[1]))
-        yaw = self.env.obj_yaw("obj")
-        axes = [(np.array([np.cos(yaw), np.sin(yaw)]), self.spec.size[0]),
-                (np.array([-np.sin(yaw), np.cos(yaw)]), self.spec.size[1])]
-        axes = [a for a in axes if a[1] <= 0.032] or axes
-        best = max(axes, key=lambda a: abs(a[0][0]))[0]
-        return (float(best[0]), float(best[1]))
+        """Finger axis for the grasp (:mod:`clo.demos.grasp`: across a box side that fits, across
+        a lying bottle's axis, clear of a mug's handle; otherwise the task frame's x)."""
+        axis = plan_grasp(self.env, "obj").finger_axis
+        return (float(axis[0]), float(axis[1]))
+
+    def grasp_xy(self) -> np.ndarray:
+        """Where the fingers close (xy): the middle of the grasp section (a lying bottle's body)."""
+        return plan_grasp(self.env, "obj").point[:2]
 
     def move(self, target, gripper: float, finger_dir=None, gain: float = 1.5, max_speed: float = 1.0):
         if finger_dir is None:
@@ -195,7 +193,7 @@ class _PickPlaceExpert(SinkExpertBase):
                 self.goto("drive_to_obj")
                 return self.drive_action(goal, -1.0)
         obj, eef = now.obj, now.eef
-        above = np.array([obj[0], obj[1], max(obj[2] + self.hh + 0.05, now.grasp_z + 0.06)])
+        above = np.r_[self.grasp_xy(), max(obj[2] + self.hh + 0.05, now.grasp_z + 0.06)]
         xy_err = np.linalg.norm((eef - above)[:2])
         if xy_err < 0.005 and abs(eef[2] - above[2]) < 0.02 and orient_error(self.env, self.grasp_axis(), self.tilt) < 0.06:
             self.goto("descend")
@@ -208,7 +206,7 @@ class _PickPlaceExpert(SinkExpertBase):
 
     def _descend(self, now: _Now) -> np.ndarray:
         eef, grasp_z = now.eef, now.grasp_z
-        target = np.array([now.obj[0], now.obj[1], grasp_z])
+        target = np.r_[self.grasp_xy(), grasp_z]
         if np.linalg.norm(eef - target) < 0.008:
             self.goto("close")
         elif self._phase_steps > 15 and self.stalled(eef):
@@ -231,7 +229,7 @@ class _PickPlaceExpert(SinkExpertBase):
                     self.goto("slide")
                 else:
                     self.goto("lift")
-        return self.move(np.array([obj[0], obj[1], now.grasp_z]), 1.0, gain=1.0, max_speed=0.3)
+        return self.move(np.r_[self.grasp_xy(), now.grasp_z], 1.0, gain=1.0, max_speed=0.3)
 
     def _reopen(self, now: _Now) -> np.ndarray:
         if self._phase_steps >= 8:
