@@ -9,6 +9,7 @@ import pytest
 import clo.demos.experts as experts
 from clo.demos.experts_stove_coffee import STOVE_COFFEE_EXPERTS
 from clo.demos.hdf5 import record_demos, replay_demo
+from clo.sim import coffee as cf
 from clo.sim import stove as st
 from clo.sim.cases import make_case, make_cases
 from clo.sim.registry import get_task
@@ -82,16 +83,60 @@ def test_stove_names_instruction_and_initial_state(envs):
         m = env.layout.meta
         knobs.add(m["knob"])
         pans.add(m["cookware_on_target"])
-        assert m["knob"] in st.BURNER_LOCS
+        assert m["knob"] in env.stove.burners and env.stove.burners in st.BURNER_SETS.values()
         assert env.instruction() == f"Turn on the {m['knob'].replace('_', ' ')} burner of the stove."
         assert env.knob_q() == pytest.approx(0.0, abs=1e-3) and not env.check_success()
-        for loc in st.BURNER_LOCS:
+        for loc in env.stove.burners:
             for name in (env.stove.flame_site(loc), env.stove.place_site(loc)):
                 env.sim.model.site_name2id(name)
             env.sim.model.joint_name2id(f"stove_knob_{loc}_joint")
         assert 1 <= sum(o.name.startswith("distr_counter") for o in env.layout.objects) <= 3
     assert len(knobs) > 2 and pans == {True, False}
     assert get_task(env.task_name).horizon == 450
+
+
+def _variants(cls, n=40):
+    name = cls.task_name
+    return {cls.layout_for(c).meta["variation"]["fixture_variant"] for c in make_cases(name, "train", n)}
+
+
+def test_fixture_variants_are_drawn_and_recorded():
+    assert _variants(TurnOnStove) == {f"{n}_burner_{p}_knobs" for n in st.BURNER_SETS for p in st.KNOB_PANELS}
+    for cls in (CoffeeSetupMug, StartCoffeeMachine):
+        assert _variants(cls) == {f"{m}_{p}_button" for m in cf.COFFEE_MODELS for p in cf.BUTTON_PLACES}
+
+
+@pytest.mark.parametrize("panel", st.KNOB_PANELS)
+def test_knob_panels_axes_and_order(envs, panel):
+    """Front knobs turn about -y (out of the face), top knobs about z; either row runs left to
+    right in knob_order, one knob per burner, within the cooktop's width."""
+    env = envs("TurnOnStove")
+    case = next(c for c in make_cases("TurnOnStove", "train", 40)
+                if TurnOnStove.layout_for(c).meta["knob_panel"] == panel)
+    env.reset_to_case(case)
+    s, m = env.stove, env.sim.model
+    xs = [env.site_pos(s.knob_site(loc))[0] for loc in s.knob_order]
+    assert sorted(s.knob_order) == sorted(s.burners) and xs == sorted(xs)
+    assert s.x - s.width / 2 < xs[0] and xs[-1] < s.x + s.width / 2
+    axis = env.to_task(env.sim.data.xaxis[m.joint_name2id(s.joint_name(env.knob))])
+    assert np.allclose(axis, [0, 0, 1] if panel == "top" else [0, -1, 0], atol=1e-6)
+    knob = env.site_pos(s.knob_site(env.knob))
+    assert knob[2] > s.top_z if panel == "top" else (knob[1] < 0 and knob[2] < s.height)
+
+
+def test_coffee_button_placements(envs):
+    env = envs("StartCoffeeMachine")
+    for place in cf.BUTTON_PLACES:
+        case = next(c for c in make_cases("StartCoffeeMachine", "train", 40)
+                    if StartCoffeeMachine.layout_for(c).meta["button_place"] == place)
+        env.reset_to_case(case)
+        s = env.coffee_machine
+        btn = env.geom_pos(s.start_button)
+        top_z = s.z + s.height
+        if place == "top":
+            assert btn[2] > top_z and btn[1] > s.y + s.head_front
+        else:
+            assert btn[2] < top_z and btn[1] < s.y + s.head_front
 
 
 def test_stove_success_and_flame_follow_the_target_knob(envs):
@@ -197,12 +242,16 @@ def test_start_coffee_demo_stores_the_latch_and_replays(envs, tmp_path, with_exp
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_expert_succeeds_on_fresh_cases(envs, name):
-    env, wins = envs(name), 0
-    for i in range(20):
-        env.reset_to_case(make_case(name, "test", 1000 + i))
+    """>= 90% on dev Train 20-39; the draw covers the knob panels / button placements and sizes."""
+    env, wins, variants = envs(name), 0, set()
+    for i in range(20, 40):
+        env.reset_to_case(make_case(name, "train", i))
+        variants.add(env.layout.meta["variation"]["fixture_variant"])
         expert = STOVE_COFFEE_EXPERTS[name](env)
         wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"{name}: expert succeeded on {wins}/20"
+    parts = {p for v in variants for p in v.split("_")}
+    assert parts >= ({"front", "top"} | ({"4", "5", "6"} if name == "TurnOnStove" else set(cf.COFFEE_MODELS)))
 
 
 @pytest.mark.slow
