@@ -73,8 +73,11 @@ class KnobTwistExpert(SinkExpertBase):
 
     def _approach(self, eef, knob) -> np.ndarray:
         above = knob + np.array([0.0, 0.0, ABOVE])
-        if (np.linalg.norm((eef - above)[:2]) < 0.006 and abs(eef[2] - above[2]) < 0.015
-                and orient_error(self.env, self.fdir, self.tilt) < 0.08):
+        xy_err = np.linalg.norm((eef - above)[:2])
+        lined_up = xy_err < 0.006 and abs(eef[2] - above[2]) < 0.015
+        # near the arm's reach the hand may stop short of the point above: go down from there
+        near = xy_err < 0.02 and self._phase_steps > 40 and self.stalled(eef)
+        if (lined_up or near) and orient_error(self.env, self.fdir, self.tilt) < 0.1:
             self.goto("descend")
         return self.move(above, -1.0, self.fdir, gain=1.5)
 

@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 
 from clo.demos.experts import base_xy
+from clo.demos.experts_knob import KnobTwistExpert
 from clo.demos.experts_sink_base import SinkExpertBase, orient_error
 from clo.demos.grasp import plan_grasp
 from clo.sim.kitchen_env import KitchenEnv
@@ -113,6 +114,48 @@ class TurnOnSinkFaucetExpert(_FaucetExpert):
 
 class TurnOffSinkFaucetExpert(_FaucetExpert):
     direction = -1.0
+
+
+class _FaucetKnobExpert(KnobTwistExpert):
+    """A knob handle: drive closer like the lever experts, pinch the cap across y, twist."""
+
+    torso = 0.15
+    fdir = (0.0, 1.0)
+    ON_Q, OFF_Q = 0.47, 0.15  # twist until the handle is this far on (lift) or back (off)
+    REACH = 0.66              # the knob is lower than a lever's: drive until it is this far ahead
+    BEYOND = 0.05             # base this far beyond the knob, away from the spout (along x)
+
+    def knob_pos(self) -> np.ndarray:
+        return self.env.site_pos(self.env.sink.knob_site)
+
+    def knob_q(self) -> float:
+        return self.env.handle_q()
+
+    def done(self, q: float) -> bool:
+        return q >= self.ON_Q if self.direction > 0 else q <= self.OFF_Q
+
+    def base_goal(self, knob: np.ndarray):
+        """Closer, and lined up with the knob a little beyond it, so that the forearm comes in
+        from the front, clear of the spout (which stands beside the knob)."""
+        b, side = base_xy(self.env), self.env.sink.knob_side
+        goal = np.array([knob[0] + side * self.BEYOND, min(MAX_BASE_Y, knob[1] - self.REACH, b[1] + 0.15)])
+        return goal if np.linalg.norm(goal - b) > 0.01 else None
+
+
+class TurnOnFaucetKnobExpert(_FaucetKnobExpert):
+    direction = 1.0
+
+
+class TurnOffFaucetKnobExpert(_FaucetKnobExpert):
+    direction = -1.0
+
+
+def faucet_expert(lever: type, knob: type):
+    """The expert for the case's handle type."""
+    def make(env: KitchenEnv):
+        return (knob if env.sink.handle_type == "knob" else lever)(env)
+    make.__name__ = lever.__name__
+    return make
 
 
 class _PickPlaceExpert(SinkExpertBase):
@@ -324,8 +367,8 @@ class PickPlaceSinkToCounterExpert(_PickPlaceExpert):
 
 
 SINK_EXPERTS = {
-    "TurnOffSinkFaucet": TurnOffSinkFaucetExpert,
-    "TurnOnSinkFaucet": TurnOnSinkFaucetExpert,
+    "TurnOffSinkFaucet": faucet_expert(TurnOffSinkFaucetExpert, TurnOffFaucetKnobExpert),
+    "TurnOnSinkFaucet": faucet_expert(TurnOnSinkFaucetExpert, TurnOnFaucetKnobExpert),
     "PickPlaceCounterToSink": PickPlaceCounterToSinkExpert,
     "PickPlaceSinkToCounter": PickPlaceSinkToCounterExpert,
 }

@@ -1,22 +1,25 @@
 """Scripted experts for the stove and coffee-machine tasks. They read privileged simulator state
 (joint values, site, geom and body positions); policies never can.
 
-- TurnOnStove: the closed fingertips come down beside the target knob's lever fin and push it
-  sideways, which twists the knob about its axis, until the knob is past 0.35 rad. When the knob
-  is too close to the base for the arm to fold down to it (Panda elbow limit), the base first
-  backs off.
+- TurnOnStove: a front-face knob: the closed fingertips come down beside the target knob's lever
+  fin and push it sideways, which twists the knob about its axis, until the knob is past 0.35
+  rad; a knob on top of the slab: pinch its cap and twist the wrist. When the knob is too close
+  to the base for the arm to fold down to it (Panda elbow limit), the base first backs off.
 - CoffeeSetupMug: a forward-tilted top grasp of the mug (fingers across the mug, the hand behind
   and above it, so the hand stays in front of the dispenser head), drive the base when the mug
   is out of reach (base velocity in arm mode, see :func:`drive_action`), lift, carry, slide the
   mug in under the dispenser, lower, release, retreat.
-- StartCoffeeMachine: fingertips tilted forward, line up in front of the start button, push
-  until the latch flips, back off beyond 0.15 m.
+- StartCoffeeMachine: a button on the head's front: fingertips tilted forward, line up in front
+  of it, push until the latch flips; a button on top: fingertips down, press from above; then
+  back off beyond 0.15 m.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from clo.demos.experts import base_xy, move_action, orient, rot_error, target_rot, torso_action, world_to_base
+from clo.demos.experts_knob import KnobTwistExpert
+from clo.demos.grasp import plan_grasp
 from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.spec import neutral_action
 
@@ -40,6 +43,20 @@ def drive_action(env: KitchenEnv, goal_xy, gripper: float) -> np.ndarray:
     if n > 1e-6:
         a[7:9] = err / n * float(np.clip(2 * BASE_SPEED_GAIN * n, 0.35, 1.0))
     return a
+
+
+def back_off_goal(env: KitchenEnv, p: np.ndarray, min_reach: float):
+    """Base position (task-frame xy) at least ``min_reach`` (horizontally) from p, backing straight
+    off along the robot's heading; None when the base is far enough already."""
+    b = base_xy(env)
+    fwd = env.body_xmat("robot0_base")[:2, 0]
+    d = p[:2] - b
+    along = float(d @ fwd)
+    lat = float(np.linalg.norm(d - along * fwd))
+    need = np.sqrt(max(min_reach ** 2 - lat ** 2, 0.0))
+    if along >= need - 0.005:
+        return None
+    return b - (need - along) * fwd
 
 
 class _Expert:
@@ -101,17 +118,7 @@ class TurnOnStoveExpert(_Expert):
         self.dir = 1.0 if base_x >= knob[0] else -1.0
 
     def base_goal_for(self, p: np.ndarray):
-        """Base position (task-frame xy) at least MIN_REACH (horizontally) from p, backing straight off
-        along the robot's heading; None when the base is far enough already."""
-        b = base_xy(self.env)
-        fwd = self.env.body_xmat("robot0_base")[:2, 0]
-        d = p[:2] - b
-        along = float(d @ fwd)
-        lat = float(np.linalg.norm(d - along * fwd))
-        need = np.sqrt(max(self.MIN_REACH ** 2 - lat ** 2, 0.0))
-        if along >= need - 0.005:
-            return None
-        return b - (need - along) * fwd
+        return back_off_goal(self.env, p, self.MIN_REACH)
 
     def _act(self) -> np.ndarray:
         env = self.env
@@ -149,6 +156,30 @@ class TurnOnStoveExpert(_Expert):
         return self.move(target, 1.0, gain=1.5)
 
 
+class TurnOnStoveTopKnobExpert(KnobTwistExpert):
+    """A knob on top of the slab: pinch its cap (fingers along the knob row) and twist it
+    counter-clockwise until it is past 0.35 rad (:mod:`clo.demos.experts_knob`)."""
+
+    fdir = (1.0, 0.0)
+
+    def knob_pos(self) -> np.ndarray:
+        return self.env.site_pos(self.env.stove.knob_site(self.env.knob))
+
+    def knob_q(self) -> float:
+        return self.env.knob_q()
+
+    def done(self, q: float) -> bool:
+        return abs(q) >= TurnOnStoveExpert.goal_q
+
+    def base_goal(self, knob: np.ndarray):
+        return back_off_goal(self.env, knob, TurnOnStoveExpert.MIN_REACH)
+
+
+def stove_expert(env: KitchenEnv):
+    """The expert for the case's knob panel."""
+    return (TurnOnStoveTopKnobExpert if env.stove.knob_panel == "top" else TurnOnStoveExpert)(env)
+
+
 # ------------------------------------------------------------------ coffee machine
 class CoffeeSetupMugExpert(_Expert):
     """Tilted top grasp, (drive,) lift, carry to a point in front of the dispenser, slide in,
@@ -165,6 +196,17 @@ class CoffeeSetupMugExpert(_Expert):
         super().__init__(env)
         self.hh = env.layout.meta["mug_half_height"]
         self.base_goal = None
+        self.grip_yaw = 0.0   # the planned finger axis, from the robot's lateral axis (held once grasped)
+
+    def rot(self) -> np.ndarray:
+        """Pitched forward, the fingers along the planned axis (:mod:`clo.demos.grasp`: clear of
+        the handle)."""
+        if self.phase in self.GRASP_PHASES:
+            lat = self.env.body_xmat("robot0_base")[:2, 1]
+            axis = plan_grasp(self.env, "obj_mug").finger_axis
+            a = np.arctan2(axis[1], axis[0]) - np.arctan2(lat[1], lat[0])
+            self.grip_yaw = float((a + np.pi / 2) % np.pi - np.pi / 2)
+        return target_rot(self.env, self.pitch, self.grip_yaw)
 
     def base_goal_for(self, p: np.ndarray):
         """Base x to drive to so that task-frame point p is within reach (None: no driving needed)."""
@@ -306,8 +348,40 @@ class StartCoffeeMachineExpert(_Expert):
         return self.move(front + np.array([0.0, -0.22, 0.06]), 1.0, gain=1.5)
 
 
+class StartCoffeeTopButtonExpert(_Expert):
+    """A button on top of the head: the closed fingertips pointing down, line up above it, press
+    down until the latch flips, then back off up and towards the robot."""
+
+    torso = 0.30  # the head's top is up to 1.42 m high
+
+    def _act(self) -> np.ndarray:
+        env = self.env
+        btn = env.geom_pos(env.coffee_machine.start_button)
+        top = btn + np.array([0.0, 0.0, env.coffee_machine.button_size[2]])
+        eef = env.eef_pos()
+        if env.turned_on and self.phase != "retreat":
+            self.goto("retreat")
+        if self.phase == "approach":
+            pre = top + np.array([0.0, 0.0, 0.05])
+            # a tall machine's top is near the arm's height limit: aligned in xy is enough
+            if np.linalg.norm((eef - pre)[:2]) < 0.01 and eef[2] > top[2] + 0.015 and self.rot_err() < 0.1:
+                self.goto("press")
+            return self.move(pre, 1.0, gain=1.5)
+        if self.phase == "press":
+            if self._phase_steps > 10 and self.stalled(eef, 10, 0.001):
+                self.goto("approach")
+            return self.move(top + np.array([0.0, 0.0, -0.03]), 1.0, gain=1.0, max_speed=0.3)
+        return self.move(top + np.array([0.0, -0.15, 0.15]), 1.0, gain=1.5)
+
+
+def start_coffee_expert(env: KitchenEnv):
+    """The expert for the case's button placement."""
+    top = env.coffee_machine.button_place == "top"
+    return (StartCoffeeTopButtonExpert if top else StartCoffeeMachineExpert)(env)
+
+
 STOVE_COFFEE_EXPERTS = {
-    "TurnOnStove": TurnOnStoveExpert,
+    "TurnOnStove": stove_expert,
     "CoffeeSetupMug": CoffeeSetupMugExpert,
-    "StartCoffeeMachine": StartCoffeeMachineExpert,
+    "StartCoffeeMachine": start_coffee_expert,
 }
