@@ -11,8 +11,8 @@ from PIL import Image
 
 from clo.sim import kitchen_env
 from clo.sim.__main__ import main
-from clo.sim.contact_sheet import (FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, FRONT_ELEVATIONS, VIEWS, camera_ray,
-                                   front_camera, label_lines, sheet_row, sheet_size)
+from clo.sim.contact_sheet import (FRONT_AZIMUTH_OFFSET, FRONT_DISTANCE, FRONT_ELEVATIONS, FRONT_LOOKAHEAD, FRONT_LOOKAT_Z,
+                                   VIEWS, camera_ray, front_camera, label_lines, sheet_row, sheet_size)
 from clo.sim.cases import make_case
 from clo.sim.variation_stats import count_variations
 
@@ -56,13 +56,15 @@ def test_stats_unknown_task_is_a_clear_error(capsys):
 
 class _Env:
     """Just enough of a robosuite env for front_camera: a robot0_base body (with a geom of its own
-    on the camera ray) at (1, 2) turned by ``yaw``, and optionally a wall 1 m behind the robot."""
+    on the camera ray) at (1, 2) turned by ``yaw``, and optionally a wall 0.6 m behind the robot."""
 
     def __init__(self, yaw: float, wall: bool = False):
-        wall_xml = (f"<body pos='{1 - np.cos(yaw)} {2 - np.sin(yaw)} 1' euler='0 0 {yaw}'>"
+        wall_xml = (f"<body pos='{1 - 0.6 * np.cos(yaw)} {2 - 0.6 * np.sin(yaw)} 1' euler='0 0 {yaw}'>"
                     "<geom type='box' size='0.05 3 3'/></body>") if wall else ""
+        on_ray = np.array([FRONT_LOOKAHEAD, 0.0, FRONT_LOOKAT_Z]) + camera_ray(FRONT_AZIMUTH_OFFSET, FRONT_ELEVATIONS[0])
         xml = ("<mujoco><compiler angle='radian'/><worldbody>"
-               f"<body name='robot0_base' pos='1 2 0' euler='0 0 {yaw}'><geom size='0.1' pos='-0.335 0.366 1.4'/></body>"
+               f"<body name='robot0_base' pos='1 2 0' euler='0 0 {yaw}'>"
+               f"<geom size='0.1' pos='{' '.join(map(str, on_ray))}'/></body>"
                f"{wall_xml}</worldbody></mujoco>")
         m = mujoco.MjModel.from_xml_string(xml)
         d = mujoco.MjData(m)
@@ -84,9 +86,9 @@ def test_front_view_stays_in_front_of_a_wall_behind_the_robot():
     yaw = 0.3
     heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     assert front_camera(_Env(yaw)).elevation == FRONT_ELEVATIONS[0]
-    cam = front_camera(_Env(yaw, wall=True))   # its face 0.95 m behind the base at (1, 2)
+    cam = front_camera(_Env(yaw, wall=True))   # its face 0.55 m behind the base at (1, 2)
     camera = np.asarray(cam.lookat) + cam.distance * camera_ray(cam.azimuth, cam.elevation)
-    assert np.dot(camera - np.array([1.0, 2.0, 0.0]), heading) > -0.95
+    assert np.dot(camera - np.array([1.0, 2.0, 0.0]), heading) > -0.55
     assert cam.elevation < FRONT_ELEVATIONS[0]
 
 
