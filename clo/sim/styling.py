@@ -67,7 +67,7 @@ def _texture(name: str, s: Surface, kind: str) -> ET.Element | None:
     elif family in ("checker", "gradient"):
         attrs.update(builtin=family, rgb1=_fmt(s.rgb), rgb2=_fmt(s.rgb2), width="64", height="64")
     elif family == "noise":
-        px = "512" if kind == "cube" else "128"
+        px = "256" if kind == "cube" else "128"   # 512 would add ~0.14 s to every compile
         attrs.update(builtin="flat", mark="random", random=_fmt(s.random), rgb1=_fmt(s.rgb),
                      markrgb=_fmt(s.rgb2), width=px, height=px)
     else:
