@@ -68,14 +68,6 @@ def base_xy(env: KitchenEnv) -> np.ndarray:
     return env.body_pos("mobilebase0_support")[:2]
 
 
-HANDLE_CLEARANCE = np.radians(40)  # finger axis at least this far from a mug handle's axis
-
-
-def body_yaw(env: KitchenEnv, name: str) -> float:
-    """Yaw (about z, task frame) of a layout object's body."""
-    return env.obj_yaw(name)
-
-
 def finger_axis(env: KitchenEnv) -> np.ndarray:
     """The horizontal unit vector (task frame) from the right to the left finger."""
     v = env.body_pos("gripper0_right_leftfinger") - env.body_pos("gripper0_right_rightfinger")
@@ -88,22 +80,6 @@ def forward_dir(env: KitchenEnv) -> np.ndarray:
     x = env.body_xmat("robot0_base")[:, 0]
     x[2] = 0.0
     return x / np.linalg.norm(x)
-
-
-def finger_axis_clear_of_handle(handle_angle: float, min_sep: float = HANDLE_CLEARANCE) -> np.ndarray:
-    """The finger axis (unit xy) closest to the task frame's x that keeps ``min_sep`` from a handle
-    pointing at task-frame angle ``handle_angle``, so neither finger lands on the handle."""
-    h = (handle_angle + np.pi / 2) % np.pi - np.pi / 2  # the handle's axis, in [-pi/2, pi/2)
-    a = 0.0 if abs(h) >= min_sep else (h - min_sep if h >= 0 else h + min_sep)
-    return np.array([np.cos(a), np.sin(a)])
-
-
-def grasp_finger_axis(env: KitchenEnv, name: str) -> np.ndarray | None:
-    """For an object with a handle (a mug): a finger axis clear of the handle; otherwise None."""
-    spec = next(o for o in env.layout.objects if o.name == name)
-    if spec.handle is None:
-        return None
-    return finger_axis_clear_of_handle(body_yaw(env, name) + spec.handle)
 
 
 class OpenDrawerExpert:
