@@ -34,7 +34,8 @@ def force_target(env, name: str, category: str | None, yaw_deg: float | None) ->
         if category is not None:
             new = sample_object(np.random.default_rng(0), category, name=name, pos=old.pos)
             new.pos[2] = old.pos[2] - old.half_height + new.half_height
-            new.handle = new.handle if old.handle is None else old.handle
+            if new.handle is not None and old.handle is not None:
+                new.handle = old.handle   # a task's fixed handle angle (CoffeeSetupMug)
         if yaw_deg is not None:
             new.yaw = float(np.radians(yaw_deg))
         lay.objects[i] = new
