@@ -12,7 +12,7 @@ from clo.sim import microwave as mw
 from clo.sim.cases import make_case, make_cases
 from clo.sim.registry import get_task
 from clo.sim.spec import neutral_action
-from clo.sim.tasks.microwave_tasks import (FIXTURE_VARIANTS, OPEN_TH, OpenMicrowave, TurnOffMicrowave,
+from clo.sim.tasks.microwave_tasks import (FIXTURE_VARIANTS, OPEN_TH, STACK_ROBOT_BACK, OpenMicrowave, TurnOffMicrowave,
                                            TurnOnMicrowave, door_open_fraction, is_open, next_latch,
                                            open_success, turn_off_success, turn_on_success)
 from clo.sim.tasks.predicates import BUTTON_FAR_TH, joint_norm
@@ -112,7 +112,7 @@ def test_variants_are_recorded_and_all_drawn():
             seen[k].add(var[k])
         assert var["hinge_side"] == lay.meta["microwave_hinge"] and var["handle_type"] == lay.meta["microwave_handle"]
         stacked = var["fixture_variant"] != "counter"
-        assert ("housing_cabinet" in lay.fixture_classes.values()) == stacked
+        assert ("micro_housing" in lay.fixture_classes) == stacked
         z = lay.meta["microwave_z"]
         assert 1.20 <= z <= 1.27 if var["fixture_variant"] == "stack_oven" else z <= 0.95
     assert seen == {"fixture_variant": set(FIXTURE_VARIANTS), "hinge_side": {"left", "right"},
@@ -150,9 +150,11 @@ def test_initial_state_of_each_task(envs):
         for obj in (meta["obj"], meta["container"]):
             p = env.obj_pos(obj)
             assert np.all(np.abs(p - centre) <= half + 0.05), (obj, p, centre, half)
-        # robot 0.20 m out from the counter front (base footprint reaches 0.15 m ahead of its origin)
+        # robot 0.20 m out from the counter front (base footprint reaches 0.15 m ahead of its origin),
+        # STACK_ROBOT_BACK more before a stack
         rx, ry = env.body_pos("robot0_base")[:2]
-        assert -0.40 <= ry <= -0.30 and abs(rx - meta["microwave_x"]) <= 0.15
+        back = 0.0 if meta["variation"]["fixture_variant"] == "counter" else STACK_ROBOT_BACK
+        assert -0.40 - back <= ry <= -0.30 - back and abs(rx - meta["microwave_x"]) <= 0.15
 
 
 def test_env_success_reads_latch_and_distance(envs):

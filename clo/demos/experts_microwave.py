@@ -1,12 +1,14 @@
 """Scripted experts for the microwave tasks. They read privileged simulator state; policies never can.
 
-Pressing (TurnOnMicrowave, TurnOffMicrowave): pitch the closed gripper forward so that the
-fingertips lead, line up in front of the button, push into it until the latch flips, retreat
-more than 0.15 m. Opening (OpenMicrowave): hook the closed fingertips into the slot between the
-horizontal handle bar and the door from above (fingertips tilted towards the door so the wrist
-clears the door face), then pull the hook point along the door's arc around the hinge, turning the
-gripper with the door ([3:6]); the base ([7:9], arm mode) keeps the shoulder 0.45 m behind the
-hook, because the hook comes towards the robot and sideways as the door swings open.
+Pressing (TurnOnMicrowave, TurnOffMicrowave): raise the torso for a button high in a stack,
+pitch the closed gripper forward so that the fingertips lead, line up in front of the button,
+push into it until the latch flips, retreat more than 0.15 m. Opening (OpenMicrowave), the torso
+raised for a high door: from above, hook the closed fingertips into the slot behind a bar or
+into a recess's pocket, or lower open fingers round a knob's neck and pinch it (fingertips tilted
+towards the door so the wrist clears the door face); then pull the hook point along the door's
+arc around the hinge, turning the gripper with the door ([3:6]); the base ([7:9], arm mode)
+keeps the shoulder 0.45 m behind the hook, because the hook comes towards the robot and
+sideways as the door swings open.
 """
 from __future__ import annotations
 
@@ -52,11 +54,20 @@ class PressButtonExpert:
         self.stalled = _Stall()
         self.tries = 0
         self._rot = target_rot(env, PRESS_PITCH)
+        self.torso = reach_torso(env.button_pos(self.button)[2])
 
     def _done(self) -> bool:
         return self.env.turned_on == self.want_on
 
     def act(self) -> np.ndarray:
+        a = self._arm_action()
+        # the torso rises only once the hand is out in front: the hand starts right under a high
+        # stack's door handle, and lifting it straight up would catch the handle
+        if self.phase != "align":
+            a[10] = torso_action(self.env, self.torso)
+        return a
+
+    def _arm_action(self) -> np.ndarray:
         env = self.env
         spec = env.microwave
         btn = env.button_pos(self.button)

@@ -291,6 +291,6 @@ def _recess_panel(door: ET.Element, s: MicrowaveSpec) -> None:
 
     part("door_panel", 0.002, xc - hw, 0.003, top, 0.0, dt)
     part("door_free_side", xc + hw, dw - 0.002, 0.003, top, 0.0, dt)
-    part("door_below_pull", xc - hw, xc + hw, 0.003, z0, 0.0, dt)
-    part("door_pull_back", xc - hw, xc + hw, z0, top, 0.0, r["back"])
+    part("door_below_pocket", xc - hw, xc + hw, 0.003, z0, 0.0, dt)
+    part("door_pocket_back", xc - hw, xc + hw, z0, top, 0.0, r["back"])
     part("door_handle", xc - hw, xc + hw, z0, top, dt - r["skin"], dt)

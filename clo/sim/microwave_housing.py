@@ -65,7 +65,7 @@ def housing(spec: HousingSpec) -> ET.Element:
             [s.side / 2, hd, s.opening / 2], s.rgba)
     box(body, f"{s.name}_back", [0, s.depth - 0.01, (s.shelf_z + roof) / 2], [hw - s.side, 0.01, s.opening / 2],
         s.rgba)
-    box(body, f"{s.name}_top_cabinet", [0, hd, (roof + s.top_z) / 2], [hw, hd, (s.top_z - roof) / 2], s.rgba)
+    box(body, f"{s.name}_upper_cabinet", [0, hd, (roof + s.top_z) / 2], [hw, hd, (s.top_z - roof) / 2], s.rgba)
     _fronts(body, s, base_top, roof)
     return body
 
@@ -77,7 +77,7 @@ def _fronts(body: ET.Element, s: HousingSpec, base_top: float, roof: float) -> N
         oven_bottom = base_top - 0.70
         _drawer_fronts(body, s, PLINTH, oven_bottom, 2)
         zc, hz = (oven_bottom + base_top) / 2, (base_top - oven_bottom) / 2 - FRONT_GAP
-        box(body, f"{s.name}_oven_door", [0, -0.01, zc], [hw, 0.01, hz], OVEN_FRONT)
+        box(body, f"{s.name}_oven_glass_door", [0, -0.01, zc], [hw, 0.01, hz], OVEN_FRONT)
         box(body, f"{s.name}_oven_window", [0, -0.021, zc - 0.05], [hw - 0.08, 0.001, hz - 0.16], OVEN_GLASS,
             contype="0", conaffinity="0")
         hz_bar = base_top - 0.08
@@ -85,7 +85,7 @@ def _fronts(body: ET.Element, s: HousingSpec, base_top: float, roof: float) -> N
     else:
         _drawer_fronts(body, s, PLINTH, base_top, 2)
     zc = (roof + s.top_z) / 2
-    box(body, f"{s.name}_top_door", [0, -0.01, zc], [hw, 0.01, (s.top_z - roof) / 2 - FRONT_GAP], s.rgba)
+    box(body, f"{s.name}_upper_door", [0, -0.01, zc], [hw, 0.01, (s.top_z - roof) / 2 - FRONT_GAP], s.rgba)
 
 
 def _drawer_fronts(body: ET.Element, s: HousingSpec, z0: float, z1: float, n: int) -> None:

@@ -29,7 +29,7 @@ from clo.sim import microwave as mw
 from clo.sim import microwave_housing as mwh
 from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import sample_object
-from clo.sim.scene import COUNTER_TOP, KitchenScene
+from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene
 from clo.sim.spec import Layout
 from clo.sim.tasks.predicates import BUTTON_FAR_TH, all_far, distance, joint_norm
 
@@ -42,6 +42,10 @@ FIXTURE_VARIANTS = ("counter", "stack_drawers", "stack_oven")
 HINGE_SIDES = ("left", "right")
 #: microwave bottom (the housing shelf's top) per stack: above a drawer stack, above an oven
 STACK_SHELF_Z = {"stack_drawers": (0.90, 0.95), "stack_oven": (1.20, 1.27)}
+#: a stack's front is the counter's front, a countertop microwave's stands 0.08-0.14 m behind
+#: it: the robot stands this much further back before a stack, so that its hand does not start
+#: between a high stack's door handle and the door
+STACK_ROBOT_BACK = 0.10
 
 
 def sample_microwave(rng: np.random.Generator, variant: str, x: float, hinge: str, handle: str):
@@ -59,7 +63,9 @@ def sample_microwave(rng: np.random.Generator, variant: str, x: float, hinge: st
     width, depth = float(rng.uniform(0.70, 0.76)), float(rng.uniform(0.42, 0.50))
     height, panel = float(rng.uniform(0.36, 0.42)), float(rng.uniform(0.14, 0.17))
     shelf_z = float(rng.uniform(*STACK_SHELF_Z[variant]))
-    stack = mwh.HousingSpec(x=x, depth=float(rng.uniform(0.60, 0.78)), shelf_z=shelf_z, inner_width=width + 0.01,
+    # RoboCasa's housings are 0.60-0.80 m deep; ours keeps to the counter depth so that nothing
+    # behind the run (a wall, an island's back counter) runs into it
+    stack = mwh.HousingSpec(x=x, depth=COUNTER_DEPTH, shelf_z=shelf_z, inner_width=width + 0.01,
                             below="oven" if variant == "stack_oven" else "drawers")
     spec = mw.MicrowaveSpec("microwave", x=x, y=0.0, z=shelf_z, width=width, depth=depth, height=height,
                             panel_width=panel, hinge=hinge, handle=handle, rgba=rgba)
@@ -125,10 +131,11 @@ class MicrowaveTask(KitchenEnv):
         if stack is None:
             scene.counter_run()
         else:
-            scene.add_fixture(mwh.housing(stack), "housing_cabinet")
+            scene.add_fixture(mwh.housing(stack), "cabinet")
             scene.counter_run(gap=(sx - stack.width / 2, sx + stack.width / 2), built_in=True)
-        # Robot: 0.20 m out from the counter front, lined up with the microwave, facing it.
-        scene.place_robot()
+        # Robot: 0.20 m out from the counter front (STACK_ROBOT_BACK more before a stack), lined up
+        # with the microwave, facing it.
+        scene.place_robot(depth_offset=0.0 if stack is None else STACK_ROBOT_BACK)
         plate, obj = self._food_on_plate(rng, scene, spec)
         # 1-3 distractors on the counter, clear of the microwave (its stack) and of the door's swing.
         scene.keep_out_fixture(sx, (spec.width if stack is None else stack.width) / 2, DOOR_KEEP_OUT)
