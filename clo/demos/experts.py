@@ -108,6 +108,10 @@ class OpenDrawerExpert:
         self._pull_z: float | None = None
         self._retries = 0
         self.pinch = env.drawer.pinch
+        # Hook the handle's far end from the robot: a reach this close and low otherwise brings
+        # the forearm down on the worktop's front edge.
+        away = np.sign(env.site_pos(env.drawer.handle_site)[0] - base_xy(env)[0])
+        self._along = np.array([away * env.drawer.hook_slack, 0.0, 0.0])
 
     def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
         """True when the end effector has moved less than tol over the last window steps."""
@@ -120,7 +124,7 @@ class OpenDrawerExpert:
 
     def act(self) -> np.ndarray:
         env = self.env
-        hook = env.site_pos(env.drawer.handle_site) + env.drawer.hook_offset
+        hook = env.site_pos(env.drawer.handle_site) + env.drawer.hook_offset + self._along
         above = hook + np.array([0.0, 0.0, 0.10])
         eef = env.eef_pos()
         open_hand = -1.0 if self.pinch else 1.0  # gripper on the way down

@@ -250,8 +250,14 @@ class PickPlaceCounterToCabinetExpert(CabinetExpertBase):
         self.radius = float(np.linalg.norm(size[:2]) if self.spec.shape == "box" else size[0])
         self.place = None
         self.offset = None
-        floor, torso = self.TORSO_AT_FLOOR
-        self.torso = float(np.clip(torso + env.cabinet.floor_z - floor, 0.0, self.TORSO_MAX))
+        floor, self._torso_low = self.TORSO_AT_FLOOR
+        self._torso_high = float(np.clip(self._torso_low + env.cabinet.floor_z - floor, 0.0, self.TORSO_MAX))
+
+    @property
+    def torso(self) -> float:
+        """The grasp on the counter keeps the torso at TORSO_AT_FLOOR's (a higher shoulder cannot
+        reach down to the worktop); carrying up into a higher cabinet raises it with the floor."""
+        return self._torso_low if self.phase in ("drive", "approach", "descend", "close") else self._torso_high
 
     def finger_dir(self) -> np.ndarray:
         """The grasp's finger axis (:mod:`clo.demos.grasp`); also keeps its grasp point's xy."""

@@ -60,6 +60,15 @@ class DrawerCabinetSpec:
         return np.zeros(3)
 
     @property
+    def hook_slack(self) -> float:
+        """How far along the handle (x) from its middle the fingers can still hook it."""
+        if self.handle == "bar":
+            return self.handle_length / 2 - 0.03
+        if self.handle == "recessed":
+            return handles.POCKET_WIDTH / 2 - handles.POCKET_CHEEK - 0.025
+        return 0.0
+
+    @property
     def pinch(self) -> bool:
         """Whether the handle is pinched (open fingers, closed on it) rather than hooked."""
         return self.handle == "knob"
