@@ -233,7 +233,7 @@ def test_points_are_metric_and_images_upright(env):
     b = ObservationBuilder(env, "full")
     try:
         b.begin_step()
-        site = env.site_pos(env.drawer.handle_site)
+        site = np.array(env.sim.data.get_site_xpos(env.drawer.handle_site))  # world: points are world-frame
         ids = _handle_ids(b)
         assert ids
         best = None

@@ -31,6 +31,19 @@ HISTORY = 10
 CONTROLLER_SITE = "robot0_right_center"  # where robosuite's arm controller takes its frame from
 
 
+def _owner_body(m, body_id: int, classes: dict) -> str:
+    """The nearest body on the way from ``body_id`` up to the world that names a fixture or
+    object instance (fixtures sit inside the kitchen's static wrapper body, so the root body is
+    the wrapper, not the fixture); the root body's name when none does."""
+    b = body_id
+    while b > 0:
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or ""
+        if name in classes or (name.endswith(("_main", "_root")) and name[:-5] in classes):
+            return name
+        b = int(m.body_parentid[b])
+    return mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.body_rootid[body_id])) or "world"
+
+
 def geom_table(env: KitchenEnv) -> list[dict]:
     """Geom id -> geom name, instance (fixture/object/robot part), class and part."""
     m = env.sim.model._model
@@ -40,7 +53,7 @@ def geom_table(env: KitchenEnv) -> list[dict]:
     rows = []
     for gid in range(m.ngeom):
         gname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, gid) or ""
-        root = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.body_rootid[m.geom_bodyid[gid]])) or "world"
+        root = _owner_body(m, int(m.geom_bodyid[gid]), classes)
         body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[gid])) or "world"
         if body.startswith(ROBOT_PREFIXES) or root.startswith(ROBOT_PREFIXES):
             instance, cls = body.split("_")[0], "robot"
