@@ -14,7 +14,8 @@ from .branches import BranchCount, branch_table, count_archive, count_implementa
 from .load import NoRunsError, SkippedRun, discover, format_skipped, load_runs
 from .report import analyze, default_out
 from .selection import per_run_counts
-from .tables import table1, table2, table3, transfer_replicates
+from .tables import table1, table2
+from .transfer import table3, transfer_replicates
 
 __all__ = [
     "BranchCount", "NoRunsError", "SkippedRun", "analyze", "branch_table", "count_archive",

@@ -56,11 +56,29 @@ OBS_CHECKS: dict[str, tuple[bool, ...]] = {
 # Engineered offline probes: ``model=`` options that are not coding models. Each gets a Table I row
 # of its own, labelled as a probe (never a model's result), and stays out of Fig. 3 and Tables II-III.
 PROBES: dict[str, str] = {
-    "replay": "Nearest-demo open-loop replay (probe, not a model)",
+    "replay": "Replay (demos; open-loop probe)",
 }
-PROBE_NOTE = ("Probe rows are engineered offline baselines, not coding models. Nearest-demo open-loop "
-              "replay sends the actions of the demonstration whose initial robot state is nearest, "
+PROBE_NOTE = ("Probe rows are engineered offline baselines, not coding models. Replay (demos; open-loop "
+              "probe) sends the actions of the demonstration whose initial robot state is nearest, "
               "without perception and never revised: a task it solves does not need closed-loop code.")
+
+# What each measured row's agent is called: "<kind> (<model>)", e.g. "Iterative (synth)".
+AGENT_KINDS: dict[str, str] = {
+    "selected": "Iterative", "first_executable": "First executable", "online": "Online",
+}
+SYNTH = "synth"
+SYNTH_NOTE = ("synth is an engineered offline baseline, not an LLM: it fills a hand-written waypoint "
+              "template from the demos.")
+
+
+def agent_label(kind: str, model: str) -> str:
+    """``"Iterative (synth)"``, ``"Online (openai/gpt-4.1)"``: the agent and the model it ran."""
+    return f"{AGENT_KINDS.get(kind, kind)} ({model})"
+
+
+def model_notes(models: Iterable[str]) -> list[str]:
+    """The footnote that says what synth is, when synth's rows are in a table."""
+    return [SYNTH_NOTE] if SYNTH in set(models) else []
 
 REF_ORDER: tuple[str, ...] = ("none", "initial4", "best4")
 REF_LABELS: dict[str, str] = {"none": "No reference", "initial4": "Initial4", "best4": "Best4"}

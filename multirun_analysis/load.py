@@ -145,6 +145,22 @@ def _hydra_identity(job_dir: Path) -> dict[str, str]:
     return out
 
 
+def model_id(meta: dict[str, Any], run_dir: Path) -> str:
+    """The model a run's agent used, as tables name it: run.json ``model_id``, else the litellm
+    model string of ``.hydra/config.yaml`` (``model.model``, e.g. ``openai/gpt-4.1``), else the
+    ``model=`` option (``synth``, ``replay``)."""
+    if meta.get("model_id"):
+        return str(meta["model_id"])
+    try:
+        import yaml
+
+        cfg = yaml.safe_load((run_dir / HYDRA_DIR / "config.yaml").read_text(encoding="utf-8")) or {}
+        got = cfg["model"]["model"]
+    except Exception:  # noqa: BLE001 - a run without a readable Hydra config names its option
+        got = None
+    return str(got) if got else str(meta.get("model") or "")
+
+
 def discover(dirs: Iterable[str | os.PathLike[str]]) -> tuple[list[Path], list[SkippedRun]]:
     """Run directories (those holding ``run.json``) at or below each of ``dirs``.
 
@@ -242,6 +258,7 @@ def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame
     for col in RUN_GENERATIONS:
         df[col] = pd.array([meta.get(col)] * len(df), dtype="Int64")
     df["run_dir"] = str(run_dir)
+    df["model_id"] = model_id(meta, run_dir) or str(df["model"].iloc[0])
 
     df["generation"] = pd.to_numeric(df["generation"], errors="coerce").fillna(0).astype(int)
     df["replicate"] = pd.to_numeric(df["replicate"], errors="coerce").fillna(0).astype(int)
@@ -263,7 +280,8 @@ def load_runs(dirs: Iterable[str | os.PathLike[str]]) -> tuple[pd.DataFrame, lis
     """All usable runs below ``dirs`` as one tidy frame (one row per episode).
 
     Columns: everything in results.parquet, plus ``status``, ``outcome``, ``task_role``, ``generations``,
-    ``first_executable_generation``, ``selected_generation`` from run.json and ``run_dir``.
+    ``first_executable_generation``, ``selected_generation`` from run.json, ``model_id`` (see
+    ``model_id``) and ``run_dir``.
     ``selected``/``first_executable`` are derived from run.json when the parquet lacks them.
     Runs that are not ``done`` or whose results cannot be read are returned in ``skipped``.
     """
@@ -276,5 +294,5 @@ def load_runs(dirs: Iterable[str | os.PathLike[str]]) -> tuple[pd.DataFrame, lis
         else:
             frames.append(got)
     if not frames:
-        return pd.DataFrame(columns=[*REQUIRED_COLUMNS, *RUN_FIELDS, "run_dir"]), skipped
+        return pd.DataFrame(columns=[*REQUIRED_COLUMNS, *RUN_FIELDS, "run_dir", "model_id"]), skipped
     return pd.concat(frames, ignore_index=True), skipped

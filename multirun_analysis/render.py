@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from .stats import fmt_interval, wilson
+
 CHECK = "\u2713"
 
 _LATEX_ESCAPES = {
@@ -19,6 +21,22 @@ _LATEX_SYMBOLS = {
     CHECK: r"$\checkmark$", "\u00b1": r"$\pm$", "\u0394": r"$\Delta$", "\u2192": r"$\to$",
 }
 _COUNT = re.compile(r" \((\d+/\d+)\)")
+
+
+@dataclass(frozen=True)
+class CellSource:
+    """Where one table cell's number comes from: the runs and the results rows counted."""
+
+    row: str
+    column: str
+    run_ids: tuple[str, ...]
+    rows: int
+
+
+def cell_source(row: str, column: str, runs: pd.DataFrame) -> CellSource:
+    """The provenance of a cell computed from ``runs`` (per-run counts: ``run_id`` and ``n``)."""
+    ids = tuple(sorted({str(r) for r in runs["run_id"]})) if len(runs) else ()
+    return CellSource(row, column, ids, int(runs["n"].sum()) if len(runs) else 0)
 
 
 @dataclass
@@ -35,6 +53,8 @@ class Table:
     notes: list[str] = field(default_factory=list)
     extra_csv: dict[str, pd.DataFrame] = field(default_factory=dict)  # stem -> frame
     number: str = ""          # "I", "II", ...: Markdown title "Table I: caption"
+    cells: list[CellSource] = field(default_factory=list)  # provenance of the cells (cells.csv)
+    companions: list[Table] = field(default_factory=list)  # small tables written beside this one
 
     def alignment(self) -> str:
         return self.align or "l" + "r" * (len(self.header) - 1)
@@ -55,6 +75,17 @@ def fmt_count(successes: int, n: int) -> str:
 def fmt_pct_count(successes: int, n: int) -> str:
     """``"56.7 (17/30)"``."""
     return f"{fmt_pct(pct(successes, n))} ({fmt_count(successes, n)})"
+
+
+def with_interval(text: str, successes: int, n: int) -> str:
+    """``text`` followed by the Wilson 95% interval of ``successes``/``n``: ``"... [39, 73]"``."""
+    ci = fmt_interval(*wilson(successes, n))
+    return f"{text} {ci}" if ci and text else text
+
+
+def fmt_pct_count_ci(successes: int, n: int) -> str:
+    """``"56.7 (17/30) [39, 73]"``."""
+    return with_interval(fmt_pct_count(successes, n), successes, n)
 
 
 def fmt_delta(value: float) -> str:
@@ -127,4 +158,19 @@ def write_table(t: Table, out: Path) -> dict[str, Path]:
         p = out / f"{stem}.csv"
         frame.to_csv(p, index=False, float_format="%.4f")
         written[p.name] = p
+    for companion in t.companions:
+        written.update(write_table(companion, out))
     return written
+
+
+def cells_frame(tables: list[Table]) -> pd.DataFrame:
+    """cells.csv: one row per table cell with the run ids (sorted, ``;``-joined) and the count of
+    results rows behind it; companions included."""
+    records = []
+    for t in tables:
+        for c in t.cells:
+            records.append({"table": t.name, "row": c.row, "column": c.column, "run_ids": ";".join(c.run_ids),
+                            "runs": len(c.run_ids), "rows": c.rows})
+        if t.companions:
+            records += cells_frame(t.companions).to_dict("records")
+    return pd.DataFrame(records, columns=["table", "row", "column", "run_ids", "runs", "rows"])

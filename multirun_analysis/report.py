@@ -11,9 +11,10 @@ import pandas as pd
 
 from .branches import branch_table
 from .load import NoRunsError, SkippedRun, format_skipped, load_runs
-from .render import Table, to_markdown, write_table
+from .render import Table, cells_frame, to_markdown, write_table
 from .selection import per_run_counts
-from .tables import table1, table2, table3
+from .tables import table1, table2
+from .transfer import table3
 from .usage import usage_table
 
 Log = Callable[[str], None]
@@ -105,7 +106,8 @@ def _load(dirs: Sequence[str | os.PathLike[str]], warn: Log | None) -> tuple[pd.
 
 def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[str],
                   say: Log) -> dict[str, Path]:
-    """Tables I-III and LLM usage; a table without data is reported through ``say``."""
+    """Tables I-III and LLM usage, and cells.csv (every cell's run ids and results-row count, from
+    the tables' own provenance); a table without data is reported through ``say``."""
     builders: dict[str, Callable[[], Table | None]] = {
         "table1_source": lambda: table1(df, reported=reported, notes=notes),
         "table2_ablation": lambda: table2(df, notes=notes),
@@ -113,12 +115,17 @@ def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[s
         "llm_usage": lambda: usage_table(df),
     }
     written: dict[str, Path] = {}
+    tables: list[Table] = []
     for name, build in builders.items():
         table = build()
         if table is None:
             say(f"{name}: no data ({NO_DATA_REASONS[name]}), not written")
         else:
             written.update(write_table(table, out_dir))
+            tables.append(table)
+    cells = out_dir / "cells.csv"
+    cells_frame(tables).to_csv(cells, index=False)
+    written[cells.name] = cells
     return written
 
 

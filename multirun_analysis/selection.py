@@ -10,12 +10,13 @@ from clo.job.records import NO_EXECUTABLE
 
 from .catalog import PROBES, TABLE_EXPERIMENTS
 from .render import pct
+from .stats import wilson
 
 Counts = dict[str, tuple[int, int]]  # task -> (successes, n)
 
 RUN_META: list[str] = [
-    "run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",
-    "replicate",
+    "run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "model_id",
+    "method", "replicate",
 ]
 
 
@@ -53,31 +54,46 @@ def _unflagged_note(run_dir: str, g: pd.DataFrame, flag: str | None, n: int) -> 
     return f"{run_dir}: no Test rows with {flag}; counted as 0/{n}"
 
 
-def per_run_counts(df: pd.DataFrame, flag: str | None,
-                   notes: list[str] | None = None) -> pd.DataFrame:
-    """One row per run: Test ``successes`` and ``n`` over the rows where ``flag`` holds.
+def test_episodes(df: pd.DataFrame, flag: str | None,
+                  notes: list[str] | None = None) -> pd.DataFrame:
+    """The Test episodes a table counts: one row per results row (``RUN_META``, ``case_id``,
+    ``success``) where ``flag`` holds (``flag=None``: every Test row).
 
-    ``flag=None`` takes every Test row. A run with Test rows but none flagged (no selected or
-    no executable generation: run.json outcome ``no_executable_policy``, whose Test rows are all
-    failures) counts as 0 successes out of its distinct Test cases.
-    Runs without Test rows are left out (and noted).
+    A run with Test rows but none flagged (no selected or no executable generation: run.json
+    outcome ``no_executable_policy``, whose Test rows are all failures) contributes one failed
+    episode per distinct Test case. Runs without Test rows are left out (and noted).
     """
     test = df[df["split"] == "test"]
-    rows: list[dict[str, object]] = []
+    columns = [*RUN_META, "case_id", "success"]
+    parts: list[pd.DataFrame] = []
     for run_dir, g in test.groupby("run_dir", sort=False):
         chosen = g if flag is None else g[g[flag]]
         if chosen.empty:
-            successes, n = 0, int(g["case_id"].nunique())
+            chosen = g.drop_duplicates("case_id").assign(success=False)
             if notes is not None:
-                notes.append(_unflagged_note(str(run_dir), g, flag, n))
-        else:
-            successes, n = int(chosen["success"].sum()), len(chosen)
-        first = g.iloc[0]
-        rows.append({**{c: first[c] for c in RUN_META}, "successes": successes, "n": n})
+                notes.append(_unflagged_note(str(run_dir), g, flag, len(chosen)))
+        parts.append(chosen[columns])
     if notes is not None:
         for run_dir in sorted(set(df["run_dir"]) - set(test["run_dir"])):
             notes.append(f"{run_dir}: no Test rows; not counted")
-    return pd.DataFrame(rows, columns=[*RUN_META, "successes", "n"])
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=columns)
+
+
+def per_run_counts(df: pd.DataFrame, flag: str | None,
+                   notes: list[str] | None = None) -> pd.DataFrame:
+    """One row per run: Test ``successes`` and ``n`` over the episodes ``test_episodes`` counts."""
+    return counts_of(test_episodes(df, flag, notes))
+
+
+def counts_of(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per-run counts (``RUN_META``, ``successes``, ``n``) of a ``test_episodes`` frame."""
+    if episodes.empty:
+        return pd.DataFrame(columns=[*RUN_META, "successes", "n"])
+    g = episodes.groupby("run_dir", sort=False)
+    runs = g[RUN_META[1:]].first()
+    runs["successes"] = g["success"].sum().astype(int)
+    runs["n"] = g["success"].size()
+    return runs.reset_index()[[*RUN_META, "successes", "n"]]
 
 
 def pooled(runs: pd.DataFrame, by: str = "task") -> Counts:
@@ -95,10 +111,17 @@ def macro(counts: Counts) -> float:
 
 
 def count_columns(record: dict[str, object], prefix: str, c: tuple[int, int] | None) -> None:
-    """``PREFIX_successes``, ``PREFIX_n`` and ``PREFIX_pct`` of a CSV record (NA when absent)."""
+    """``PREFIX_successes``, ``PREFIX_n``, ``PREFIX_pct`` and its Wilson 95% interval
+    ``PREFIX_ci_lo``/``PREFIX_ci_hi`` (percent) of a CSV record (NA when absent)."""
     record[f"{prefix}_successes"] = c[0] if c else pd.NA
     record[f"{prefix}_n"] = c[1] if c else pd.NA
     record[f"{prefix}_pct"] = pct(*c) if c else math.nan
+    record[f"{prefix}_ci_lo"], record[f"{prefix}_ci_hi"] = wilson(*c) if c else (math.nan, math.nan)
+
+
+def summed(counts: Counts) -> tuple[int, int]:
+    """Successes and n summed over tasks (the counts behind a Mean cell's interval)."""
+    return sum(s for s, _ in counts.values()), sum(n for _, n in counts.values())
 
 
 def int_columns(frame: pd.DataFrame) -> pd.DataFrame:

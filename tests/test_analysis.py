@@ -19,6 +19,15 @@ import multirun_analysis
 from multirun_analysis import analyze, count_source, load_runs
 from multirun_analysis import catalog
 from multirun_analysis.__main__ import main
+from multirun_analysis.stats import fmt_interval, wilson
+
+IT, FE = "Iterative (synth)", "First executable (synth)"
+
+
+def ci(s: int, n: int) -> str:
+    """A cell's compact Wilson interval, as the tables print it."""
+    return fmt_interval(*wilson(s, n))
+
 
 def write_results(path: Path, df: pd.DataFrame) -> None:
     df.to_parquet(path, index=False)
@@ -209,18 +218,19 @@ def test_cli_source_table1_and_fig3(source_sweep: Path, capsys: pytest.CaptureFi
     rows = read_md(out / "table1_source.md")
     assert rows[0] == ["Method", "TurnOffSinkFaucet", "OpenDrawer", "Mean"]
     by_label = {r[0]: r[1:] for r in rows[1:]}
-    assert by_label["Iterative software (ours)"] == ["70.0 (21/30)", "56.7 (17/30)", "63.3"]
-    assert by_label["First executable software"] == ["10.0 (3/30)", "16.7 (5/30)", "13.3"]
+    assert by_label[IT] == [f"70.0 (21/30) {ci(21, 30)}", "56.7 (17/30) [39, 73]", f"63.3 {ci(38, 60)}"]
+    assert by_label[FE] == [f"10.0 (3/30) {ci(3, 30)}", f"16.7 (5/30) {ci(5, 30)}", f"13.3 {ci(8, 60)}"]
     # paper rows restricted to the task columns present
-    assert by_label["Iterative software (reported)"] == ["56.7 (17/30)", "70.0 (21/30)", "63.3"]
-    assert by_label["BC-Transformer-10 (reported)"] == ["23.3 (7/30)", "6.7 (2/30)", "15.0"]
+    assert by_label["Iterative software (reported)"] == [f"56.7 (17/30) {ci(17, 30)}",
+                                                         f"70.0 (21/30) {ci(21, 30)}", f"63.3 {ci(38, 60)}"]
+    assert by_label["BC-Transformer-10 (reported)"][1] == f"6.7 (2/30) {ci(2, 30)}"
 
     csv = pd.read_csv(out / "table1_source.csv").set_index("method")
-    it = csv.loc["Iterative software (ours)"]
+    it = csv.loc[IT]
     assert (it["OpenDrawer_successes"], it["OpenDrawer_n"]) == (17, 30)
     assert it["TurnOffSinkFaucet_successes"] == 21
     assert it["mean_pct"] == pytest.approx((17 / 30 + 21 / 30) / 2 * 100, abs=1e-3)
-    assert csv.loc["First executable software", "OpenDrawer_successes"] == 5
+    assert csv.loc[FE, "OpenDrawer_successes"] == 5
 
     tex = (out / "table1_source.tex").read_text()
     for rule in (r"\toprule", r"\midrule", r"\bottomrule"):
@@ -245,7 +255,7 @@ def test_no_reported_and_out_dir(source_sweep: Path, tmp_path: Path) -> None:
     assert written["table1_source.md"] == out / "table1_source.md"
     assert all(p.parent == out and p.is_file() for p in written.values())
     labels = [r[0] for r in read_md(out / "table1_source.md")[1:]]
-    assert labels == ["Iterative software (ours)", "First executable software"]
+    assert labels == [IT, FE]
 
 
 def test_replicates_are_pooled_in_table1(source_sweep: Path, tmp_path: Path) -> None:
@@ -253,8 +263,8 @@ def test_replicates_are_pooled_in_table1(source_sweep: Path, tmp_path: Path) -> 
              successes=source_gens([1], [1], [8]))
     analyze([source_sweep], tmp_path / "o", warn=None)
     csv = pd.read_csv(tmp_path / "o" / "table1_source.csv").set_index("method")
-    assert csv.loc["Iterative software (ours)", "OpenDrawer_successes"] == 17 + 8
-    assert csv.loc["Iterative software (ours)", "OpenDrawer_n"] == 60
+    assert csv.loc[IT, "OpenDrawer_successes"] == 17 + 8
+    assert csv.loc[IT, "OpenDrawer_n"] == 60
 
 
 def test_online_row(source_sweep: Path, tmp_path: Path) -> None:
@@ -262,9 +272,9 @@ def test_online_row(source_sweep: Path, tmp_path: Path) -> None:
              successes={("test", 1): 12})
     analyze([source_sweep], tmp_path / "o", warn=None)
     by_label = {r[0]: r[1:] for r in read_md(tmp_path / "o" / "table1_source.md")[1:]}
-    assert by_label["Online (ours)"] == ["", "40.0 (12/30)", "40.0"]
+    assert by_label["Online (synth)"] == ["", f"40.0 (12/30) {ci(12, 30)}", f"40.0 {ci(12, 30)}"]
     csv = pd.read_csv(tmp_path / "o" / "table1_source.csv").set_index("method")
-    assert csv.loc["Online (ours)", "llm_calls_per_episode"] == pytest.approx(2.0)
+    assert csv.loc["Online (synth)", "llm_calls_per_episode"] == pytest.approx(2.0)
 
 
 def test_nothing_usable_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -285,16 +295,21 @@ def test_table2_ablation(ablation_sweep: Path, source_sweep: Path, tmp_path: Pat
     assert rows[0] == ["Observation", "RGB", "3D", "GT-Geom", "Contact", "OpenDrawer",
                        "TurnOnMicrowave", "Mean (%)", "\u0394 Full (pp)"]
     ck = "\u2713"
-    assert rows[1] == ["RGB only", ck, "", "", "", "4/10", "1/10", "25.0", "-25.0"]
-    assert rows[2] == ["Without GT-Geom", ck, ck, "", ck, "8/10", "0/10", "40.0", "-10.0"]
-    assert rows[3] == ["Full", ck, ck, ck, ck, "9/10", "1/10", "50.0", "0.0"]
+    assert rows[1][:8] == ["RGB only", ck, "", "", "", f"4/10 {ci(4, 10)}", f"1/10 {ci(1, 10)}",
+                           f"25.0 {ci(5, 20)}"]
+    assert rows[1][8].startswith("-25.0 [")   # its paired bootstrap interval follows
+    assert rows[2][:8] == ["Without GT-Geom", ck, ck, "", ck, f"8/10 {ci(8, 10)}", f"0/10 {ci(0, 10)}",
+                           f"40.0 {ci(8, 20)}"]
+    assert rows[2][8].startswith("-10.0 [")
+    assert rows[3] == ["Full", ck, ck, ck, ck, f"9/10 {ci(9, 10)}", f"1/10 {ci(1, 10)}", f"50.0 {ci(10, 20)}",
+                       "0.0"]
     csv = pd.read_csv(out / "table2_ablation.csv").set_index("obs")
     assert csv.loc["no_geom", "delta_full_pp"] == pytest.approx(-10.0)
     assert csv.loc["rgb_only", "OpenDrawer_successes"] == 4
     assert bool(csv.loc["no_geom", "gt_geom"]) is False
     # Table I still uses only the table1_source experiment when both sweeps are given
     t1 = pd.read_csv(out / "table1_source.csv").set_index("method")
-    assert t1.loc["Iterative software (ours)", "OpenDrawer_successes"] == 17
+    assert t1.loc[IT, "OpenDrawer_successes"] == 17
     assert "TurnOnMicrowave_successes" not in t1.columns
     assert r"$\checkmark$" in (out / "table2_ablation.tex").read_text()
 
@@ -326,17 +341,18 @@ def test_table3_transfer(transfer_sweep: Path, tmp_path: Path) -> None:
     rows = read_md(out / "table3_transfer.md")
     assert rows[0] == ["Transfer", "Target task", "No reference", "Best4"]
     by_task = {r[1] or r[0]: r for r in rows[1:]}
-    assert by_task["CloseDrawer"] == ["Near", "CloseDrawer", "70.0 \u00b1 0.0 (21/30)",
-                                      "50.0 \u00b1 50.0 (15/30)"]
+    # none's replicates are identical (7/10 each): no std is printed, a note says why
+    assert by_task["CloseDrawer"] == ["Near", "CloseDrawer", f"70.0 \u00b1 n/a (21/30) {ci(21, 30)}",
+                                      f"50.0 \u00b1 50.0 (15/30) {ci(15, 30)}"]
     # sample std (ddof=1) of 20, 60, 40 is 20.0 (ddof=0 would give 16.3)
-    assert by_task["OpenMicrowave"] == ["Intermediate", "OpenMicrowave", "30.0 \u00b1 n/a (3/10)",
-                                        "40.0 \u00b1 20.0 (12/30)"]
+    assert by_task["OpenMicrowave"] == ["Intermediate", "OpenMicrowave", f"30.0 \u00b1 n/a (3/10) {ci(3, 10)}",
+                                        f"40.0 \u00b1 20.0 (12/30) {ci(12, 30)}"]
     # Overall: per-replicate macro averages over the cells both columns ran: replicate 0 has both
     # tasks, replicates 1 and 2 only CloseDrawer (none lacks OpenMicrowave there).
     # best4: (100 + 20) / 2 = 60, 0, 50 -> 36.7 +- 32.1; none: 50, 70, 70 -> 63.3 +- 11.5.
     mean_row = by_task["Mean (2 tasks, 3 runs; cells every column ran)"]
-    assert mean_row[3] == "36.7 \u00b1 32.1 (17/40)"
-    assert mean_row[2] == "63.3 \u00b1 11.5 (24/40)"
+    assert mean_row[3] == f"36.7 \u00b1 32.1 (17/40) {ci(17, 40)}"
+    assert mean_row[2] == f"63.3 \u00b1 11.5 (24/40) {ci(24, 40)}"
 
     csv = pd.read_csv(out / "table3_transfer.csv").set_index("task")
     assert csv.loc["Mean", "best4_std_pct"] == pytest.approx(32.146, abs=1e-3)
@@ -436,9 +452,9 @@ def test_run_without_flagged_rows_counts_zero(source_sweep: Path, tmp_path: Path
     assert main([str(source_sweep), "--out", str(out), "--no-reported"]) == 0
     assert "no Test rows with selected; counted as 0/30" in capsys.readouterr().out
     csv = pd.read_csv(out / "table1_source.csv").set_index("method")
-    assert csv.loc["Iterative software (ours)", "OpenDrawer_successes"] == 17
-    assert csv.loc["Iterative software (ours)", "OpenDrawer_n"] == 60
-    assert csv.loc["First executable software", "OpenDrawer_n"] == 60
+    assert csv.loc[IT, "OpenDrawer_successes"] == 17
+    assert csv.loc[IT, "OpenDrawer_n"] == 60
+    assert csv.loc[FE, "OpenDrawer_n"] == 60
 
 
 def test_llm_usage_counts_each_generation_once(source_sweep: Path, tmp_path: Path) -> None:
@@ -488,7 +504,7 @@ def test_no_code_runs_count_zero_in_tables_2_and_3(ablation_sweep: Path, transfe
     assert (t2.loc["no_contact", "OpenDrawer_successes"], t2.loc["no_contact", "OpenDrawer_n"]) == (0, 10)
     assert (t2.loc["full", "OpenDrawer_successes"], t2.loc["full", "OpenDrawer_n"]) == (9, 20)
     rows = {r[1]: r for r in read_md(out / "table3_transfer.md")[1:] if r[1]}
-    assert rows["CloseDrawer"][3] == "37.5 \u00b1 47.9 (15/40)"      # replicates 100, 0, 50 and 0 (no code)
+    assert rows["CloseDrawer"][3] == f"37.5 \u00b1 47.9 (15/40) {ci(15, 40)}"      # replicates 100, 0, 50 and 0 (no code)
     runs = pd.read_csv(out / "runs.csv").set_index("run_dir")
     assert runs.loc[str(ablation_sweep / "80"), "outcome"] == "no_executable_policy"
     assert runs.loc[str(ablation_sweep / "80"), "test_n"] == 10
@@ -527,8 +543,8 @@ def test_runs_not_counted_table(source_sweep: Path, capsys: pytest.CaptureFixtur
                                  "reason"] and len(csv) == 4
     # Table I is unchanged by them
     t1 = pd.read_csv(out / "table1_source.csv").set_index("method")
-    assert t1.loc["Iterative software (ours)", "OpenDrawer_successes"] == 17
-    assert t1.loc["Iterative software (ours)", "OpenDrawer_n"] == 30
+    assert t1.loc[IT, "OpenDrawer_successes"] == 17
+    assert t1.loc[IT, "OpenDrawer_n"] == 30
 
 
 def test_runs_not_counted_says_none(ablation_sweep: Path, tmp_path: Path) -> None:

@@ -36,10 +36,11 @@ def test_replay_is_a_probe_row_of_table1_not_a_model_result(tmp_path: Path) -> N
     out = tmp_path / "o"
     analyze([sweep_with_replay(tmp_path / "s")], out, warn=None)
     by_label = {r[0]: r[1:] for r in read_md(out / "table1_source.md")[1:]}
-    # synth's rows keep their plain labels: replay does not count as a second model
-    assert by_label["Iterative software (ours)"] == ["56.7 (17/30)", "56.7"]
-    assert by_label["First executable software"] == ["16.7 (5/30)", "16.7"]
-    assert by_label[REPLAY] == ["20.0 (6/30)", "20.0"]
+    # synth's rows name their model once; replay is a probe row, not a second model
+    assert by_label["Iterative (synth)"] == ["56.7 (17/30) [39, 73]", "56.7 [39, 73]"]
+    assert by_label["First executable (synth)"] == ["16.7 (5/30) [7, 34]", "16.7 [7, 34]"]
+    assert by_label[REPLAY] == ["20.0 (6/30) [10, 37]", "20.0 [10, 37]"]
+    assert REPLAY == "Replay (demos; open-loop probe)"
     assert not any("[replay]" in label for label in by_label)
     csv = pd.read_csv(out / "table1_source.csv").set_index("method")
     assert (csv.loc[REPLAY, "source"], csv.loc[REPLAY, "model"]) == ("probe", "replay")
@@ -59,6 +60,6 @@ def test_replay_runs_stay_out_of_tables_2_and_3(tmp_path: Path) -> None:
     out = tmp_path / "o"
     analyze([sweep, target], out, warn=None)
     t2 = {r[0]: r for r in read_md(out / "table2_ablation.md")[1:]}
-    assert t2["Full"][5] == "17/30" and t2["RGB only"][5] == "3/30"
+    assert t2["Full"][5] == "17/30 [39, 73]" and t2["RGB only"][5] == "3/30 [3, 26]"
     t3 = {r[1]: r for r in read_md(out / "table3_transfer.md")[1:]}
-    assert t3["OpenDrawer"][2] == "56.7 \u00b1 n/a (17/30)"
+    assert t3["OpenDrawer"][2] == "56.7 \u00b1 n/a (17/30) [39, 73]"
