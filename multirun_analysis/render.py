@@ -18,7 +18,7 @@ _LATEX_ESCAPES = {
     "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
 }
 _LATEX_SYMBOLS = {
-    CHECK: r"$\checkmark$", "\u00b1": r"$\pm$", "\u0394": r"$\Delta$", "\u2192": r"$\to$",
+    CHECK: r"$\checkmark$", "\u00b1": r"$\pm$", "\u0394": r"$\Delta$", "\u2192": r"$\to$", "\u2212": r"$-$",
 }
 _COUNT = re.compile(r" \((\d+/\d+)\)")
 

@@ -201,7 +201,7 @@ def table3(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
             _task_row(b, task, refs, part)
         rules.add(len(part.rows))
         details += [b.reps.assign(tasks=1), *_overall_row(b, refs, part)]
-    diff = differences_table(blocks, refs)
+    diff, diff_notes = differences_table(blocks, refs)
     single = f" Agent: {agent_label('selected', blocks[0].model)}." if len(blocks) == 1 else ""
     return Table(
         name="table3_transfer",
@@ -213,7 +213,7 @@ def table3(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
         data=int_columns(pd.DataFrame(part.records)),
         align="ll" + "r" * len(refs),
         rules_before=rules,
-        notes=_notes(blocks, part, diff.notes[:-1] if diff else []),
+        notes=_notes(blocks, part, diff_notes),
         extra_csv={"table3_transfer_replicates": pd.concat(details, ignore_index=True)[
             [*REPLICATE_COLUMNS, "tasks"]]},
         cells=part.cells,
@@ -245,8 +245,9 @@ def _diff_rows(b: Block, ref: str, tasks: list[str]) -> list[tuple[str, PairedDi
     return out
 
 
-def differences_table(blocks: list[Block], refs: list[str]) -> Table | None:
-    """best4 - none and initial4 - none per task and macro-averaged, with paired bootstrap CIs."""
+def differences_table(blocks: list[Block], refs: list[str]) -> tuple[Table | None, list[str]]:
+    """best4 - none and initial4 - none per task and macro-averaged, with paired bootstrap CIs;
+    also Table III's note lines for the macro-averaged differences."""
     rows, records, cells, notes = [], [], [], []
     for b in blocks:
         tasks = task_order(set(b.reps["task"]))
@@ -263,10 +264,10 @@ def differences_table(blocks: list[Block], refs: list[str]) -> Table | None:
                                  f"(paired bootstrap over {d.units} (replicate, case) units within tasks; "
                                  "table3_transfer_differences).")
     if not rows:
-        return None
+        return None, []
     return Table(
         name="table3_transfer_differences",
         caption="Transfer: reference minus no reference, final policy on Test (percentage points).",
         header=["Comparison", "Target task", "Difference (pp)", "95% CI (pp)", "Units"],
-        rows=rows, data=pd.DataFrame(records), align="llrrr", notes=[*notes, DIFF_NOTE], cells=cells,
-    )
+        rows=rows, data=pd.DataFrame(records), align="llrrr", notes=[DIFF_NOTE], cells=cells,
+    ), notes

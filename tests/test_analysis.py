@@ -50,8 +50,10 @@ def make_run(
     role: str = "source",
     status: str = "done",
     results: bool = True,
+    case_prefix: str = "",
 ) -> Path:
-    """``successes[(split, generation)]`` = how many of the split's ``n[split]`` cases succeed."""
+    """``successes[(split, generation)]`` = how many of the split's ``n[split]`` cases succeed
+    (cases ``{case_prefix}{split}-{i:02d}``; the first k succeed)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     gens = sorted({g for _, g in successes})
     run_id = f"{task}-{obs}-{ref}-{replicate}-{run_dir.name}"
@@ -71,7 +73,7 @@ def make_run(
             rows.append({
                 "run_id": run_id, "experiment": experiment, "task": task, "obs": obs,
                 "ref": ref, "model": "synth", "method": method, "replicate": replicate,
-                "generation": gen, "split": split, "case_id": f"{split}-{i:02d}", "seed": i,
+                "generation": gen, "split": split, "case_id": f"{case_prefix}{split}-{i:02d}", "seed": i,
                 "success": i < k, "steps": 100, "horizon": 300, "error": "", "sim_s": 0.1,
                 "policy_s": 0.01, "llm_calls": 2 if method == "online" else 0,
                 "prompt_tokens": 0, "completion_tokens": 0, "cost_usd": 0.0,
