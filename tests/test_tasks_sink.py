@@ -237,12 +237,13 @@ def test_expert_succeeds_on_fresh_cases(task, sink_experts):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task", TASKS)
-def test_recorded_demo_replays_to_success(task, sink_experts, tmp_path):
+@pytest.mark.parametrize("task,handle", [(t, h) for t in TASKS for h in sk.HANDLE_TYPES
+                                         if h == "lever" or t.endswith("Faucet")])
+def test_recorded_demo_replays_to_success(task, handle, sink_experts, tmp_path):
     from clo.demos.hdf5 import record_demos, replay_demo
     env = get_env(task)
     path = tmp_path / "demos.hdf5"
-    cases = make_cases(task, "train", 1)
+    cases = [_case_with(task, "handle_type", handle)]
     records = record_demos(env, cases, path)
     assert records[0].success and records[0].steps <= get_task(env.task_name).horizon
     with h5py.File(path, "r") as f:

@@ -255,11 +255,15 @@ def test_expert_succeeds_on_fresh_cases(envs, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["TurnOnStove", "CoffeeSetupMug"])
-def test_demo_replays_to_success(envs, name, tmp_path, with_experts):
-    env = envs(name)
+@pytest.mark.parametrize("name,variant", [("TurnOnStove", "front_knobs"), ("TurnOnStove", "top_knobs"),
+                                          ("CoffeeSetupMug", "front_button"), ("StartCoffeeMachine", "top_button")])
+def test_demo_replays_to_success(envs, name, variant, tmp_path, with_experts):
+    """Both stove experts (push, twist) and the top-button press replay state by state."""
+    env, cls = envs(name), TASKS[name]
+    case = next(c for c in make_cases(name, "train", 40)
+                if cls.layout_for(c).meta["variation"]["fixture_variant"].endswith(variant))
     path = tmp_path / "demos.hdf5"
-    record_demos(env, make_cases(name, "train", 1), path)
+    record_demos(env, [case], path)
     with h5py.File(path, "r") as f:
         g = f["data/demo_0"]
         meta = json.loads(g.attrs["ep_meta"])
