@@ -121,6 +121,7 @@ def test_paired_differences_on_a_two_replicate_example(tmp_path: Path) -> None:
     mean = d[(d["comparison"] == "best4-none") & (d["task"] == "Mean (1 tasks)")].iloc[0]
     assert mean["diff_pp"] == pytest.approx(30.0)
     md = (out / "table3_transfer.md").read_text()
+    assert "Agent: Iterative (synth).**" in md.splitlines()[0] and SYNTH_NOTE in md
     assert f"+30.0 pp, 95% CI [{want.lo:.1f}, {want.hi:.1f}]" in md
     assert read_md(out / "table3_transfer_differences.md")[1] == [
         "Best4 \u2212 No reference", "CloseDrawer", "+30.0", f"[{want.lo:.1f}, {want.hi:.1f}]", "20"]

@@ -91,7 +91,7 @@ def test_analysis_counts_match_results(tiny_run, tmp_path):
     written = analyze([run], tmp_path)
     table = pd.read_csv(written["table1_source.csv"]).set_index("method")
     df = read_results(run / "results.parquet").query("split == 'test'")
-    for label, flag in (("Iterative software (ours)", "selected"), ("First executable software", "first_executable")):
+    for label, flag in (("Iterative (synth)", "selected"), ("First executable (synth)", "first_executable")):
         assert table.loc[label, "OpenDrawer_successes"] == int(df[df[flag]].success.sum())
         assert table.loc[label, "OpenDrawer_n"] == 2
     md = written["table1_source.md"].read_text()

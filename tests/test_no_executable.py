@@ -93,8 +93,8 @@ def test_a_run_without_executable_code_is_a_result(nocode_run):
     out = run.parent / "analysis"
     analyze([run.parent], out, warn=None)
     t1 = rows_md(out / "table1_source.md")
-    assert t1["Iterative software (ours)"] == ["0.0 (0/2)", "0.0"]
-    assert t1["First executable software"] == ["0.0 (0/2)", "0.0"]
+    assert t1["Iterative (openai_compatible)"] == ["0.0 (0/2) [0, 66]", "0.0 [0, 66]"]
+    assert t1["First executable (openai_compatible)"] == ["0.0 (0/2) [0, 66]", "0.0 [0, 66]"]
     assert rows_md(out / "runs_not_counted.md")["none"][0] == ""
     runs = pd.read_csv(out / "runs.csv")
     assert runs.outcome.tolist() == ["no_executable_policy"] and runs.test_n.tolist() == [2]
@@ -154,9 +154,9 @@ def test_a_mixed_sweep_counts_the_no_code_run_and_lists_the_failed_ones(nocode_r
     analyze([sweep], out, log=print, warn=None)
     printed = capsys.readouterr().out
     t1 = rows_md(out / "table1_source.md")
-    assert t1["Iterative software (ours) [openai_compatible]"][0] == f"{100 * k / 4:.1f} ({k}/4)"
-    assert t1["First executable software [openai_compatible]"][0] == f"{100 * k / 4:.1f} ({k}/4)"
-    assert t1["Iterative software (ours) [synth]"][0] == f"{100 * k / 2:.1f} ({k}/2)"
+    assert t1["Iterative (openai_compatible)"][0].startswith(f"{100 * k / 4:.1f} ({k}/4) [")
+    assert t1["First executable (openai_compatible)"][0].startswith(f"{100 * k / 4:.1f} ({k}/4) [")
+    assert t1["Iterative (synth)"][0].startswith(f"{100 * k / 2:.1f} ({k}/2) [")
     assert "no executable policy (outcome no_executable_policy); counted as 0/2" in printed
     nc = rows_md(out / "runs_not_counted.md")
     assert set(nc) == {"Run directory", str(sweep / "2_crash"), str(sweep / "3_killed")}

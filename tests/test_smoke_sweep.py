@@ -64,7 +64,7 @@ def test_table_counts_equal_the_results(smoke):
     full = src[src.obs == "full"]
     assert sorted(full.task.unique()) == sorted(["TurnOffSinkFaucet", "OpenDrawer", "PickPlaceCounterToSink",
                                                  "TurnOnMicrowave"])
-    for label, flag in (("Iterative software (ours)", "selected"), ("First executable software", "first_executable")):
+    for label, flag in (("Iterative (synth)", "selected"), ("First executable (synth)", "first_executable")):
         for task, g in full[full.flag == flag].groupby("task"):
             assert t1.loc[label, f"{task}_successes"] == g.successes.sum(), (label, task)
             assert t1.loc[label, f"{task}_n"] == g.n.sum()
