@@ -241,7 +241,7 @@ def _diff_rows(b: Block, ref: str, tasks: list[str]) -> list[tuple[str, PairedDi
             out.append((task, d, both[both["task"] == task]))
     overall = paired_bootstrap(paired_units(b.episodes, "ref", ref, "none"))
     if overall.units:
-        out.append((f"Mean ({overall.strata} tasks)", overall, both))
+        out.append((f"Mean ({overall.strata} task{'' if overall.strata == 1 else 's'})", overall, both))
     return out
 
 

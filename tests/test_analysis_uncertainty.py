@@ -118,7 +118,7 @@ def test_paired_differences_on_a_two_replicate_example(tmp_path: Path) -> None:
     want = paired_bootstrap(pairs)
     assert (row["ci_lo"], row["ci_hi"]) == pytest.approx((want.lo, want.hi), abs=1e-4)
     assert 0 < want.lo < 30 < want.hi
-    mean = d[(d["comparison"] == "best4-none") & (d["task"] == "Mean (1 tasks)")].iloc[0]
+    mean = d[(d["comparison"] == "best4-none") & (d["task"] == "Mean (1 task)")].iloc[0]
     assert mean["diff_pp"] == pytest.approx(30.0)
     md = (out / "table3_transfer.md").read_text()
     assert "Agent: Iterative (synth).**" in md.splitlines()[0] and SYNTH_NOTE in md
