@@ -1,11 +1,16 @@
-"""OpenDrawer: success predicate, scripted expert, demos in RoboCasa's layout, replay."""
-import h5py
+"""OpenDrawer: success predicate, handles, scripted expert, demos in RoboCasa's layout, replay."""
 import json
+import xml.etree.ElementTree as ET
+
+import h5py
+import mujoco
 import pytest
 
 from clo.demos.experts import make_expert
 from clo.demos.hdf5 import record_demos, replay_demo
+from clo.sim import fixtures as fx
 from clo.sim.cases import make_case, make_cases
+from clo.sim.handles import HANDLE_TYPES
 from clo.sim.registry import get_task
 from clo.sim.tasks.open_drawer import OPEN_SUCCESS, drawer_open_fraction
 
@@ -38,9 +43,10 @@ def test_instruction_names_the_side(drawer_env):
     assert sides == {"left", "right"}
 
 
+@pytest.mark.slow
 def test_expert_opens_the_drawer_on_fresh_cases(drawer_env):
     env, wins = drawer_env, 0
-    for case in make_cases("OpenDrawer", "test", 20, start=1000):
+    for case in make_cases("OpenDrawer", "train", 20, start=20):  # fresh dev cases, every handle type
         env.reset_to_case(case)
         expert = make_expert(env)
         wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
@@ -72,17 +78,29 @@ def test_demos_in_robocasa_layout_replay_to_success(drawer_env, tmp_path, monkey
         assert len(f["data"]) == 2
 
 
-def test_expert_opens_a_low_drawer_on_the_robots_right(drawer_env):
-    """Regression (issue 13): split=source with split.seed_base=7919, Train case 8 (a 'right'
-    drawer, handle 0.747 m high, the lowest of the range). The wrist's joint-6 housing landed on
-    the worktop's front edge before the fingers reached the hook depth, and the pull dragged it
-    along the edge for 700 steps (open fraction 0.06). The expert now lifts and descends again
-    with the fingertips pitched forward."""
+def test_expert_grasps_again_after_a_stalled_attempt(drawer_env):
+    """Dev Train 25: a wide drawer with a recessed pull, 0.74 m high, close beside the robot.
+    The first attempt at the pocket's middle stalls (the forearm on the worktop's front edge);
+    the expert lifts and hooks the pocket's end away from the robot (RETRY_PLAN), which opens it."""
     env = drawer_env
-    case = make_case("OpenDrawer", "train", 8, seed_base=7919)
-    env.reset_to_case(case)
-    assert env.layout.meta["drawer_side"] == "right"
+    env.reset_to_case(make_case("OpenDrawer", "train", 25))
+    assert env.drawer.handle == "recessed"
     expert = make_expert(env)
-    horizon = 750  # OpenDrawer's (test_success_predicate_by_joint_value checks it)
-    assert any(env.step_action(expert.act()) for _ in range(horizon))
-    assert expert._rot is not None  # it took the retry: the first descent was blocked
+    assert any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
+    assert expert._retries >= 1 and abs(expert._along[0]) == pytest.approx(env.drawer.hook_slack)
+
+
+@pytest.mark.parametrize("handle", HANDLE_TYPES)
+def test_drawer_handles_compile_with_a_grasp_site_in_front_of_the_face(handle):
+    spec = fx.DrawerCabinetSpec("drawer", 0.0, handle=handle)
+    root = ET.Element("mujoco")
+    ET.SubElement(root, "worldbody").append(fx.drawer_cabinet(spec))
+    m = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    names = {m.geom(i).name for i in range(m.ngeom)}
+    assert {"bar": {"drawer_handle_bar"}, "recessed": {"drawer_handle_lip", "drawer_handle_floor"},
+            "knob": {"drawer_handle_neck", "drawer_handle_knob"}}[handle] <= names
+    site = d.site(spec.handle_site).xpos
+    assert -0.09 < site[1] < -spec.thickness and spec.drawer_bottom < site[2] < spec.drawer_top
+    assert spec.pinch is (handle == "knob")

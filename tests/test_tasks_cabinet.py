@@ -111,10 +111,15 @@ def compile_alone(spec) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
 
 
+HANDLE_GEOMS = {"bar": ("handle",), "recessed": ("handle_lip", "handle_back", "handle_floor"),
+                "knob": ("handle_neck", "handle_knob")}
+
+
+@pytest.mark.parametrize("handle", sorted(HANDLE_GEOMS))
 @pytest.mark.parametrize("doors,hinge", [("single", "left"), ("single", "right"), ("double", "left")])
-def test_wall_cabinet_joints_compile(doors, hinge):
+def test_wall_cabinet_joints_compile(doors, hinge, handle):
     spec = cb.WallCabinetSpec("cab", x=0.1, y=0.3, z=1.05, width=0.5 if doors == "single" else 0.7,
-                              doors=doors, hinge=hinge)
+                              doors=doors, hinge=hinge, handle=handle)
     m = compile_alone(spec)
     want = {"single": {"left": {"cab_doorhinge": (-1.57, 0.0)}, "right": {"cab_doorhinge": (0.0, 1.57)}},
             "double": {"left": {"cab_leftdoorhinge": (-1.57, 0.0), "cab_rightdoorhinge": (0.0, 1.57)}}}[doors][hinge]
@@ -123,12 +128,17 @@ def test_wall_cabinet_joints_compile(doors, hinge):
         j = m.joint(name)
         assert tuple(np.round(j.range, 4)) == rng and np.allclose(j.axis, [0, 0, 1])
         assert m.dof_damping[j.dofadr[0]] == pytest.approx(2.0)
+    data = mujoco.MjData(m)
+    mujoco.mj_forward(m, data)
     for d in spec.door_infos:
-        for part in ("handle", "panel"):
+        for part in ("panel", *HANDLE_GEOMS[handle]):
             m.geom(f"cab_{d.key}_{part}")
-        m.site(spec.handle_site(d.key))
+        # the grasp site stands in front of the door, on the handle's side of the door's middle
+        site = data.site(spec.handle_site(d.key)).xpos
+        assert spec.y - 0.09 < site[1] < spec.y - 0.03
+        assert d.sign * (site[0] - (spec.x + d.hinge_x)) > d.width / 2
     lo, hi = spec.shelf_region()
-    assert 1.0 <= lo[2] < hi[2] <= 1.5
+    assert cb.SHELF_Z_RANGE[0] <= lo[2] <= cb.SHELF_Z_RANGE[1] and hi[2] == pytest.approx(spec.z + spec.height - spec.thickness)
     assert lo[1] == pytest.approx(spec.y) and hi[1] == pytest.approx(spec.y + spec.depth - spec.thickness)
 
 
@@ -240,10 +250,12 @@ def test_different_seeds_randomise_the_layout():
     assert len({m["cabinet_width"] for _, m, _ in cab}) == 12
     for e, m, r in cab:  # robot 0.20 m out from the counter front, lined up with the cabinet
         assert abs(r[0] - m["cabinet_x"]) <= 0.15 and -0.40 <= r[1] <= -0.30
-        lo, hi = m["shelf_region"]["lo"], m["shelf_region"]["hi"]
-        assert 1.0 <= lo[2] < hi[2] <= 1.5
+        lo = m["shelf_region"]["lo"]
+        assert cb.SHELF_Z_RANGE[0] <= lo[2] <= cb.SHELF_Z_RANGE[1]  # the shelf surface: RoboCasa's band
+        assert 1.10 <= m["cabinet_bottom_z"] <= 1.40
         assert 2 <= len(e.layout.objects) <= 4  # one object inside, 1-3 distractors
     pp = [facts("PickPlaceCounterToCabinet", i) for i in range(12)]
+    assert {m["cabinet_handle"] for _, m, _ in cab + pp} == {"bar", "recessed", "knob"}
     assert len({tuple(e.layout.objects[0].pos) for e, _, _ in pp}) == 12
     assert len({m["obj_category"] for _, m, _ in pp}) >= 3
     for e, m, _ in pp:
@@ -258,13 +270,36 @@ def test_different_seeds_randomise_the_layout():
     assert {m["drawer_side"] for _, m, _ in cd} == {"left", "right"}
 
 
+def test_variation_records_every_cabinet_and_drawer_variant():
+    """meta["variation"] names the fixture variant, hinge side and handle type; 30 dev cases of
+    each task draw every value."""
+    want = {"OpenCabinet": {"fixture_variant": {"single_door", "double_door"},
+                            "hinge_side": {"left", "right", "both"}, "handle_type": {"bar", "recessed", "knob"}},
+            "CloseDrawer": {"fixture_variant": {"narrow_drawer", "medium_drawer", "wide_drawer"},
+                            "handle_type": {"bar", "recessed", "knob"}}}
+    want["PickPlaceCounterToCabinet"] = want["OpenCabinet"]
+    for name, dims in want.items():
+        seen = {k: set() for k in dims}
+        for i in range(30):
+            e = layout_of(name, "train", i)
+            var, m = e.layout.meta["variation"], e.layout.meta
+            for k in dims:
+                seen[k].add(var[k])
+            if name != "CloseDrawer":
+                assert var["fixture_variant"] == f"{m['cabinet_doors']}_door" and var["handle_type"] == m["cabinet_handle"]
+                assert var["hinge_side"] == (m["cabinet_hinge"] if m["cabinet_doors"] == "single" else "both")
+            else:
+                assert 0.76 <= m["drawer_top"] <= 0.88 and m["drawer_top"] - e.drawer.drawer_height / 2 >= 0.70
+        assert seen == dims, name
+
+
 # ---------------------------------------------------------------- slow: experts and demos
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_expert_succeeds_on_fresh_cases(envs, name):
     env, wins = envs(name), 0
-    for i in range(20):
-        env.reset_to_case(make_case(name, "test", 1000 + i))
+    for i in range(20, 40):  # fresh dev Train cases (demos use the first ones)
+        env.reset_to_case(make_case(name, "train", i))
         expert = CABINET_EXPERTS[name](env)
         wins += any(env.step_action(expert.act()) for _ in range(get_task(env.task_name).horizon))
     assert wins >= 18, f"{name}: expert succeeded on {wins}/20"

@@ -86,18 +86,23 @@ class OpenDrawerExpert:
     """Hook the closed gripper behind the handle (a bar, or the lip of a recessed pull), or pinch a
     knob's neck with the open fingers, and pull the drawer straight out.
 
-    The gripper keeps the orientation it starts with, except after a descent that stalls short
-    of the hook depth: on a low drawer to the robot's right the wrist (the Panda's joint-6
-    housing) lands on the worktop's front edge above the handle, and pulling from there only
-    drags it along the edge. The hand then lifts back above the handle and descends again with
-    the fingertips pitched towards the drawer face, which sets the wrist back off the worktop."""
+    The gripper keeps the orientation it starts with and goes to the handle's middle, except
+    after a descent that stalls short of the hook depth or a pull that stalls short of open: on a
+    low drawer close beside the robot the forearm or the wrist (the Panda's joint-6 housing) lands
+    on the worktop's front edge above the handle, and pulling from there only drags it along the
+    edge. The hand then lifts back above the handle and grasps again (RETRY_PLAN): at the handle's
+    end away from the robot, then also with the fingertips pitched towards the drawer face, which
+    sets the wrist back off the worktop."""
 
     RETRY_PITCH = 0.45    # rad: fingertips tilted forward on the second descent
     SHORT = 0.005         # a stall this far above the hook's exit depth is a blocked descent
     CLOSE_STEPS = 10      # closing on a knob's neck
     HOOK_DEPTH = 0.012    # the hook's descent ends this far above the hook point ...
     PINCH_DEPTH = 0.004   # ... a pinch's this far above the neck's axis
-    RETRIES = 3           # new grasps after a stalled pull
+    # New grasps after a blocked descent or a stalled pull: (at the handle's end away from the
+    # robot, fingertips pitched forward). A close, low reach can bring the forearm down on the
+    # worktop's edge (the far end or the pitch keeps it off); a far reach pulls out of range.
+    RETRY_PLAN = ((True, False), (True, True), (False, True))
 
     def __init__(self, env: KitchenEnv):
         self.env = env
@@ -108,10 +113,9 @@ class OpenDrawerExpert:
         self._pull_z: float | None = None
         self._retries = 0
         self.pinch = env.drawer.pinch
-        # Hook the handle's far end from the robot: a reach this close and low otherwise brings
-        # the forearm down on the worktop's front edge.
         away = np.sign(env.site_pos(env.drawer.handle_site)[0] - base_xy(env)[0])
-        self._along = np.array([away * env.drawer.hook_slack, 0.0, 0.0])
+        self._far_end = np.array([away * env.drawer.hook_slack, 0.0, 0.0])
+        self._along = np.zeros(3)  # where along the handle the fingers go (its middle at first)
 
     def stalled(self, eef: np.ndarray, window: int = 15, tol: float = 0.002) -> bool:
         """True when the end effector has moved less than tol over the last window steps."""
@@ -153,11 +157,17 @@ class OpenDrawerExpert:
         edge, the hand slipped off) lifts, pitches the fingertips forward and grasps again."""
         if self.env.task_state()["open_fraction"] >= 0.97:
             self.phase = "release"
-        elif self.stalled(eef, window=25) and self._retries < self.RETRIES:
-            self._retries += 1
-            self._rot = target_rot(self.env, self.RETRY_PITCH)
-            self._recent, self._closing, self._pull_z = [], 0, None
-            self.phase = "approach"
+        elif self.stalled(eef, window=25) and self._retries < len(self.RETRY_PLAN):
+            self._retry()
+
+    def _retry(self) -> None:
+        """Lift back above the handle and grasp again, as the next step of RETRY_PLAN says."""
+        far, pitched = self.RETRY_PLAN[self._retries]
+        self._retries += 1
+        self._along = self._far_end if far else np.zeros(3)
+        self._rot = target_rot(self.env, self.RETRY_PITCH) if pitched else None
+        self._recent, self._closing, self._pull_z = [], 0, None
+        self.phase = "approach"
 
     def _descend_step(self, eef: np.ndarray, hook: np.ndarray) -> None:
         """Down to the hook depth; a descent blocked high lifts back and retries pitched forward."""
@@ -166,12 +176,11 @@ class OpenDrawerExpert:
         if eef[2] < depth:
             self.phase = grip
         elif self.stalled(eef):
-            if eef[2] > depth + self.SHORT and self._rot is None:
-                self._rot = target_rot(self.env, self.RETRY_PITCH)  # blocked high: lift, pitch, retry
-                self.phase = "approach"
+            if eef[2] > depth + self.SHORT and self._retries < len(self.RETRY_PLAN):
+                self._retry()  # blocked high
             else:
                 self.phase = grip
-            self._recent = []
+                self._recent = []
 
 
 EXPERTS = {"OpenDrawer": OpenDrawerExpert}
