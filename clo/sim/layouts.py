@@ -134,6 +134,7 @@ class KitchenPlan:
     behind: dict | None = None     # kind, aisle, depth, xa, xb
     wall_cabinets: dict[str, bool] = field(default_factory=dict)
     island_depth: float | None = None   # the task run is an island this deep (its far half: a plain counter)
+    span: tuple[float, float] = (0.0, 0.0)   # the working span the plan was drawn around
 
     def frame(self) -> TaskFrame:
         """The task frame in the world: the reference fixture at the segment's anchor."""
@@ -145,7 +146,8 @@ class KitchenPlan:
     def record(self) -> dict:
         return {"family": self.family, "segment": self.segment.name, "x0": self.x0, "x1": self.x1,
                 "left": self.segment.left, "right": self.segment.right, "corners": dict(self.corners),
-                "behind": None if self.behind is None else dict(self.behind), "island_depth": self.island_depth}
+                "behind": None if self.behind is None else dict(self.behind), "island_depth": self.island_depth,
+                "span": list(self.span)}
 
 
 def _uniform(rng: np.random.Generator, lo_hi) -> float:
@@ -168,7 +170,7 @@ def draw_plan(rng: np.random.Generator, kind: str, ref_x: float, span: tuple[flo
     segs = [s for f, s in options if f == family]
     seg = segs[int(rng.integers(len(segs)))]
     lo, hi = span
-    plan = KitchenPlan(family, seg, float(ref_x), lo, hi)
+    plan = KitchenPlan(family, seg, float(ref_x), lo, hi, span=(float(lo), float(hi)))
     behind = _draw_behind(rng, seg, ref_x)
     if seg.name == "island":
         need = hi - lo + 2 * END_CLEAR
@@ -289,7 +291,7 @@ def behind_elements(plan: KitchenPlan, top_z: float) -> list[tuple[ET.Element, s
     return out
 
 
-def run_elements(plan: KitchenPlan, depth: float, top_z: float, span, wall_top: float | None) -> list[tuple[ET.Element, str]]:
+def run_elements(plan: KitchenPlan, depth: float, top_z: float, wall_top: float | None) -> list[tuple[ET.Element, str]]:
     """The task run's back wall (up to ``wall_top``; None: no wall) and wall cabinets clear of the
     working span, or an island's far half."""
     out = []
@@ -299,7 +301,7 @@ def run_elements(plan: KitchenPlan, depth: float, top_z: float, span, wall_top: 
         return out
     out.append((_wall("wall", plan.x0, plan.x1, depth, depth + WALL_T, wall_top), "wall"))
     if plan.wall_cabinets["run"]:
-        lo, hi = span[0] - 0.3, span[1] + 0.3
+        lo, hi = plan.span[0] - 0.3, plan.span[1] + 0.3
         for name, xa, xb in (("wall_cab_run_left", plan.x0, lo), ("wall_cab_run_right", hi, plan.x1)):
             if xb - xa >= MIN_PIECE:
                 out.append((_wall_cab(name, xa, xb, depth - WALL_CAB_DEPTH, depth), "cabinet"))

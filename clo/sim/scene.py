@@ -219,11 +219,11 @@ class KitchenScene:
 
     # ------------------------------------------------------------ result
     def _kitchen_elements(self) -> None:
-        plan, span = self.plan, self.working_span()
+        plan = self.plan
         if self._run is not None:
             self._counter_elements()
         wall_top = None if not (self._wall_top or plan.segment.wall) else max(self._wall_top or 0.0, layouts.WALL_HEIGHT)
-        for element, cls in (layouts.run_elements(plan, self.depth, self.top_z, span, wall_top)
+        for element, cls in (layouts.run_elements(plan, self.depth, self.top_z, wall_top)
                              + layouts.corner_elements(plan, self.depth, self.top_z)
                              + layouts.behind_elements(plan, self.top_z)):
             self.add_fixture(element, cls)
