@@ -114,7 +114,7 @@ def test_variants_are_recorded_and_all_drawn():
         stacked = var["fixture_variant"] != "counter"
         assert ("micro_housing" in lay.fixture_classes) == stacked
         z = lay.meta["microwave_z"]
-        assert 1.20 <= z <= 1.27 if var["fixture_variant"] == "stack_oven" else z <= 0.95
+        assert 1.20 <= z <= 1.27 if var["fixture_variant"] == "stack_oven" else z <= 1.0
     assert seen == {"fixture_variant": set(FIXTURE_VARIANTS), "hinge_side": {"left", "right"},
                     "handle_type": set(mw.HANDLE_TYPES)}
 

@@ -10,7 +10,7 @@ returns ``{"turned_on": bool}`` so demos and episodes store it and replays resto
 Variants per case (``layout.meta["variation"]``): ``fixture_variant`` ``counter`` (our
 countertop sizes, set back 0.08-0.14 m), ``stack_drawers`` or ``stack_oven`` (built into a
 cabinet stack as in RoboCasa's wall stacks, :mod:`clo.sim.microwave_housing`, the microwave at
-0.90-0.95 m or 1.20-1.27 m, flush with the counter front); ``hinge_side`` left or right;
+0.95-1.00 m or 1.20-1.27 m, flush with the counter front); ``hinge_side`` left or right;
 ``handle_type`` bar, recess or knob (:mod:`clo.sim.microwave`).
 
 Deviations from RoboCasa, by necessity: the microwave is a procedural box (no meshes) with a
@@ -40,8 +40,10 @@ PLATE_FIT = dict(fit_max=(0.08, 0.08, 0.008))  # a plate that fits on the turnta
 BODY_COLOURS = [mw.BODY_WHITE, mw.BODY_BLACK, mw.BODY_STEEL]
 FIXTURE_VARIANTS = ("counter", "stack_drawers", "stack_oven")
 HINGE_SIDES = ("left", "right")
-#: microwave bottom (the housing shelf's top) per stack: above a drawer stack, above an oven
-STACK_SHELF_Z = {"stack_drawers": (0.90, 0.95), "stack_oven": (1.20, 1.27)}
+#: microwave bottom (the housing shelf's top) per stack: above a drawer stack (RoboCasa: about
+#: 0.90 m; ours clears the 0.93 m worktop, whose front lip the door's bottom edge would otherwise
+#: strike as it swings past the counter beside the stack), above an oven
+STACK_SHELF_Z = {"stack_drawers": (0.95, 1.00), "stack_oven": (1.20, 1.27)}
 #: a stack's front is the counter's front, a countertop microwave's stands 0.08-0.14 m behind
 #: it: the robot stands this much further back before a stack, so that its hand does not start
 #: between a high stack's door handle and the door
