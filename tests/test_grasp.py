@@ -83,3 +83,27 @@ def test_round_objects_take_the_preferred_axis():
     p = gp.plan(spec, [0, 0, 0], 0.7, prefer=0.3)
     assert p.finger_axis == pytest.approx([np.cos(0.3), np.sin(0.3)])
     assert gp.GraspPlan(p.point, np.array([0.0, -1.0]), 0.05, 0.1, True).yaw == pytest.approx(-np.pi / 2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task,category,yaw_deg", [
+    ("PickPlaceCounterToCabinet", "bottled_drink", 90), ("PickPlaceCounterToCabinet", "boxed_food", 135),
+    ("PickPlaceCounterToSink", "beer", 45), ("PickPlaceSinkToCounter", "butter", 90)])
+def test_pick_experts_at_forced_yaws(task, category, yaw_deg):
+    """The scripted pick experts succeed with yaw-dependent targets turned off the task's range
+    (dev Train case 0; tools/pick_check.py runs the full category x yaw grid)."""
+    import importlib.util
+    from pathlib import Path
+
+    from clo.sim.cases import make_case
+    from clo.sim.registry import make_env
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "pick_check.py"
+    spec = importlib.util.spec_from_file_location("pick_check", path)
+    pc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pc)
+    case = make_case(task, "train", 0)
+    env = make_env(task, case)
+    pc.force_target(env, pc.TARGETS[task], category, yaw_deg)
+    res = pc.run(env, task, case)
+    assert res["ok"], res
