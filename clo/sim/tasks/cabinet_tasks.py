@@ -243,7 +243,7 @@ class PickPlaceCounterToCabinet(CabinetTask):
     Deviation: RoboCasa samples the object in a 0.60 x 0.30 box at the front of the counter in front
     of the cabinet; ours is 0.60 wide at most (narrower where the cabinet is: it stays 0.16 m inside
     the cabinet's sides, so the forearm clears the open doors) and its centre lies 0.06-0.20 m behind the counter
-    front, since our lower wall cabinet overhangs the back of the counter.
+    front, since the wall cabinet overhangs the back of the counter.
     Success: obj_inside_of(obj, shelf region, full: all 8 bounding-box corners inside the region
     grown by 0.05) and gripper_obj_far (end effector > 0.25 m from the object).
     """
