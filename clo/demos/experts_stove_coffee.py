@@ -25,6 +25,7 @@ from clo.sim.spec import neutral_action
 
 BASE_SPEED_GAIN = 3.0
 REACH = 0.70             # horizontal distance from the base origin the experts work at without driving
+MACHINE_LATERAL = 0.06   # CoffeeSetupMug: the base at most this far beside the receptacle (along x)
 
 
 # ------------------------------------------------------------------ helpers
@@ -216,6 +217,17 @@ class CoffeeSetupMugExpert(_Expert):
         dx_max = np.sqrt(max(REACH ** 2 - d[1] ** 2, 0.05))
         return float(p[0] - np.sign(d[0]) * (dx_max - 0.05))
 
+    def machine_goal(self, site: np.ndarray):
+        """Base x for carrying the mug in: within reach of the receptacle and at most
+        MACHINE_LATERAL beside it (further out the forearm crosses a wide head's front corner)."""
+        b = float(base_xy(self.env)[0])
+        goal = self.base_goal_for(site)
+        x = b if goal is None else goal
+        dx = float(site[0] - x)
+        if abs(dx) > MACHINE_LATERAL:
+            x = float(site[0] - np.sign(dx) * MACHINE_LATERAL)
+        return None if abs(x - b) < 0.01 else x
+
     def drive_action(self, goal_x: float, gripper: float) -> np.ndarray:
         return drive_action(self.env, [goal_x, base_xy(self.env)[1]], gripper)
 
@@ -274,7 +286,7 @@ class CoffeeSetupMugExpert(_Expert):
         """Straight up to the carry height; then drive (if the machine is out of reach) or go out."""
         target = np.array([eef[0], eef[1], carry_z])
         if eef[2] > carry_z - 0.01:
-            goal = self.base_goal_for(site)
+            goal = self.machine_goal(site)
             self.base_goal = goal if goal is not None else False
             self.goto("drive_to_machine" if goal is not None else "out")
         return self.move(target, 1.0, gain=1.5, max_speed=0.6)
