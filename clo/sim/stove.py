@@ -40,7 +40,8 @@ import numpy as np
 from clo.sim.fixtures import PANEL, _fmt, box
 
 BURNER_LOCS = ("front_left", "front_center", "front_right", "rear_left", "rear_center", "rear_right")
-KNOB_ORDER = ("rear_left", "front_left", "rear_center", "front_center", "front_right", "rear_right")
+# The knob row left to right: left column (rear, front), the middle, right column (front, rear).
+KNOB_ROW = ("rear_left", "front_left", "rear_center", "center", "front_center", "front_right", "rear_right")
 # Burner sets by count (RoboCasa's stove locations include "center" for five-burner models).
 BURNER_SETS = {
     4: ("front_left", "front_right", "rear_left", "rear_right"),
@@ -68,10 +69,8 @@ def flame_alpha(q: float) -> float:
 
 
 def knob_order(burners) -> tuple[str, ...]:
-    """The knob row left to right for a burner set: left column (rear, front), the middle
-    (rear_center, center, front_center), right column (front, rear)."""
-    order = ("rear_left", "front_left", "rear_center", "center", "front_center", "front_right", "rear_right")
-    return tuple(loc for loc in order if loc in burners)
+    """The knob row left to right for a burner set (:data:`KNOB_ROW`)."""
+    return tuple(loc for loc in KNOB_ROW if loc in burners)
 
 
 def loc_words(loc: str) -> str:
