@@ -125,8 +125,9 @@ CATEGORIES: dict[str, Category] = {c.name: c for c in [
          GLASS, recipe="bottle"),
     _cat("bottled_water", "bottle", "cylinder", [(0.030, 0.033), (0.090, 0.100)], 250.0, "distractor",
          "sky white blue", recipe="bottle"),
-    _cat("condiment_bottle", "bottle", "cylinder", [(0.024, 0.028), (0.050, 0.058)], 500.0, G_PICK,
-         "red yellow brown green", recipe="bottle"),
+    # not "graspable": held by the neck, it tipped over as the leaning hand backed out of a cabinet
+    _cat("condiment_bottle", "bottle", "cylinder", [(0.024, 0.028), (0.050, 0.058)], 500.0,
+         "washable distractor", "red yellow brown green", recipe="bottle"),
     _cat("bottled_drink", "bottle", "box", [(0.075, 0.085), (0.026, 0.030), (0.026, 0.030)], 300.0, G_PICK,
          "green orange red sky brown lime", recipe="bottle_lying"),
     _cat("beer", "bottle", "box", [(0.085, 0.095), (0.027, 0.030), (0.027, 0.030)], 350.0, G_PICK,
