@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from clo.job.runner import run_job
-from clo.sim.cases import make_cases
+from clo.sim.cases import family_seed_base, make_cases
 from llm_server import KEY_ENV, SECRET, FakeLLMServer, reply
 from multirun_analysis import analyze
 
@@ -82,7 +82,7 @@ def test_a_run_without_executable_code_is_a_result(nocode_run):
     assert len(train) == 1 and not train.executable.any()
     assert "this model cannot write a working policy" in train.error.iloc[0]
     test = df[df.split == "test"]
-    cases = make_cases("OpenDrawer", "test", 2, seed_base=cfg.split.seed_base)
+    cases = make_cases("OpenDrawer", "test", 2, seed_base=family_seed_base(cfg.split.family, cfg.replicate))
     assert test.case_id.tolist() == [c.case_id for c in cases] and test.seed.tolist() == [c.seed for c in cases]
     assert not test.success.any() and not test.selected.any() and not test.first_executable.any()
     assert set(test.error_kind) == {"no_executable_policy"}
@@ -124,11 +124,12 @@ def test_a_mixed_sweep_counts_the_no_code_run_and_lists_the_failed_ones(nocode_r
                     sweep / "1_synth", tmp_path)
     assert synth["outcome"] == "policy_selected"
     k = synth["test_successes"]
-    assert k > 0
 
-    # the same LLM in another replicate, where it did write working code (the synth run's episodes)
+    # the same LLM in another replicate, where it did write working code that solved both Test cases
+    # (the synth run's episodes, relabelled; successes set so the pooled count does not hang on synth)
     shutil.copytree(sweep / "1_synth", sweep / "4_llm_ok")
     df = pd.read_parquet(sweep / "4_llm_ok" / "results.parquet").assign(model="openai_compatible", replicate=1)
+    df.loc[df.split == "test", "success"] = True
     df.to_parquet(sweep / "4_llm_ok" / "results.parquet", index=False)
     info = json.loads((sweep / "4_llm_ok" / "run.json").read_text())
     info.update(model="openai_compatible", replicate=1)
@@ -154,8 +155,8 @@ def test_a_mixed_sweep_counts_the_no_code_run_and_lists_the_failed_ones(nocode_r
     analyze([sweep], out, log=print, warn=None)
     printed = capsys.readouterr().out
     t1 = rows_md(out / "table1_source.md")
-    assert t1["Iterative (openai_compatible)"][0].startswith(f"{100 * k / 4:.1f} ({k}/4) [")
-    assert t1["First executable (openai_compatible)"][0].startswith(f"{100 * k / 4:.1f} ({k}/4) [")
+    assert t1["Iterative (openai_compatible)"][0].startswith("50.0 (2/4) [")
+    assert t1["First executable (openai_compatible)"][0].startswith("50.0 (2/4) [")
     assert t1["Iterative (synth)"][0].startswith(f"{100 * k / 2:.1f} ({k}/2) [")
     assert "no executable policy (outcome no_executable_policy); counted as 0/2" in printed
     nc = rows_md(out / "runs_not_counted.md")

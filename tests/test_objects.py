@@ -257,7 +257,7 @@ def test_scene_is_deterministic_and_names_fixtures():
 def test_no_free_spot_is_an_error():
     rng = np.random.default_rng(0)
     s = sc.KitchenScene(rng, 0.0)
-    s.keep_out(-5, 5)
+    s.keep_out(s.x0 - 0.1, s.x1 + 0.1)  # the whole run, once its ends are drawn
     with pytest.raises(RuntimeError, match="no free worktop spot"):
         s.free_spot(0.04)
 
