@@ -90,6 +90,9 @@ def test_the_archive_version_and_the_cases_follow_the_replicate(compose):
     assert [j.archive_dir for j in jobs] == [f"outputs/archives/r{r}" for r in (0, 1, 2)]
     assert len({j.seed_base for j in jobs}) == 3
     assert jobs[0].seed_base == family_seed_base("dev", 0) == 0  # today's dev cases
+    # the conditions of one replicate share its cases (paired comparisons)
+    conditions = [["obs=rgb_only"], ["ref=initial4"], ["ref=best4", "obs=no_geom"], ["model=replay"]]
+    assert {job_config(compose([*c, "replicate=1"])).seed_base for c in conditions} == {jobs[1].seed_base}
 
 
 @pytest.mark.parametrize("preset", ["table1_source", "table2_ablation", "table3_transfer"])

@@ -50,12 +50,13 @@ def test_generated_policy_is_plain_code_without_simulator_access(tiny_run):
 
 def test_archive_exported_with_manifest(tiny_run):
     run, summary, root = tiny_run
+    version = root / "archives" / "r0"  # replicate 0's archive version
     for kind in ("initial4", "best4"):
-        manifest = json.loads((root / "archives" / kind / "manifest.json").read_text())
+        manifest = json.loads((version / kind / "manifest.json").read_text())
         rec = manifest["tasks"]["OpenDrawer"]
         assert rec["run_dir"] == str(run) and rec["digest"]
-        assert (root / "archives" / kind / "OpenDrawer" / "policy" / "policy.py").exists()
-    best = json.loads((root / "archives" / "best4" / "manifest.json").read_text())["tasks"]["OpenDrawer"]
+        assert (version / kind / "OpenDrawer" / "policy" / "policy.py").exists()
+    best = json.loads((version / "best4" / "manifest.json").read_text())["tasks"]["OpenDrawer"]
     assert best["generation"] == summary["selected_generation"]
 
 
@@ -75,7 +76,8 @@ def test_test_outcomes_never_reach_the_workspace(tiny_run):
         elif path.suffix == ".hdf5":
             with h5py.File(path) as f:
                 for g in f["data"].values():
-                    assert json.loads(g.attrs["ep_meta"])["case"]["split"] == "train"
+                    meta = json.loads(g.attrs["ep_meta"])  # no case (id, split, seed) at all
+                    assert set(meta) <= {"task", "instruction"} and "states" not in g, path
         else:
             text = path.read_text()
             assert '"split": "test"' not in text and '"split": "val"' not in text, path

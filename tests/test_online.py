@@ -108,8 +108,8 @@ def test_online_episodes_close_the_loop_count_calls_and_replay(compose, tmp_path
     # Table I gets the online row with its calls per episode
     analyze([tmp_path / "run"], tmp_path / "analysis", warn=None)
     table = pd.read_csv(tmp_path / "analysis" / "table1_source.csv").set_index("method")
-    assert table.loc["Online (ours)", "OpenDrawer_n"] == 2
-    assert table.loc["Online (ours)", "llm_calls_per_episode"] == HORIZON // 5
+    assert table.loc["Online (openai_compatible)", "OpenDrawer_n"] == 2
+    assert table.loc["Online (openai_compatible)", "llm_calls_per_episode"] == HORIZON // 5
     usage = pd.read_csv(tmp_path / "analysis" / "llm_usage.csv").iloc[0]
     assert usage["llm_calls"] == 2 * (HORIZON // 5) and usage["calls_per_episode"] == HORIZON // 5
     assert usage["prompt_tokens"] == df["prompt_tokens"].sum()

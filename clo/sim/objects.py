@@ -230,6 +230,11 @@ def resolve(key: str) -> list[str]:
                    f"kinds: {sorted(KINDS)}, groups: {sorted(GROUPS)}")
 
 
+def category_phrase(category: str) -> str:
+    """How an instruction names a category: RoboCasa's language uses words, ``bottled drink``."""
+    return category.replace("_", " ")
+
+
 def sample_object(rng: np.random.Generator, key: str, name: str | None = None, *, pos=None,
                   yaw: float | None = None, yaw_range=YAW_RANGE, fit_max=None, fit_min=None,
                   exclude=(), handle_angle: float | None = None) -> ObjectSpec:

@@ -26,7 +26,7 @@ import numpy as np
 from clo.sim import cabinet as cb
 from clo.sim.handles import HANDLE_TYPES
 from clo.sim.kitchen_env import KitchenEnv
-from clo.sim.objects import footprint_radius, half_extents, sample_object
+from clo.sim.objects import category_phrase, footprint_radius, half_extents, sample_object
 from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
 from clo.sim.spec import Layout
 from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
@@ -285,7 +285,7 @@ class PickPlaceCounterToCabinet(CabinetTask):
                                           self.obj_pos("obj"))
 
     def instruction(self) -> str:
-        return f"Pick the {self.layout.meta['obj_category']} from the counter and place it in the cabinet."
+        return f"Pick the {category_phrase(self.layout.meta['obj_category'])} from the counter and place it in the cabinet."
 
     def task_state(self) -> dict:
         st = super().task_state()

@@ -19,7 +19,7 @@ import numpy as np
 
 from clo.sim import sink as sk
 from clo.sim.kitchen_env import KitchenEnv
-from clo.sim.objects import footprint_radius, sample_object
+from clo.sim.objects import category_phrase, footprint_radius, sample_object
 from clo.sim.scene import COUNTER_DEPTH, KitchenScene, fixture_rgba
 from clo.sim.spec import Layout
 from clo.sim.tasks.predicates import gripper_obj_far
@@ -266,7 +266,7 @@ class PickPlaceCounterToSink(SinkTask):
         return counter_to_sink_success(self.obj_pos("obj"), self.eef_pos(), lo, hi)
 
     def instruction(self) -> str:
-        return f"Pick the {self.layout.meta['obj_category']} from the counter and place it in the sink."
+        return f"Pick the {category_phrase(self.layout.meta['obj_category'])} from the counter and place it in the sink."
 
     def task_state(self) -> dict:
         lo, hi = self.sink.basin_region()
@@ -331,7 +331,8 @@ class PickPlaceSinkToCounter(SinkTask):
 
     def instruction(self) -> str:
         m = self.layout.meta
-        return (f"Pick the {m['obj_category']} from the sink and place it on the {m['container_category']} "
+        return (f"Pick the {category_phrase(m['obj_category'])} from the sink and place it on the "
+                f"{category_phrase(m['container_category'])} "
                 "located on the counter.")
 
     def task_state(self) -> dict:
