@@ -6,7 +6,7 @@ transfer split."""
 import pytest
 
 from clo.demos.experts import make_expert
-from clo.sim.cases import make_cases
+from clo.sim.cases import family_seed_base, make_cases
 from clo.sim.registry import TASKS, make_env
 
 PROTOCOL_SPLIT = {"source": "source", "target": "transfer"}
@@ -16,7 +16,9 @@ PROTOCOL_SPLIT = {"source": "source", "target": "transfer"}
 @pytest.mark.parametrize("task", [t.name for t in TASKS.values() if t.role in PROTOCOL_SPLIT])
 def test_expert_succeeds_on_every_protocol_train_case(compose, task):
     split = compose([f"split={PROTOCOL_SPLIT[TASKS[task].role]}"]).split
-    cases = make_cases(task, "train", split.train, seed_base=split.seed_base)
+    # the dev family's replicate 0 (the test suite never draws report-family cases)
+    cases = make_cases(task, "train", split.train, seed_base=family_seed_base(split.family, 0))
+    assert split.family == "dev"
     env, failed = make_env(task, cases[0]), []
     for case in cases:
         env.reset_to_case(case)
