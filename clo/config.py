@@ -238,6 +238,9 @@ class AgentConfig:
     model_backend: ClassVar[str] = ""
     #: its policies may become archived references (initial4/best4) for other tasks
     archives_its_policies: ClassVar[bool] = True
+    #: Train feedback gets key frames (PNGs) from the policy cameras where the obs option has RGB;
+    #: false for text-only models (and for agents that read no images)
+    train_images: bool = False
 
     def check(self, job: CloConfig) -> None:
         """Each model= option selects its agent; an explicit agent= may not contradict it."""
@@ -280,7 +283,23 @@ class ToolLoopAgentConfig(AgentConfig):
     max_turns: int = 40                # model turns per session (budget.api_calls caps it too)
     python_timeout_s: float = 60.0     # run_python wall-clock limit
     max_tool_output_chars: int = 12000 # longest tool result shown to the model
+    train_images: bool = True          # show Train key frames as image content (false: text-only model)
     option: ClassVar[str] = "tools"
+    model_backend: ClassVar[str] = "litellm"
+
+
+@dataclass
+class MiniSweAgentConfig(AgentConfig):
+    """agent=mini_swe_agent: mini-swe-agent's own agent class (``pip install 'clo[agents]'``), its
+    model calls sent through clo's LLM client, each bash command run in the policy sandbox."""
+    _target_: str = "clo.agents.mini_swe.agent.MiniSweAgent"
+    tool_calling: bool = True          # the bash tool (False: mini-swe-agent's text protocol, one
+                                       # ```mswea_bash_command block per answer)
+    max_steps: int = 40                # model calls per session (budget.api_calls caps it too)
+    command_timeout_s: float = 60.0    # wall-clock limit of one bash command
+    max_output_chars: int = 10000      # longest command output shown to the model (head and tail kept)
+    train_images: bool = True          # show Train key frames (multimodal; false: text-only model)
+    option: ClassVar[str] = "mini_swe_agent"
     model_backend: ClassVar[str] = "litellm"
 
 
@@ -322,6 +341,7 @@ def register_configs() -> None:
     cs.store(group="agent", name="synth_schema", node=SynthAgentConfig)
     cs.store(group="agent", name="replay_schema", node=ReplayAgentConfig)
     cs.store(group="agent", name="tools_schema", node=ToolLoopAgentConfig)
+    cs.store(group="agent", name="mini_swe_agent_schema", node=MiniSweAgentConfig)
     for name, node in (("iterative", IterativeMethodConfig), ("online", OnlineMethodConfig),
                        ("evaluate", EvaluateMethodConfig)):
         cs.store(group="method", name=f"{name}_schema", node=node)

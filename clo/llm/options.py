@@ -11,7 +11,7 @@ import os
 from dataclasses import fields
 from typing import Any
 
-from clo.config import ClientConfig, ModelConfig, ToolLoopAgentConfig
+from clo.config import ClientConfig, MiniSweAgentConfig, ModelConfig, ToolLoopAgentConfig
 from clo.llm.errors import SessionStopped
 
 
@@ -20,7 +20,7 @@ def _names(schema: type) -> list[str]:
 
 
 #: options that are not provider parameters, and where they belong
-MISPLACED = {**{k: f"agent.{k}" for k in _names(ToolLoopAgentConfig)},
+MISPLACED = {**{k: f"agent.{k}" for k in _names(ToolLoopAgentConfig) + _names(MiniSweAgentConfig)},
              **{k: f"model.{k}" for k in _names(ModelConfig) if k not in ("params", "client")},
              **{k: f"model.client.{k}" for k in _names(ClientConfig)}}
 
