@@ -148,12 +148,14 @@ class Usage:
 # ---------------------------------------------------------------------------------- coding agent
 @dataclass
 class AgentTurn:
-    """What one agent session did: its usage (for results rows), transcript entries and the
-    archived implementations it drew on."""
+    """What one agent session did: its usage (for results rows), transcript entries, the
+    archived implementations it drew on, and files the method keeps in the generation's
+    directory beside the transcript (name -> text; e.g. a scaffold's own trajectory)."""
 
     usage: Usage = field(default_factory=Usage)
     transcript: list[dict] = field(default_factory=list)
     references_used: list[str] = field(default_factory=list)
+    artifacts: dict[str, str] = field(default_factory=dict)
 
 
 class CodingAgent(Protocol):

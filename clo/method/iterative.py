@@ -78,10 +78,13 @@ def completed_generations(run_dir: Path, K: int) -> list[Candidate]:
 
 
 def write_transcript(path: Path, turn: AgentTurn) -> None:
+    """Append the turn's transcript entries to ``path``; its artifacts go beside it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("a") as f:
         for entry in turn.transcript:
             f.write(json.dumps(entry, default=str) + "\n")
+    for name, text in turn.artifacts.items():
+        (path.parent / name).write_text(text)
 
 
 def write_history(ws: Workspace, candidates: list[Candidate]) -> None:
