@@ -239,8 +239,8 @@ class AgentConfig:
     #: its policies may become archived references (initial4/best4) for other tasks
     archives_its_policies: ClassVar[bool] = True
     #: Train feedback gets key frames (PNGs) from the policy cameras where the obs option has RGB;
-    #: false for text-only models (and for agents that read no images)
-    train_images: bool = False
+    #: a typed option of the LLM scaffolds (false for a text-only model), never for synth/replay
+    train_images: ClassVar[bool] = False
 
     def check(self, job: CloConfig) -> None:
         """Each model= option selects its agent; an explicit agent= may not contradict it."""
@@ -301,6 +301,14 @@ class MiniSweAgentConfig(AgentConfig):
     train_images: bool = True          # show Train key frames (multimodal; false: text-only model)
     option: ClassVar[str] = "mini_swe_agent"
     model_backend: ClassVar[str] = "litellm"
+
+    def check(self, job: CloConfig) -> None:
+        super().check(job)
+        import importlib.util
+
+        if importlib.util.find_spec("minisweagent") is None:
+            raise ConfigError("agent=mini_swe_agent needs mini-swe-agent, which is not installed: "
+                              "pip install 'clo[agents]' (mini-swe-agent 2.4.6), or pick agent=tools")
 
 
 @dataclass

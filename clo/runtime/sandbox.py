@@ -88,6 +88,9 @@ class SandboxConfig:
     #: Only the pages written are allocated; the mapping counts toward the child's RLIMIT_AS.
     shm_mb: int = 64
     extra_ro_binds: tuple = ()      #: more host paths the policy may read (bwrap, unshare)
+    #: host paths the child may write (bwrap, unshare; an agent's workspace, never a policy's);
+    #: an ``extra_ro_binds`` entry inside one stays read-only
+    extra_rw_binds: tuple = ()
     extra_env: dict = field(default_factory=dict)  #: more environment variables for the child
 
     def __post_init__(self):
@@ -229,6 +232,10 @@ def _bind_plan(python: str, policy_dir: Path, bind_policy: Path, scratch: Path,
         p = os.path.abspath(str(p))
         if os.path.exists(p):
             binds.append((p, p, "ro"))
+    for p in config.extra_rw_binds:
+        p = os.path.abspath(str(p))
+        if os.path.exists(p):
+            binds.append((p, p, "rw"))
     binds.append((str(policy_dir), str(bind_policy), "ro"))
     binds.append((str(scratch), str(scratch), "rw"))
     binds.sort(key=lambda b: (b[0].count("/"), b[0]))

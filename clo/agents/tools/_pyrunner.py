@@ -1,18 +1,21 @@
-"""Sandboxed side of the agent's ``run_python`` tool (run by path inside the sandbox).
+"""Sandboxed side of the agent's commands (run by path inside the sandbox).
 
-    python -B -s -P _pyrunner.py --workspace DIR --limits JSON   < code
+    python -B -s -P _pyrunner.py --mode python|bash --workspace DIR --limits JSON   < code
 
-Applies the resource limits to itself first, makes the workspace the working directory, refuses
-imports of the simulator stack (the tool is for inspecting demos and feedback files, not for
-simulating: a guard, not a security boundary; the sandbox is), then runs the code read from stdin
-as ``__main__``. Output goes to the stdout/stderr the parent gave (files, size-capped by
-RLIMIT_FSIZE). Exit status 1 with a traceback if the code raised.
+Applies the resource limits to itself first and makes the workspace the working directory.
+``python`` (the tool loop's ``run_python``): refuses imports of the simulator stack (the tool is
+for inspecting demos and feedback files, not for simulating: a guard, not a security boundary;
+the sandbox is), then runs the code read from stdin as ``__main__``; exit status 1 with a
+traceback if it raised. ``bash`` (mini-swe-agent's commands): replaces itself with ``bash -c``
+of the command read from stdin, the same import guard installed for every Python it starts
+(``sandbox_site/sitecustomize.py`` first on PYTHONPATH). Output goes to the stdout/stderr the
+parent gave (files, size-capped by RLIMIT_FSIZE).
 """
 import json
 import os
 import sys
 
-BLOCKED = ("mujoco", "robosuite", "robocasa", "mink", "dm_control", "clo", "litellm", "openai")
+SITE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "sandbox_site")
 
 
 def apply_rlimits(limits):
@@ -31,12 +34,19 @@ def apply_rlimits(limits):
             print(f"run_python: could not set RLIMIT_{name}: {exc}", file=sys.stderr)
 
 
-class _Blocker:
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in BLOCKED:
-            raise ImportError(f"run_python: importing {name!r} is not allowed here (no simulator, no "
-                              "network); inspect the demos with numpy/h5py instead")
-        return None
+def install_guard():
+    """The import guard of ``sandbox_site/sitecustomize.py``, loaded by path into this process."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("_clo_import_guard", os.path.join(SITE, "sitecustomize.py"))
+    spec.loader.exec_module(importlib.util.module_from_spec(spec))
+
+
+def run_bash(command):
+    """Become ``bash -c command`` (stdin: /dev/null), every Python it starts guarded."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (SITE, os.environ.get("PYTHONPATH")) if p))
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.execve("/bin/bash", ["bash", "-c", command], env)
 
 
 def main(argv):
@@ -44,8 +54,10 @@ def main(argv):
     apply_rlimits(json.loads(args.get("--limits", "{}")))
     code = sys.stdin.read()
     os.chdir(args["--workspace"])
+    if args.get("--mode") == "bash":
+        run_bash(code)
     sys.path.insert(0, os.getcwd())
-    sys.meta_path.insert(0, _Blocker())
+    install_guard()
     glb = {"__name__": "__main__", "__file__": "<run_python>"}
     try:
         exec(compile(code, "<run_python>", "exec"), glb)
