@@ -44,13 +44,15 @@ class RunContext:
     #: episodes shared with the sweep's other runs (``runtime.episode_cache``), or None
     episode_cache: EpisodeCache | None = None
 
-    def evaluate(self, policy_dir: Path, split: str, label: str, video_dir: Path | None = None):
+    def evaluate(self, policy_dir: Path, split: str, label: str, video_dir: Path | None = None,
+                 frame_cameras: tuple[str, ...] = ()):
         """Episodes of ``policy_dir`` on the split's cases. An episode is a function of the policy
         code and its case, so a package byte-identical to one already evaluated on this split
         (a generation the agent left unchanged) reuses those results instead of re-simulating
         them (``runtime.reuse_identical_evaluations``); the reuse is logged and kept in run.json.
         With ``runtime.episode_cache``, episodes another run of the sweep simulated for the same
-        package and case are taken from there (run.json ``episodes_from_cache``)."""
+        package and case are taken from there (run.json ``episodes_from_cache``). ``frame_cameras``:
+        key frames per episode (Train feedback; such an evaluation bypasses the episode cache)."""
         digest = policy_digest(policy_dir)
         key = (digest, split)
         if self.cfg.runtime.reuse_identical_evaluations and key in self.evaluated:
@@ -60,12 +62,13 @@ class RunContext:
             self.recorder.write_run_json(reused_evaluations=reused)
             return list(results)
         video = video_dir if self.cfg.runtime.video else None
-        cases, cache = self.cases[split], self.episode_cache if video is None else None
+        cases, cache = self.cases[split], self.episode_cache if video is None and not frame_cameras else None
         cached = {}
         if cache is not None:
             cached = {i: r for i, c in enumerate(cases) if (r := cache.get(digest, c)) is not None}
         todo = [c for i, c in enumerate(cases) if i not in cached]
-        fresh = self.evaluator.run(policy_dir, self.interface, todo, label, video_dir=video) if todo else []
+        keys = {"frame_cameras": tuple(frame_cameras)} if frame_cameras else {}
+        fresh = self.evaluator.run(policy_dir, self.interface, todo, label, video_dir=video, **keys) if todo else []
         if cache is not None:
             for r in fresh:
                 cache.put(digest, r)
