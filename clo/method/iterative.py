@@ -23,6 +23,7 @@ from clo.job.records import NO_EXECUTABLE, POLICY_SELECTED
 from clo.method.setup import RunContext
 from clo.protocols import AgentTurn, CodingAgent, Usage, Workspace
 from clo.runtime.episode import EpisodeResult
+from clo.runtime.keyframes import train_frame_cameras
 
 log = logging.getLogger(__name__)
 MEMORY = "workspace_memory"  # per generation: the agent's own workspace files when it completed
@@ -176,12 +177,13 @@ def train_until_executable(ctx: RunContext, agent: CodingAgent, g: int, usage: U
     tried again (``max_attempts_per_generation``), one that executes but raised is repaired
     (``error_repairs``). Returns the last Train results, the generation's usage and its attempts."""
     budget, ws, gen_dir = ctx.cfg.budget, ctx.workspace, generation_dir(ctx.run_dir, g)
+    frames = train_frame_cameras(ctx.cfg)  # key frames for the agent (Train only; agent.train_images)
     attempts, repairs = 1, 0
     while True:
         snapshot = gen_dir / "policy"
         shutil.rmtree(snapshot, ignore_errors=True)
         shutil.copytree(ws.policy_dir, snapshot, ignore=shutil.ignore_patterns("__pycache__"))
-        train = ctx.evaluate(snapshot, "train", f"g{g} train", gen_dir / "videos")
+        train = ctx.evaluate(snapshot, "train", f"g{g} train", gen_dir / "videos", frame_cameras=frames)
         executable = any(r.executed for r in train)
         raised = any(r.error_kind == "exception" for r in train)
         feedback.write_train(ws, g, train)

@@ -261,13 +261,7 @@ class ObservationBuilder:
         key = (cam_index, mode)
         if key in self._cache:
             return self._cache[key]
-        if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.env.sim.model._model, self.height, self.width)
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.shadows)
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(self.reflections)
-            self._scene_option = mujoco.MjvOption()
-            self._scene_option.geomgroup[0] = 0  # collision geoms are not drawn; visual geoms are group 1
-        r = self._renderer
+        r = self._get_renderer()
         r.disable_depth_rendering()
         r.disable_segmentation_rendering()
         if mode == "depth":
@@ -284,6 +278,25 @@ class ObservationBuilder:
             img = np.where(types == int(mujoco.mjtObj.mjOBJ_GEOM), ids, -1).astype(np.int32)
         self._cache[key] = img
         return img
+
+    def _get_renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.env.sim.model._model, self.height, self.width)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.shadows)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(self.reflections)
+            self._scene_option = mujoco.MjvOption()
+            self._scene_option.geomgroup[0] = 0  # collision geoms are not drawn; visual geoms are group 1
+        return self._renderer
+
+    def render_rgb(self, camera: str, data: mujoco.MjData) -> np.ndarray:
+        """The RGB image of ``camera`` in ``data``, a copy of this env's MjData taken earlier in
+        the episode (Train key frames), with this builder's settings; not cached."""
+        r = self._get_renderer()
+        r.disable_depth_rendering()
+        r.disable_segmentation_rendering()
+        r.update_scene(data, camera=self.cam_ids[POLICY_CAMERAS.index(camera)], scene_option=self._scene_option)
+        self.render_passes["rgb"] += 1
+        return r.render()
 
     def points(self, cam_index: int) -> np.ndarray:
         key = (cam_index, "points")

@@ -15,6 +15,7 @@ import numpy as np
 
 from clo.obs.builder import ObservationBuilder
 from clo.protocols import ControllerError, PolicyController
+from clo.runtime.keyframes import KeyframeRecorder
 from clo.runtime.video import VIDEO_CAMERA, VideoWriter
 from clo.sim.cases import Case
 
@@ -34,13 +35,15 @@ class EpisodeResult:
     sim_s: float = 0.0
     policy_s: float = 0.0
     trace: dict = field(default_factory=dict)
-    #: renderer passes by kind (rgb/depth/segmentation), incl. video frames; lazy-field reads
+    #: renderer passes by kind (rgb/depth/segmentation), incl. video and key frames; lazy-field reads
     render_passes: dict = field(default_factory=dict)
     fetch_counts: dict = field(default_factory=dict)
     video: str = ""              # path of the MP4 of the left camera ("" if none was asked for)
     #: latched task state (microwave/coffee machine on) at the start and the end of the episode;
     #: it is not part of the MuJoCo state, so the episode record keeps it
     latches: dict = field(default_factory=dict)
+    #: Train key frames (clo.runtime.keyframes.KeyFrame), when the evaluation asked for them
+    frames: list = field(default_factory=list)
 
     @property
     def executed(self) -> bool:
@@ -74,10 +77,11 @@ class Trace:
 
 
 def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs,
-                video_path: Path | None = None) -> EpisodeResult:
+                video_path: Path | None = None, frame_cameras: tuple[str, ...] = ()) -> EpisodeResult:
     """One episode of ``case`` under ``controller``; ``obs``: the observation settings (an
     ``ObsConfig``). ``video_path``: also write an MP4 of the left camera there (one frame per
-    observation, so a policy's own read of that image is not rendered twice)."""
+    observation, so a policy's own read of that image is not rendered twice). ``frame_cameras``:
+    key frames of these cameras (``clo.runtime.keyframes``; rendered after the episode)."""
     t0 = time.perf_counter()
     env.reset_to_case(case)
     start_latches = env.latch_state()
@@ -87,6 +91,7 @@ def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs
     result = EpisodeResult(case=case, success=False, steps=0, horizon=horizon)
     sim_s = time.perf_counter() - t0
     video = VideoWriter(video_path) if video_path is not None else None
+    keys = KeyframeRecorder(env, frame_cameras) if frame_cameras else None
     try:
         controller.start(env.instruction())
         builder.begin_step()
@@ -95,6 +100,8 @@ def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs
         for t in range(horizon):
             action = controller.act(step)
             trace.add(step.eager, action, controller.phase)
+            if keys is not None:
+                keys.observe(t, controller.phase, step.eager.get("contact_gripper"))
             ts = time.perf_counter()
             if video is not None:
                 video.add(lambda: builder.frame(VIDEO_CAMERA))  # the frame the policy acted on
@@ -116,6 +123,8 @@ def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs
             video.add(lambda: builder.frame(VIDEO_CAMERA))  # the state the episode ended in
             video.close()
             result.video = str(video_path) if video.ok else ""
+        if keys is not None:
+            result.frames = keys.render(builder, result.steps)
         builder.close()
     result.sim_s = sim_s
     result.policy_s = controller.policy_s

@@ -7,7 +7,8 @@ another run already evaluated on a case (the replicates of a deterministic agent
 condition that reused nothing) takes that episode from here instead of simulating it again.
 
 Entries are ``.npz`` files (one per episode, written atomically, read with ``allow_pickle=False``:
-nothing in the cache can run code in this process). Runs that record videos bypass the cache.
+nothing in the cache can run code in this process). Runs that record videos, and Train evaluations
+with key frames, bypass the cache.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import numpy as np
 from clo.runtime.episode import EpisodeResult
 from clo.sim.cases import Case
 
-SCALARS = [f.name for f in fields(EpisodeResult) if f.name not in ("case", "trace", "video")]
+SCALARS = [f.name for f in fields(EpisodeResult) if f.name not in ("case", "trace", "video", "frames")]
 
 
 @lru_cache(maxsize=1)

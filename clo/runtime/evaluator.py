@@ -59,10 +59,11 @@ def _worker_env(task: str, case: Case):
 
 def _worker_episode(task: str, case: Case, policy_dir: str, interface: dict, obs: ObsConfig,
                     sandbox: SandboxConfig, scratch_dir: str, horizon: int,
-                    video_path: Optional[str]) -> EpisodeResult:
+                    video_path: Optional[str], frame_cameras: tuple[str, ...] = ()) -> EpisodeResult:
     # runs in the worker's main thread: the sandbox is tied to its creating thread
     return run_package_episode(_worker_env(task, case), case, Path(policy_dir), interface, obs, sandbox,
-                               Path(scratch_dir), horizon, Path(video_path) if video_path else None)
+                               Path(scratch_dir), horizon, Path(video_path) if video_path else None,
+                               frame_cameras)
 
 
 def _worker_init(parent_pid: int) -> None:
@@ -134,9 +135,10 @@ class Evaluator:
 
     # -- running --------------------------------------------------------------------------
     def run(self, policy_dir: Path, interface: dict, cases: list[Case], label: str,
-            video_dir: Optional[Path] = None) -> list[EpisodeResult]:
+            video_dir: Optional[Path] = None, frame_cameras: tuple[str, ...] = ()) -> list[EpisodeResult]:
         """One episode per case, results in case order. ``video_dir``: also write an MP4 of
-        the left camera per episode there, as ``{split}_{case_id}.mp4`` (off by default)."""
+        the left camera per episode there, as ``{split}_{case_id}.mp4`` (off by default).
+        ``frame_cameras``: key frames of these cameras per episode (Train feedback; none by default)."""
         policy_dir = Path(policy_dir).resolve()
         video_dir = Path(video_dir).resolve() if video_dir is not None else None
         columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -153,23 +155,23 @@ class Evaluator:
                 bar.update(tid, advance=1, ok=ok)
 
             if self.workers == 1 or len(cases) <= 1:
-                return self._run_serial(policy_dir, interface, cases, video_dir, done)
-            return self._run_pool(policy_dir, interface, cases, video_dir, done)
+                return self._run_serial(policy_dir, interface, cases, video_dir, done, tuple(frame_cameras))
+            return self._run_pool(policy_dir, interface, cases, video_dir, done, tuple(frame_cameras))
 
     def _video_path(self, video_dir: Optional[Path], case: Case) -> Optional[Path]:
         return video_dir / f"{episode_name(case)}.mp4" if video_dir is not None else None
 
-    def _run_serial(self, policy_dir, interface, cases, video_dir, done) -> list[EpisodeResult]:
+    def _run_serial(self, policy_dir, interface, cases, video_dir, done, frame_cameras=()) -> list[EpisodeResult]:
         results = []
         for case in cases:
             r = run_package_episode(self.env(case), case, policy_dir, interface, self.obs, self.sandbox,
                                     self.scratch_root / episode_name(case), self.horizon,
-                                    self._video_path(video_dir, case))
+                                    self._video_path(video_dir, case), frame_cameras)
             results.append(r)
             done(r)
         return results
 
-    def _run_pool(self, policy_dir, interface, cases, video_dir, done) -> list[EpisodeResult]:
+    def _run_pool(self, policy_dir, interface, cases, video_dir, done, frame_cameras=()) -> list[EpisodeResult]:
         pool = self._get_pool()
         futures = {}
         try:
@@ -177,7 +179,7 @@ class Evaluator:
                 video = self._video_path(video_dir, case)
                 fut = pool.submit(_worker_episode, self.task, case, str(policy_dir), dict(interface),
                                   self.obs, self.sandbox, str(self.scratch_root / episode_name(case)),
-                                  self.horizon, str(video) if video else None)
+                                  self.horizon, str(video) if video else None, frame_cameras)
                 futures[fut] = i
             results: list[Optional[EpisodeResult]] = [None] * len(cases)
             pending = set(futures)

@@ -51,7 +51,9 @@ class PackageController:
 
 
 def run_package_episode(env, case: Case, policy_dir: Path, interface: dict, obs, sandbox: SandboxConfig,
-                        scratch_dir: Path, horizon: int, video_path: Path | None = None) -> EpisodeResult:
-    """One episode of ``case`` with the package in ``policy_dir`` (``obs``: an ObsConfig)."""
+                        scratch_dir: Path, horizon: int, video_path: Path | None = None,
+                        frame_cameras: tuple[str, ...] = ()) -> EpisodeResult:
+    """One episode of ``case`` with the package in ``policy_dir`` (``obs``: an ObsConfig;
+    ``frame_cameras``: Train key frames of these cameras, see ``clo.runtime.keyframes``)."""
     controller = PackageController(policy_dir, interface, scratch_dir, sandbox)
-    return run_episode(env, controller, case, horizon, obs, video_path)
+    return run_episode(env, controller, case, horizon, obs, video_path, frame_cameras)

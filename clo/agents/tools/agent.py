@@ -7,8 +7,11 @@ budget (``LLMClient``). Every model turn either calls tools (``list_files``, ``r
 calling (or that answer in text anyway), holds the complete ``policy.py`` in a fenced python
 block, which is written to policy/policy.py and checked like ``submit``. The session ends at a
 successful submit, at ``max_turns``, or when the client stops it (limits, provider errors);
-whatever policy/ then holds is the candidate. Fatal stops (bad key, unknown model, replay miss)
-are re-raised so the run fails with that message.
+whatever policy/ then holds is the candidate. With ``train_images`` (on by default), an
+improve/repair session whose Train feedback has key frames (``feedback/gNN/frames/``) sends its
+first user message as text plus captioned PNG images (OpenAI-style content parts; failed
+episodes first, at most ``MAX_PROMPT_FRAMES``); off for text-only models. Fatal stops (bad key,
+unknown model, replay miss) are re-raised so the run fails with that message.
 
 Files: ``<run_dir>/llm/calls.jsonl`` (every request, appended as it returns) and
 ``<run_dir>/llm/cache/`` (responses, for ``replay``), where run_dir is the workspace's parent;
@@ -31,6 +34,8 @@ PROMPTS = Path(__file__).resolve().parent / "prompts"
 NUDGE_TOOLS = ("Continue with the tools: write the policy with write_file('policy/policy.py', ...) and call "
                "submit(), or answer with the complete policy.py in one ```python block.")
 NUDGE_TEXT = "Answer with the complete policy/policy.py in one ```python fenced block."
+#: most Train key frames one session's first message shows (failed episodes first)
+MAX_PROMPT_FRAMES = 24
 NUDGE_CUT = ("Your answer was cut off (length limit). Write the policy in smaller pieces or more "
              "compactly, and finish it.")
 
@@ -62,6 +67,7 @@ class ToolLoopAgent:
                  tool_calling: bool = _OPTIONS.tool_calling, max_turns: int = _OPTIONS.max_turns,
                  python_timeout_s: float = _OPTIONS.python_timeout_s,
                  max_tool_output_chars: int = _OPTIONS.max_tool_output_chars,
+                 train_images: bool = _OPTIONS.train_images,
                  transcript_path: Optional[Path] = None, cache_dir: Optional[Path] = None,
                  replay: Optional[bool] = None):
         self.cfg, self.seed, self.budget = model, seed, budget or _DefaultBudget()
@@ -69,6 +75,7 @@ class ToolLoopAgent:
         self.transcript_path, self.cache_dir, self.replay = transcript_path, cache_dir, replay
         self.tool_calling, self.max_turns = bool(tool_calling), int(max_turns)
         self.python_timeout_s, self.max_tool_output_chars = float(python_timeout_s), int(max_tool_output_chars)
+        self.train_images = bool(train_images)
         self.sessions = 0
 
     # ------------------------------------------------------------------ CodingAgent
@@ -113,6 +120,12 @@ class ToolLoopAgent:
                           train_feedback=context.train_feedback(ws, g), val_summary=context.val_summary(ws, g))
         return system, render(kind, **values)
 
+    def frames(self, ws: Workspace, kind: str) -> list[dict]:
+        """The Train key frames an improve/repair session shows (none with ``train_images`` off)."""
+        if not self.train_images or kind == "initial":
+            return []
+        return context.train_frames(ws, context.feedback_generation(ws, kind), limit=MAX_PROMPT_FRAMES)
+
     # ------------------------------------------------------------------ the loop
     def _session(self, ws: Workspace, kind: str) -> AgentTurn:
         self.sessions += 1
@@ -121,16 +134,19 @@ class ToolLoopAgent:
         tools = WorkspaceTools(ws, python_timeout_s=self.python_timeout_s, sandbox=self.sandbox,
                                max_output_chars=self.max_tool_output_chars)
         system, user = self.prompts(ws, kind)
+        frames = self.frames(ws, kind)
+        content = [{"type": "text", "text": user}, *context.frame_content(frames)] if frames else user
         turn = AgentTurn()
         ev = turn.transcript.append
         ev({"event": "session_start", "session": session, "kind": kind, "model": client.model,
             "tool_calling": self.tool_calling, "system": system, "user": user,
+            "images": [f["file"] for f in frames],
             "calls_file": str(client.transcript_path)})
         client.log_event({"event": "session_start", "kind": kind, "model": client.model, "replay": client.replay})
         stop: Optional[SessionStopped] = None
         try:
             self._converse(client, tools, [{"role": "system", "content": system},
-                                           {"role": "user", "content": user}], ev)
+                                           {"role": "user", "content": content}], ev)
         except SessionStopped as exc:
             stop = exc
             ev({"event": "session_stopped", "kind": exc.kind, "reason": exc.reason, "fatal": exc.fatal})

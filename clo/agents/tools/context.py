@@ -6,12 +6,16 @@
 ``history_summary``  feedback/history.json: Train and Validation rates per earlier generation
 ``train_feedback``   feedback/gNN/train_episodes.json + train_traces.npz: outcomes, errors,
                      tracebacks, phases, short traces
+``train_frames``     feedback/gNN/frames/*.png: Train key frames (path + caption), failures first;
+                     ``frame_content`` turns them into OpenAI-style image content parts
 ``val_summary``      feedback/gNN/val_summary.json: aggregate success count only
 ``archive_listing``  archive/ (read-only references), when present
 """
 from __future__ import annotations
 
+import base64
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -166,6 +170,11 @@ def train_feedback(ws: Workspace, generation: int | None, samples: int = 10, tb_
     n_ok = sum(bool(e.get("success")) for e in episodes)
     lines = [f"Train, generation {generation}: {n_ok}/{len(episodes)} episodes succeeded "
              f"(files: feedback/g{generation:02d}/train_episodes.json, train_traces.npz)."]
+    n_frames = sum(len(e.get("frames") or []) for e in episodes)
+    if n_frames:
+        lines.append(f"Key frames: {n_frames} PNGs in feedback/g{generation:02d}/frames/ (first step, first gripper "
+                     "contact or phase changes, last step; the cameras side by side), listed per episode under "
+                     "`frames` in train_episodes.json.")
     shown_tb: set[str] = set()
     for e in episodes:
         s = (f"- case {e.get('case_id')}: {'SUCCESS' if e.get('success') else 'failure'}, "
@@ -201,6 +210,49 @@ def train_feedback(ws: Workspace, generation: int | None, samples: int = 10, tb_
                                  f"{int(cont[i]) if cont is not None and i < len(cont) else '-'} | "
                                  f"{_fmt(acts[i, :3], 2)} | {acts[i, 6]:+.2f}")
     return "\n".join(lines)
+
+
+def train_frames(ws: Workspace, generation: int | None, limit: int | None = None) -> list[dict]:
+    """The Train key frames of feedback/gNN (``train_episodes.json``'s ``frames`` index): dicts
+    with ``path`` (absolute), ``file`` (relative to the workspace), ``caption``, ``case_id``,
+    ``kind``, ``step``, ``camera``, ``success``. Failed episodes first, each episode's frames in
+    step order; at most ``limit``. Empty when the generation has none (text-only agent option,
+    an obs option without RGB, or no Train feedback)."""
+    if generation is None:
+        return []
+    d = ws.feedback(generation)
+    try:
+        episodes = json.loads((d / "train_episodes.json").read_text())
+    except (OSError, ValueError):
+        return []
+    out = []
+    for e in sorted(episodes, key=lambda e: bool(e.get("success"))):  # stable: case order kept
+        for f in e.get("frames") or []:
+            path = d / str(f.get("file", ""))
+            if not path.is_file():
+                continue
+            outcome = "success" if e.get("success") else "failure"
+            caption = (f"case {e.get('case_id')} ({outcome}), {f.get('kind')} frame, step {f.get('step')}; "
+                       f"cameras left to right: {str(f.get('camera', '')).replace('+', ', ')} "
+                       f"(feedback/g{generation:02d}/{f.get('file')})")
+            out.append({"path": path, "file": str(path.relative_to(ws.root)), "caption": caption,
+                        "case_id": e.get("case_id"), "kind": f.get("kind"), "step": f.get("step"),
+                        "camera": f.get("camera"), "success": bool(e.get("success"))})
+    return out if limit is None else out[:limit]
+
+
+def png_data_url(path: Path) -> str:
+    return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode()
+
+
+def frame_content(frames: list[dict]) -> list[dict]:
+    """OpenAI-style content parts for ``frames`` (``train_frames``): per frame a text caption and
+    the PNG as an ``image_url`` data URL."""
+    parts: list[dict] = []
+    for f in frames:
+        parts.append({"type": "text", "text": f["caption"]})
+        parts.append({"type": "image_url", "image_url": {"url": png_data_url(f["path"])}})
+    return parts
 
 
 def val_summary(ws: Workspace, generation: int | None) -> str:
