@@ -283,3 +283,52 @@ def test_improve_prompt_carries_the_key_frames_as_image_content(tmp_path, server
     assert start["images"][0] == "feedback/g01/frames/case_1_first_s0.png"
     calls = (ws.root.parent / "llm" / "calls.jsonl").read_text()
     assert urls[0].split(",", 1)[1] not in calls and "data:image/png;base64,[" in calls  # logged without the bytes
+
+
+# ---------------------------------------------------------------------------------------------
+# end to end: a real run with the tool loop against the local server
+
+PHASED_POLICY = '''import numpy as np
+
+
+class Policy:
+    def __init__(self, interface):
+        pass
+
+    def reset(self, obs):
+        self.t = 0
+        self.phase = "reach"
+
+    def act(self, obs):
+        self.t += 1
+        self.phase = "reach" if self.t < 8 else "lower"
+        a = np.zeros(12)
+        a[0], a[2], a[6], a[11] = (0.5, 0.0, -1.0, -1.0) if self.t < 8 else (0.0, -0.5, -1.0, -1.0)
+        return a
+'''
+
+
+@pytest.mark.slow
+def test_a_run_shows_its_train_key_frames_to_the_next_generation(compose, tmp_path, server, key):
+    pytest.importorskip("litellm")
+    from llm_server import KEY_ENV, reply
+
+    from clo.job.runner import run_job
+
+    server.add(*[lambda body: reply(f"```python\n{PHASED_POLICY}```")] * 4)
+    cfg = compose(["task=open_drawer", "model=openai_compatible", f"model.api_base={server.base_url}",
+                   "model.model=openai/clo-fake-model", f"model.api_key_env={KEY_ENV}", "model.client.max_retries=0",
+                   "model.params.max_tokens=256", "agent.tool_calling=false", "agent.max_turns=1",
+                   "split.train=1", "split.val=1", "split.test=1", "budget.generations=2", "task.horizon=15",
+                   "runtime.progress=false", f"archive_root={tmp_path / 'archives'}", "obs.height=64", "obs.width=64"])
+    run_job(cfg, tmp_path / "run", tmp_path)
+    fb = tmp_path / "run" / "workspace" / "feedback" / "g01"
+    (episode,) = json.loads((fb / "train_episodes.json").read_text())
+    assert [(f["kind"], f["step"]) for f in episode["frames"]] == [("first", 0), ("phase", 7), ("last", 15)]
+    assert decode_png((fb / episode["frames"][0]["file"]).read_bytes()).shape == (64, 128, 3)
+    pngs = sorted(p.relative_to(tmp_path / "run") for p in (tmp_path / "run").rglob("*.png"))
+    assert pngs and all(p.parts[:3] == ("workspace", "feedback", p.parts[2]) and p.parts[3] == "frames" for p in pngs)
+    initial, improve = (r["body"]["messages"][1]["content"] for r in server.chat_requests[:2])
+    assert isinstance(initial, str)
+    kinds = [p["type"] for p in improve]
+    assert kinds == ["text"] + ["text", "image_url"] * 3 and "Key frames: 3 PNGs" in improve[0]["text"]

@@ -72,7 +72,7 @@ def encode_png(image: np.ndarray) -> bytes:
     from PIL import Image  # a dependency of matplotlib
 
     buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(buf, format="PNG", optimize=True)
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8)).save(buf, format="PNG")  # optimize=True: 3% smaller, 4x slower
     return buf.getvalue()
 
 
