@@ -71,8 +71,35 @@ SYNTH_NOTE = ("synth is an engineered offline baseline, not an LLM: it fills a h
               "template from the demos.")
 
 
+# The coding-agent scaffold (clo's ``agent=`` option) a ``model=`` option implies: the embedded agents
+# are their own model. Every LLM ``model=`` runs whichever scaffold the run chose (tools by default).
+IMPLIED_AGENTS: dict[str, str] = {"synth": "synth", "replay": "replay"}
+DEFAULT_AGENT = "tools"
+# How labels name a scaffold (the ``agent=`` option where absent).
+AGENT_NAMES: dict[str, str] = {"tools": "tools", "mini_swe_agent": "mini-swe-agent"}
+# Methods whose model runs without an agent scaffold (online: the LLM answers each control step
+# itself), so their rows are named and grouped by the model alone whatever ``agent`` a run recorded.
+SCAFFOLD_FREE_METHODS: frozenset[str] = frozenset({"online"})
+
+
+def infer_agent(model: str) -> str:
+    """The scaffold of a run recorded before runs named theirs: the one its ``model=`` implies,
+    else ``tools`` (then the only scaffold for LLM models)."""
+    return IMPLIED_AGENTS.get(str(model), DEFAULT_AGENT)
+
+
+def model_label(model_id: str, agent: str, method: str = "iterative") -> str:
+    """A row's model as labels name it: ``"gpt-4o; mini-swe-agent"``, or the model alone where it
+    implies its scaffold (``"synth"``) or the method runs none (online). Distinct (model, agent)
+    pairs of a scaffolded method get distinct labels."""
+    if agent in IMPLIED_AGENTS.values() or not agent or method in SCAFFOLD_FREE_METHODS:
+        return str(model_id)
+    return f"{model_id}; {AGENT_NAMES.get(agent, agent)}"
+
+
 def agent_label(kind: str, model: str) -> str:
-    """``"Iterative (synth)"``, ``"Online (openai/gpt-4.1)"``: the agent and the model it ran."""
+    """``"Iterative (synth)"``, ``"Online (openai/gpt-4.1; tools)"``: the kind of row and the model
+    (a ``model_label``) it ran."""
     return f"{AGENT_KINDS.get(kind, kind)} ({model})"
 
 

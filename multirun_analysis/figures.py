@@ -1,4 +1,5 @@
-"""Fig. 3: Train and Validation success per generation, one panel per task."""
+"""Fig. 3: Train and Validation success per generation, one panel per task (one pair of lines per
+model and agent when several ran)."""
 
 from __future__ import annotations
 
@@ -9,20 +10,21 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .catalog import source_first
+from .catalog import agent_label, source_first
 from .selection import source_candidates, without_probes
 
 SPLITS: dict[str, str] = {"train": "Train", "val": "Validation"}
+KEYS: list[str] = ["model", "agent", "model_label", "task", "split", "generation"]
 
 
 def train_validation(df: pd.DataFrame) -> pd.DataFrame:
-    """Per task, split (train/val) and generation: successes, n, pct pooled over runs."""
+    """Per model and agent (``model``: model_id; ``model_label`` names both), task, split
+    (train/val) and generation: successes, n, pct pooled over runs."""
     rows = without_probes(source_candidates(df, "iterative"))
-    rows = rows[rows["split"].isin(list(SPLITS))]
+    rows = rows[rows["split"].isin(list(SPLITS))].assign(model=lambda d: d["model_id"])
     if rows.empty:
-        return pd.DataFrame(columns=["task", "split", "generation", "successes", "n", "pct"])
-    g = rows.groupby(["task", "split", "generation"], as_index=False).agg(
-        successes=("success", "sum"), n=("success", "size"))
+        return pd.DataFrame(columns=[*KEYS, "successes", "n", "pct"])
+    g = rows.groupby(KEYS, as_index=False).agg(successes=("success", "sum"), n=("success", "size"))
     g["successes"] = g["successes"].astype(int)
     g["pct"] = 100.0 * g["successes"] / g["n"]
     return g
@@ -34,6 +36,7 @@ def fig3(df: pd.DataFrame, out: Path, name: str = "fig3_train_validation") -> di
     if data.empty:
         return {}
     tasks = source_first(set(data["task"]))
+    labels = sorted(set(data["model_label"]))
     ncols = min(4, len(tasks))
     nrows = math.ceil(len(tasks) / ncols)
     fig = Figure(figsize=(3.2 * ncols, 2.6 * nrows), layout="constrained")
@@ -41,10 +44,12 @@ def fig3(df: pd.DataFrame, out: Path, name: str = "fig3_train_validation") -> di
     axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True)
     for ax, task in zip(axes.flat, tasks):
         sub = data[data["task"] == task]
-        for split, label in SPLITS.items():
-            line = sub[sub["split"] == split].sort_values("generation")
-            if not line.empty:
-                ax.plot(line["generation"], line["pct"], marker="o", label=label)
+        for model in labels:
+            for split, label in SPLITS.items():
+                line = sub[(sub["split"] == split) & (sub["model_label"] == model)].sort_values("generation")
+                if not line.empty:
+                    legend = label if len(labels) == 1 else f"{label}, {agent_label('selected', model)}"
+                    ax.plot(line["generation"], line["pct"], marker="o", label=legend)
         ax.set_title(task, fontsize=9)
         ax.set_xlabel("Generation")
         ax.set_ylim(-5, 105)

@@ -15,7 +15,7 @@ import pandas as pd
 
 from clo.job.records import RESULT_COLUMNS, read_results
 
-from .catalog import default_role
+from .catalog import default_role, infer_agent, model_label
 
 RUN_JSON = "run.json"
 RESULTS = "results.parquet"
@@ -52,6 +52,7 @@ class SkippedRun:
     obs: str = ""
     ref: str = ""
     model: str = ""
+    agent: str = ""
     method: str = ""
     experiment: str = ""
 
@@ -121,12 +122,23 @@ def failed_detail(meta: dict[str, Any]) -> str:
 
 
 def _identity(meta: dict[str, Any]) -> dict[str, str]:
-    return {k: "" if meta.get(k) is None else str(meta.get(k))
-            for k in ("task", "obs", "ref", "model", "method", "experiment")}
+    out = {k: "" if meta.get(k) is None else str(meta.get(k))
+           for k in ("task", "obs", "ref", "model", "agent", "method", "experiment")}
+    if not out["agent"] and out["model"]:
+        out["agent"] = infer_agent(out["model"])  # a run recorded before runs named their agent
+    return out
+
+
+def _agent_option(target: object) -> str:
+    """The ``agent=`` option whose class is ``target`` (a Hydra config's ``agent._target_``)."""
+    from clo.config import AgentConfig  # loads no simulator; only for jobs that never started
+
+    options = {getattr(c, "_target_", None): c.option for c in AgentConfig.__subclasses__()}
+    return options.get(target, "")
 
 
 def _hydra_identity(job_dir: Path) -> dict[str, str]:
-    """task/obs/ref/model of a Hydra job directory from its .hydra/config.yaml (best effort)."""
+    """task/obs/ref/model/agent of a Hydra job directory from its .hydra/config.yaml (best effort)."""
     try:
         import yaml
 
@@ -142,6 +154,10 @@ def _hydra_identity(job_dir: Path) -> dict[str, str]:
             out[key] = str(node.get(field))
     if isinstance(cfg, dict) and cfg.get("experiment"):
         out["experiment"] = str(cfg["experiment"])
+    agent = cfg.get("agent") if isinstance(cfg, dict) else None
+    out["agent"] = _agent_option(agent.get("_target_")) if isinstance(agent, dict) else ""
+    if not out["agent"] and out.get("model"):
+        out["agent"] = infer_agent(out["model"])
     return out
 
 
@@ -242,11 +258,22 @@ def _load_one(run_dir: Path) -> pd.DataFrame | SkippedRun:
     return _tidy(df.copy(), meta, run_dir)
 
 
+def _identity_fill(col: str, meta: dict[str, Any], df: pd.DataFrame, run_dir: Path) -> Any:
+    """The value of identity column ``col`` where results.parquet lacks it: run.json's, else a default
+    (the run directory's name for ``run_id``; for ``agent``, the one its model implies)."""
+    fill = meta.get(col, DEFAULTS.get(col, ""))
+    if col == "run_id" and fill in (None, ""):
+        return run_dir.name
+    if col == "agent" and fill in (None, ""):  # recorded before runs named their agent
+        return infer_agent(str(df["model"].iloc[0]) if "model" in df.columns and len(df) else "")
+    return fill
+
+
 def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame:
     for col in IDENTITY:
-        fill = meta.get(col, DEFAULTS.get(col, ""))
-        if col == "run_id" and fill in (None, ""):
-            fill = run_dir.name
+        fill = _identity_fill(col, meta, df, run_dir)
+        if col == "agent" and col in df.columns:  # an empty agent is a missing one
+            df[col] = df[col].where(df[col].astype("string").fillna("") != "", fill)
         if col not in df.columns:
             df[col] = fill
         elif fill is not None:
@@ -259,6 +286,8 @@ def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame
         df[col] = pd.array([meta.get(col)] * len(df), dtype="Int64")
     df["run_dir"] = str(run_dir)
     df["model_id"] = model_id(meta, run_dir) or str(df["model"].iloc[0])
+    df["model_label"] = model_label(str(df["model_id"].iloc[0]), str(df["agent"].iloc[0]),
+                                    str(df["method"].iloc[0]))
 
     df["generation"] = pd.to_numeric(df["generation"], errors="coerce").fillna(0).astype(int)
     df["replicate"] = pd.to_numeric(df["replicate"], errors="coerce").fillna(0).astype(int)
@@ -281,7 +310,9 @@ def load_runs(dirs: Iterable[str | os.PathLike[str]]) -> tuple[pd.DataFrame, lis
 
     Columns: everything in results.parquet, plus ``status``, ``outcome``, ``task_role``, ``generations``,
     ``first_executable_generation``, ``selected_generation`` from run.json, ``model_id`` (see
-    ``model_id``) and ``run_dir``.
+    ``model_id``), ``model_label`` (model and agent as row labels name them: ``catalog.model_label``;
+    the tables group by it) and ``run_dir``. ``agent`` is inferred from ``model`` for runs recorded
+    before runs named it (``catalog.infer_agent``).
     ``selected``/``first_executable`` are derived from run.json when the parquet lacks them.
     Runs that are not ``done`` or whose results cannot be read are returned in ``skipped``.
     """
@@ -294,5 +325,5 @@ def load_runs(dirs: Iterable[str | os.PathLike[str]]) -> tuple[pd.DataFrame, lis
         else:
             frames.append(got)
     if not frames:
-        return pd.DataFrame(columns=[*REQUIRED_COLUMNS, *RUN_FIELDS, "run_dir", "model_id"]), skipped
+        return pd.DataFrame(columns=[*REQUIRED_COLUMNS, *RUN_FIELDS, "run_dir", "model_id", "model_label"]), skipped
     return pd.concat(frames, ignore_index=True), skipped

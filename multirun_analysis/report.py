@@ -44,28 +44,30 @@ def run_summary(df: pd.DataFrame) -> pd.DataFrame:
     ).reset_index()
     counts = counts.rename(columns={"successes": "test_successes", "n": "test_n"})
     return meta.merge(counts, on="run_dir", how="left")[
-        ["run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "method",
+        ["run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "agent", "method",
          "replicate", "outcome", "generations", "first_executable_generation", "selected_generation",
          "episodes", "test_successes", "test_n"]]
 
 
-NOT_COUNTED_COLUMNS = ["run_dir", "task", "obs", "ref", "model", "method", "experiment", "status", "reason"]
+NOT_COUNTED_COLUMNS = ["run_dir", "task", "obs", "ref", "model", "agent", "method", "experiment", "status",
+                       "reason"]
 
 
 def not_counted_table(skipped: list[SkippedRun], counted: int) -> Table:
     """Every run directory found but left out of the tables (failed, interrupted, still running,
     unreadable, never started), with why; one row saying "none" when every run counted."""
     records = [{"run_dir": str(s.path), "task": s.task, "obs": s.obs, "ref": s.ref, "model": s.model,
-                "method": s.method, "experiment": s.experiment, "status": s.status, "reason": s.why}
+                "agent": s.agent, "method": s.method, "experiment": s.experiment, "status": s.status, "reason": s.why}
                for s in skipped]
-    header = ["Run directory", "Task", "Obs", "Ref", "Model", "Status", "Reason"]
-    rows = [[r["run_dir"], r["task"], r["obs"], r["ref"], r["model"], r["status"], r["reason"]] for r in records]
+    header = ["Run directory", "Task", "Obs", "Ref", "Model", "Agent", "Status", "Reason"]
+    rows = [[r["run_dir"], r["task"], r["obs"], r["ref"], r["model"], r["agent"], r["status"], r["reason"]]
+            for r in records]
     total = counted + len(records)
     if rows:
         note = (f"{len(rows)} of {total} run directories not counted in any table. Runs whose agent never "
                 "wrote an executable policy are results (outcome no_executable_policy, 0/N) and are counted.")
     else:
-        rows = [["none", "", "", "", "", "", ""]]
+        rows = [["none", *[""] * (len(header) - 1)]]
         note = f"none: all {counted} run directories found were counted."
     return Table(name="runs_not_counted", caption="Runs not counted (infrastructure failures, interrupted, "
                                                   "still running or unreadable).",

@@ -15,8 +15,8 @@ from .stats import wilson
 Counts = dict[str, tuple[int, int]]  # task -> (successes, n)
 
 RUN_META: list[str] = [
-    "run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "model_id",
-    "method", "replicate",
+    "run_dir", "run_id", "experiment", "task", "task_role", "obs", "ref", "model", "agent", "model_id",
+    "model_label", "method", "replicate",
 ]
 
 

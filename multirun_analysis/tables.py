@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import pandas as pd
 
 from .catalog import (
-    OBS_CHECK_KEYS, OBS_CHECKS, OBS_GROUPS, OBS_LABELS, OBS_ORDER, PROBE_NOTE, PROBES, SOURCE_TASKS,
-    TABLE_EXPERIMENTS, agent_label, model_notes, ordered, source_first,
+    OBS_CHECK_KEYS, OBS_CHECKS, OBS_GROUPS, OBS_LABELS, OBS_ORDER, PROBE_NOTE, PROBES, SCAFFOLD_FREE_METHODS,
+    SOURCE_TASKS, TABLE_EXPERIMENTS, agent_label, infer_agent, model_notes, ordered, source_first,
 )
 from .render import (
     CHECK, CellSource, Table, cell_source, fmt_count, fmt_delta, fmt_pct, fmt_pct_count_ci, pct, with_interval,
@@ -36,35 +36,50 @@ class MethodRow:
     counts: Counts
     runs: pd.DataFrame | None = None  # per-run counts behind the row (None: the paper's numbers)
     calls: float = math.nan  # LLM calls per Test episode (online rows)
+    agent: str = ""      # the coding-agent scaffold (agent= option; "" for the paper's rows)
 
 
-def _counted(label: str, source: str, model: str, runs: pd.DataFrame, calls: float = math.nan) -> MethodRow:
-    return MethodRow(label, source, model, pooled(runs), runs, calls)
+def _counted(label: str, source: str, model_agent: tuple[str, str], runs: pd.DataFrame,
+             calls: float = math.nan) -> MethodRow:
+    model, agent = model_agent
+    return MethodRow(label, source, model, pooled(runs), runs, calls, agent)
 
 
-def _online_row(runs: pd.DataFrame, model: str, notes: list[str] | None) -> MethodRow:
+def model_and_agent(rows: pd.DataFrame) -> tuple[str, str]:
+    """(model_id, agent) of rows that share one ``model_label`` (agent "" for a method that runs no
+    agent scaffold: ``catalog.SCAFFOLD_FREE_METHODS``)."""
+    method = str(rows["method"].iloc[0])
+    return str(rows["model_id"].iloc[0]), "" if method in SCAFFOLD_FREE_METHODS else str(rows["agent"].iloc[0])
+
+
+def _online_row(runs: pd.DataFrame, key: str, notes: list[str] | None) -> MethodRow:
     test = runs[runs["split"] == "test"]
     calls = (float(test["llm_calls"].mean())
              if "llm_calls" in test.columns and len(test) else math.nan)
-    return _counted(agent_label("online", model), "ours", model, per_run_counts(runs, None, notes), calls)
+    return _counted(agent_label("online", key), "ours", model_and_agent(runs), per_run_counts(runs, None, notes),
+                    calls)
 
 
 def _our_rows(it: pd.DataFrame, on: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
-    """Selected and first-executable rows of the iterative runs, and the online row, per model."""
+    """Per model: the selected and first-executable rows of its iterative runs, one pair per agent
+    (``model_label``: the same model under two scaffolds gives two pairs), then its online row."""
     rows: list[MethodRow] = []
     for model in sorted(set(it["model_id"]) | set(on["model_id"])):
         itm, onm = it[it["model_id"] == model], on[on["model_id"] == model]
-        if not itm.empty:
+        for key in sorted(set(itm["model_label"])):
+            mine = itm[itm["model_label"] == key]
             for flag in ("selected", "first_executable"):
-                rows.append(_counted(agent_label(flag, model), "ours", model, per_run_counts(itm, flag, notes)))
-        if not onm.empty:
-            rows.append(_online_row(onm, model, notes))
+                rows.append(_counted(agent_label(flag, key), "ours", model_and_agent(mine),
+                                     per_run_counts(mine, flag, notes)))
+        for key in sorted(set(onm["model_label"])):
+            rows.append(_online_row(onm[onm["model_label"] == key], key, notes))
     return rows
 
 
 def _probe_rows(it: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
     """One row per probe present: its (only) package's Test successes, labelled as a probe."""
-    return [_counted(label, "probe", model, per_run_counts(it[it["model"] == model], "selected", notes))
+    return [_counted(label, "probe", (model, infer_agent(model)),
+                     per_run_counts(it[it["model"] == model], "selected", notes))
             for model, label in PROBES.items() if (it["model"] == model).any()]
 
 
@@ -79,7 +94,7 @@ def _reported_rows(tasks: list[str]) -> list[MethodRow]:
 
 
 def _table1_record(row: MethodRow, tasks: list[str], mean: float) -> dict[str, object]:
-    rec: dict[str, object] = {"method": row.label, "source": row.source, "model": row.model}
+    rec: dict[str, object] = {"method": row.label, "source": row.source, "model": row.model, "agent": row.agent}
     for t in tasks:
         count_columns(rec, t, row.counts.get(t))
     rec["mean_pct"] = mean
@@ -166,12 +181,12 @@ def delta_to_full(counts: Counts, full: Counts) -> float:
 
 @dataclass(frozen=True)
 class Condition:
-    """One Table II row: an observation option of one model, its runs and episodes, and Full's."""
+    """One Table II row: an observation option of one model and agent, its runs and episodes, and Full's."""
 
     obs: str
     label: str
-    runs: pd.DataFrame       # per-run counts of this model (every obs option)
-    episodes: pd.DataFrame   # test_episodes of this model (every obs option)
+    runs: pd.DataFrame       # per-run counts of this model and agent (every obs option)
+    episodes: pd.DataFrame   # test_episodes of this model and agent (every obs option)
 
 
 def _delta_cells(c: Condition, tasks: list[str]) -> tuple[float, object, str]:
@@ -195,7 +210,8 @@ def _table2_row(c: Condition, tasks: list[str]) -> tuple[list[str], dict[str, ob
     row = [c.label, *[(CHECK if x else "") for x in (checks or ("",) * 4)],
            *[with_interval(fmt_count(*counts[t]), *counts[t]) if t in counts else "" for t in tasks],
            with_interval(fmt_pct(mean), *summed(counts)), delta_text]
-    rec: dict[str, object] = {"obs": c.obs, "label": c.label, "model": str(mine["model_id"].iloc[0])}
+    model, agent = model_and_agent(mine)
+    rec: dict[str, object] = {"obs": c.obs, "label": c.label, "model": model, "agent": agent}
     for k, x in zip(OBS_CHECK_KEYS, checks or (None,) * 4):
         rec[k] = pd.NA if x is None else x
     for t in tasks:
@@ -212,12 +228,12 @@ def _table2_row(c: Condition, tasks: list[str]) -> tuple[list[str], dict[str, ob
 
 
 def _conditions(cand: pd.DataFrame, obs_opts: list[str], notes: list[str] | None) -> list[Condition]:
-    """Table II's rows: per model (rows split by model when several ran), per obs option it ran."""
+    """Table II's rows: per model and agent (rows split by them when several ran), per obs option it ran."""
     episodes = test_episodes(cand, "selected", notes)
-    models = sorted(set(episodes["model_id"]))
+    models = sorted(set(episodes["model_label"]))
     out = []
     for model in models:
-        eps = episodes[episodes["model_id"] == model]
+        eps = episodes[episodes["model_label"] == model]
         runs = counts_of(eps)
         for o in obs_opts:
             if (runs["obs"] == o).any():
@@ -240,8 +256,8 @@ def table2(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
         return None
     tasks = source_first(set(cand["task"]))
     built = [_table2_row(c, tasks) for c in _conditions(cand, obs_opts, notes)]
-    models = sorted(set(cand["model_id"]))
-    out_notes = [TABLE2_NOTE, INTERVAL_NOTE, TABLE2_DELTA_NOTE, *model_notes(models)]
+    models = sorted(set(cand["model_label"]))
+    out_notes = [TABLE2_NOTE, INTERVAL_NOTE, TABLE2_DELTA_NOTE, *model_notes(set(cand["model_id"]))]
     if "full" not in obs_opts:
         out_notes.append("No Full runs: \u0394 Full is blank.")
     agent = f": {agent_label('selected', models[0])}" if len(models) == 1 else ""

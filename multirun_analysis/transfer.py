@@ -32,7 +32,7 @@ NA_NOTES = {
 SHARED_CASES_NOTE = ("Here replicates of a cell ran the same Test cases: a deterministic agent repeats "
                      "its result on them, and x/n counts the same episodes once per replicate.")
 COMPARISONS: tuple[str, ...] = ("best4", "initial4")  # each minus "none"
-REPLICATE_COLUMNS = ["model_id", "task", "ref", "replicate", "successes", "n", "pct"]
+REPLICATE_COLUMNS = ["model_id", "agent", "task", "ref", "replicate", "successes", "n", "pct"]
 
 
 def transfer_episodes(df: pd.DataFrame, notes: list[str] | None = None) -> pd.DataFrame:
@@ -45,13 +45,13 @@ def transfer_episodes(df: pd.DataFrame, notes: list[str] | None = None) -> pd.Da
 def _replicates(runs: pd.DataFrame) -> pd.DataFrame:
     if runs.empty:
         return pd.DataFrame(columns=REPLICATE_COLUMNS)
-    reps = runs.groupby(["model_id", "task", "ref", "replicate"], as_index=False)[["successes", "n"]].sum()
+    reps = runs.groupby(["model_id", "agent", "task", "ref", "replicate"], as_index=False)[["successes", "n"]].sum()
     reps["pct"] = 100.0 * reps["successes"] / reps["n"]
     return reps[REPLICATE_COLUMNS]
 
 
 def transfer_replicates(df: pd.DataFrame, notes: list[str] | None = None) -> pd.DataFrame:
-    """Per (model, task, ref, replicate): final-policy Test successes, n and pct (target tasks)."""
+    """Per (model, agent, task, ref, replicate): final-policy Test successes, n and pct (target tasks)."""
     return _replicates(counts_of(transfer_episodes(df, notes)))
 
 
@@ -66,10 +66,12 @@ def spread(values: pd.Series) -> tuple[float, str]:
 
 @dataclass(frozen=True)
 class Block:
-    """One model's part of Table III: its per-run counts, replicates and episodes."""
+    """One model and agent's part of Table III: its per-run counts, replicates and episodes."""
 
-    model: str
-    prefix: str              # row-label prefix when several models ran ("" otherwise)
+    model: str               # model_id
+    agent: str               # the coding-agent scaffold (agent= option)
+    label: str               # model_label: how row labels name the model and agent
+    prefix: str              # row-label prefix when several (model, agent) pairs ran ("" otherwise)
     runs: pd.DataFrame
     reps: pd.DataFrame
     episodes: pd.DataFrame
@@ -104,7 +106,7 @@ def _task_row(b: Block, task: str, refs: list[str], part: Part) -> None:
     group = TARGET_GROUPS.get(task, OTHER_GROUP)
     label = f"{b.prefix}{task}"
     row: list[str] = [group, label]
-    rec: dict[str, object] = {"model": b.model, "transfer": group, "task": task}
+    rec: dict[str, object] = {"model": b.model, "agent": b.agent, "transfer": group, "task": task}
     for ref in refs:
         sub = b.reps[(b.reps["task"] == task) & (b.reps["ref"] == ref)]
         if sub.empty:
@@ -133,7 +135,7 @@ def _overall_row(b: Block, refs: list[str], part: Part) -> list[pd.DataFrame]:
         f"Mean ({n_tasks} tasks, {n_reps} runs; cells every column ran)"
     label = f"{b.prefix}{label}"
     row: list[str] = [label, ""]
-    rec: dict[str, object] = {"model": b.model, "transfer": "", "task": "Mean"}
+    rec: dict[str, object] = {"model": b.model, "agent": b.agent, "transfer": "", "task": "Mean"}
     per_ref: list[pd.DataFrame] = []
     runs_in = pd.Series([c in common for c in zip(b.runs["task"], b.runs["replicate"])], index=b.runs.index,
                         dtype=bool)
@@ -147,15 +149,15 @@ def _overall_row(b: Block, refs: list[str], part: Part) -> list[pd.DataFrame]:
         rec.update(cols)
         runs = b.runs[runs_in & (b.runs["ref"] == ref)]
         part.cells.append(cell_source(label, REF_LABELS.get(ref, ref), runs))
-        per_ref.append(per_rep.assign(model_id=b.model, task="Mean", ref=ref))
+        per_ref.append(per_rep.assign(model_id=b.model, agent=b.agent, task="Mean", ref=ref))
     part.rows.append(row)
     part.records.append(rec)
     return per_ref
 
 
 def shares_cases(episodes: pd.DataFrame) -> bool:
-    """Whether some (model, task, ref) ran the same Test cases in more than one replicate."""
-    for _, g in episodes.groupby(["model_id", "task", "ref"]):
+    """Whether some (model, agent, task, ref) ran the same Test cases in more than one replicate."""
+    for _, g in episodes.groupby(["model_label", "task", "ref"]):
         cases = g.groupby("replicate")["case_id"].apply(frozenset)
         if len(cases) > 1 and cases.duplicated().any():
             return True
@@ -163,14 +165,16 @@ def shares_cases(episodes: pd.DataFrame) -> bool:
 
 
 def _blocks(df: pd.DataFrame, notes: list[str] | None) -> list[Block]:
+    """One block per (model, agent) pair (``model_label``), in label order."""
     episodes = transfer_episodes(df, notes)
-    models = sorted(set(episodes["model_id"]))
+    labels = sorted(set(episodes["model_label"]))
     out = []
-    for model in models:
-        eps = episodes[episodes["model_id"] == model]
+    for label in labels:
+        eps = episodes[episodes["model_label"] == label]
         runs = counts_of(eps)
-        prefix = f"{agent_label('selected', model)}: " if len(models) > 1 else ""
-        out.append(Block(model, prefix, runs, _replicates(runs), eps))
+        prefix = f"{agent_label('selected', label)}: " if len(labels) > 1 else ""
+        out.append(Block(str(eps["model_id"].iloc[0]), str(eps["agent"].iloc[0]), label, prefix, runs,
+                         _replicates(runs), eps))
     return out
 
 
@@ -202,7 +206,7 @@ def table3(df: pd.DataFrame, notes: list[str] | None = None) -> Table | None:
         rules.add(len(part.rows))
         details += [b.reps.assign(tasks=1), *_overall_row(b, refs, part)]
     diff, diff_notes = differences_table(blocks, refs)
-    single = f" Agent: {agent_label('selected', blocks[0].model)}." if len(blocks) == 1 else ""
+    single = f" Agent: {agent_label('selected', blocks[0].label)}." if len(blocks) == 1 else ""
     return Table(
         name="table3_transfer",
         number="III",
@@ -255,7 +259,7 @@ def differences_table(blocks: list[Block], refs: list[str]) -> tuple[Table | Non
             name = f"{b.prefix}{REF_LABELS.get(ref, ref)} \u2212 {REF_LABELS['none']}"
             for scope, d, runs in _diff_rows(b, ref, tasks):
                 rows.append([name, scope, fmt_delta(d.diff), _fmt_ci(d), str(d.units)])
-                records.append({"model": b.model, "comparison": f"{ref}-none", "task": scope,
+                records.append({"model": b.model, "agent": b.agent, "comparison": f"{ref}-none", "task": scope,
                                 "diff_pp": d.diff, "ci_lo": d.lo, "ci_hi": d.hi, "units": d.units,
                                 "tasks": d.strata})
                 cells.append(cell_source(f"{name}: {scope}", "Difference (pp)", runs))

@@ -533,16 +533,17 @@ def test_runs_not_counted_table(source_sweep: Path, capsys: pytest.CaptureFixtur
     rows = {r[0]: r[1:] for r in read_md(out / "runs_not_counted.md")[1:]}
     assert set(rows) == {str(source_sweep / d) for d in ("3", "7", "8", "10")}
     no_pid = "status running and run.json has no process id: interrupted, or still running"
-    assert rows[str(source_sweep / "3")][4:] == ["running", no_pid]
-    assert rows[str(source_sweep / "7")][:5] == ["TurnOnMicrowave", "full", "none", "openai", "not started"]
-    assert rows[str(source_sweep / "8")][4] == "failed"
-    assert "rerun the same command in this directory" in rows[str(source_sweep / "8")][5]
-    assert rows[str(source_sweep / "10")][4:] == ["done", "results.parquet missing"]
+    assert rows[str(source_sweep / "3")][4:] == ["synth", "running", no_pid]
+    # the agent a Hydra config without an agent node implies: an LLM model= runs the tools scaffold
+    assert rows[str(source_sweep / "7")][:6] == ["TurnOnMicrowave", "full", "none", "openai", "tools", "not started"]
+    assert rows[str(source_sweep / "8")][5] == "failed"
+    assert "rerun the same command in this directory" in rows[str(source_sweep / "8")][6]
+    assert rows[str(source_sweep / "10")][4:] == ["synth", "done", "results.parquet missing"]
     assert "4 of 6 run directories not counted" in (out / "runs_not_counted.md").read_text()
     assert str(source_sweep / "7") in printed and "Runs not counted" in printed
     csv = pd.read_csv(out / "runs_not_counted.csv")
-    assert list(csv.columns) == ["run_dir", "task", "obs", "ref", "model", "method", "experiment", "status",
-                                 "reason"] and len(csv) == 4
+    assert list(csv.columns) == ["run_dir", "task", "obs", "ref", "model", "agent", "method", "experiment",
+                                 "status", "reason"] and len(csv) == 4
     # Table I is unchanged by them
     t1 = pd.read_csv(out / "table1_source.csv").set_index("method")
     assert t1.loc[IT, "OpenDrawer_successes"] == 17

@@ -16,6 +16,7 @@ from multirun_analysis.transfer import NA_NOTES, SHARED_CASES_NOTE
 from test_analysis import ABLATION_N, SOURCE_N, make_run, read_md, source_gens
 
 GPT = "openai/gpt-4.1"
+GPT_TOOLS = f"{GPT}; tools"  # how labels name it under the tools scaffold (agent=tools)
 
 
 def as_llm(run_dir: Path, name: str = "openai", litellm: str = GPT) -> Path:
@@ -51,7 +52,8 @@ def test_every_measured_row_names_its_agent_and_model(tmp_path: Path) -> None:
     out = tmp_path / "o"
     analyze([s], out, warn=None)
     got = labels(out / "table1_source.md")
-    assert got[:5] == [f"Iterative ({GPT})", f"First executable ({GPT})", f"Online ({GPT})",
+    # the iterative rows name the scaffold; online runs none, so its row names the model alone
+    assert got[:5] == [f"Iterative ({GPT_TOOLS})", f"First executable ({GPT_TOOLS})", f"Online ({GPT})",
                        "Iterative (synth)", "First executable (synth)"]
     assert all(label.endswith("(reported)") for label in got[5:])
     md = (out / "table1_source.md").read_text()
@@ -78,11 +80,11 @@ def test_table2_names_its_one_model_in_the_caption_and_splits_rows_by_model(tmp_
     ablation(tmp_path / "b", {"full": 6, "rgb_only": 2}, llm=True)
     analyze([tmp_path / "a", tmp_path / "b"], tmp_path / "o2", warn=None)
     assert labels(tmp_path / "o2" / "table2_ablation.md") == [
-        f"RGB only, Iterative ({GPT})", f"Full, Iterative ({GPT})", "RGB only, Iterative (synth)",
+        f"RGB only, Iterative ({GPT_TOOLS})", f"Full, Iterative ({GPT_TOOLS})", "RGB only, Iterative (synth)",
         "Full, Iterative (synth)"]
     t2 = pd.read_csv(tmp_path / "o2" / "table2_ablation.csv").set_index("label")
     # each model's delta is against its own Full
-    assert t2.loc[f"RGB only, Iterative ({GPT})", "delta_full_pp"] == pytest.approx(-40.0)
+    assert t2.loc[f"RGB only, Iterative ({GPT_TOOLS})", "delta_full_pp"] == pytest.approx(-40.0)
     assert t2.loc["RGB only, Iterative (synth)", "delta_full_pp"] == pytest.approx(-50.0)
 
 

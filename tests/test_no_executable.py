@@ -93,8 +93,8 @@ def test_a_run_without_executable_code_is_a_result(nocode_run):
     out = run.parent / "analysis"
     analyze([run.parent], out, warn=None)
     t1 = rows_md(out / "table1_source.md")
-    assert t1["Iterative (openai_compatible)"] == ["0.0 (0/2) [0, 66]", "0.0 [0, 66]"]
-    assert t1["First executable (openai_compatible)"] == ["0.0 (0/2) [0, 66]", "0.0 [0, 66]"]
+    assert t1["Iterative (openai_compatible; tools)"] == ["0.0 (0/2) [0, 66]", "0.0 [0, 66]"]
+    assert t1["First executable (openai_compatible; tools)"] == ["0.0 (0/2) [0, 66]", "0.0 [0, 66]"]
     assert rows_md(out / "runs_not_counted.md")["none"][0] == ""
     runs = pd.read_csv(out / "runs.csv")
     assert runs.outcome.tolist() == ["no_executable_policy"] and runs.test_n.tolist() == [2]
@@ -128,11 +128,12 @@ def test_a_mixed_sweep_counts_the_no_code_run_and_lists_the_failed_ones(nocode_r
     # the same LLM in another replicate, where it did write working code that solved both Test cases
     # (the synth run's episodes, relabelled; successes set so the pooled count does not hang on synth)
     shutil.copytree(sweep / "1_synth", sweep / "4_llm_ok")
-    df = pd.read_parquet(sweep / "4_llm_ok" / "results.parquet").assign(model="openai_compatible", replicate=1)
+    llm = {"model": "openai_compatible", "agent": "tools", "replicate": 1}  # the no-code run's model and agent
+    df = pd.read_parquet(sweep / "4_llm_ok" / "results.parquet").assign(**llm)
     df.loc[df.split == "test", "success"] = True
     df.to_parquet(sweep / "4_llm_ok" / "results.parquet", index=False)
     info = json.loads((sweep / "4_llm_ok" / "run.json").read_text())
-    info.update(model="openai_compatible", replicate=1)
+    info.update(llm)
     (sweep / "4_llm_ok" / "run.json").write_text(json.dumps(info))
 
     def crash(ctx):
@@ -155,16 +156,16 @@ def test_a_mixed_sweep_counts_the_no_code_run_and_lists_the_failed_ones(nocode_r
     analyze([sweep], out, log=print, warn=None)
     printed = capsys.readouterr().out
     t1 = rows_md(out / "table1_source.md")
-    assert t1["Iterative (openai_compatible)"][0].startswith("50.0 (2/4) [")
-    assert t1["First executable (openai_compatible)"][0].startswith("50.0 (2/4) [")
+    assert t1["Iterative (openai_compatible; tools)"][0].startswith("50.0 (2/4) [")
+    assert t1["First executable (openai_compatible; tools)"][0].startswith("50.0 (2/4) [")
     assert t1["Iterative (synth)"][0].startswith(f"{100 * k / 2:.1f} ({k}/2) [")
     assert "no executable policy (outcome no_executable_policy); counted as 0/2" in printed
     nc = rows_md(out / "runs_not_counted.md")
     assert set(nc) == {"Run directory", str(sweep / "2_crash"), str(sweep / "3_killed")}
-    assert nc[str(sweep / "2_crash")] == ["OpenDrawer", "no_geom", "none", "synth", "failed",
+    assert nc[str(sweep / "2_crash")] == ["OpenDrawer", "no_geom", "none", "synth", "synth", "failed",
                                           "RuntimeError: mujoco.FatalError: simulator crashed (test)"]
-    assert nc[str(sweep / "3_killed")][4] == "running"
-    assert nc[str(sweep / "3_killed")][5] == f"interrupted: status running but its process {dead.pid} is gone"
+    assert nc[str(sweep / "3_killed")][5] == "running"
+    assert nc[str(sweep / "3_killed")][6] == f"interrupted: status running but its process {dead.pid} is gone"
     assert "Runs not counted" in printed and "simulator crashed (test)" in printed
     csv = pd.read_csv(out / "runs_not_counted.csv")
     assert sorted(csv.status) == ["failed", "running"]

@@ -23,8 +23,10 @@ if TYPE_CHECKING:
 POLICY_SELECTED = "policy_selected"
 NO_EXECUTABLE = "no_executable_policy"
 
-RESULT_COLUMNS = ["run_id", "experiment", "task", "obs", "ref", "model", "method", "replicate", "generation",
-                  "split", "case_id", "seed", "success", "steps", "horizon", "error", "sim_s", "policy_s",
+#: a run's identity columns come first, up to "generation" (``clo.method.setup.identity``; ``agent`` is the
+#: scaffold option, ``model`` the LLM backend option)
+RESULT_COLUMNS = ["run_id", "experiment", "task", "obs", "ref", "model", "agent", "method", "replicate",
+                  "generation", "split", "case_id", "seed", "success", "steps", "horizon", "error", "sim_s", "policy_s",
                   "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd"]
 PACKAGES = ["clo", "robosuite", "mujoco", "numpy", "hydra-core", "omegaconf", "pandas", "pyarrow", "h5py"]
 

@@ -92,9 +92,11 @@ def policy_digest(policy_dir: Path) -> str:
 
 
 def identity(job: CloConfig, run_id: str) -> dict:
-    """The columns that name a run in every results row (and in run.json)."""
+    """The columns that name a run in every results row (and in run.json): ``model`` is the LLM backend
+    option, ``agent`` the coding-agent scaffold option (``conf/agent/``: tools, mini_swe_agent, ...)."""
     return {"run_id": run_id, "experiment": job.experiment, "task": job.task.name, "obs": job.obs.option,
-            "ref": job.ref.name, "model": job.model.name, "method": job.method.name, "replicate": job.replicate}
+            "ref": job.ref.name, "model": job.model.name, "agent": job.agent.option, "method": job.method.name,
+            "replicate": job.replicate}
 
 
 def make_context(job: CloConfig, run_dir: Path, run_id: str, config_digest: str, original_cwd: Path) -> RunContext:
