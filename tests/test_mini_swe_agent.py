@@ -3,6 +3,7 @@ LLM client) against a scripted local OpenAI-compatible server (tests/llm_server.
 session. Nothing of litellm or mini-swe-agent is mocked; every command runs in the policy sandbox."""
 from __future__ import annotations
 
+import base64
 import json
 import os
 import sys
@@ -174,3 +175,19 @@ def test_agent_option_composes_typed(compose):
     with pytest.raises(ConfigError, match="agent=mini_swe_agent works with"):
         cfg = job_config(compose(["model=synth", "agent=mini_swe_agent"]))
         cfg.agent.check(cfg)
+
+
+@pytest.mark.parametrize("images", [True, False])
+def test_train_key_frames_reach_a_vision_model_as_images(tmp_path, server, key, images):
+    from test_keyframes import feedback_workspace, tiny_png
+
+    ws = feedback_workspace(tmp_path / "run" / "ws")
+    server.add(bash(WRITE_POLICY), bash(SUBMIT))
+    MiniSweAgent(model_cfg(server), budget=budget(), train_images=images).improve(ws)
+    content = server.chat_requests[0]["body"]["messages"][1]["content"]
+    urls = [p["image_url"]["url"] for p in content if p.get("type") == "image_url"] if isinstance(content, list) else []
+    if not images:
+        assert urls == [] and "Key frames of Train episodes" not in text(content)
+        return
+    assert len(urls) == 6 and "case 1 (failure), first frame, step 0" in text(content)
+    assert base64.b64decode(urls[0].split(",", 1)[1]) == tiny_png(11)

@@ -16,13 +16,13 @@ Files: mini-swe-agent's trajectory, saved after every step to
 """
 from __future__ import annotations
 
-import base64
 import os
 import re
 from pathlib import Path
 from typing import Any, Optional
 
 from clo.agents.tools import context
+from clo.agents.tools.agent import MAX_PROMPT_FRAMES
 from clo.config import MiniSweAgentConfig
 from clo.llm import LLMClient, SessionStopped
 from clo.protocols import AgentTurn, Usage, Workspace
@@ -115,13 +115,10 @@ class MiniSweAgent:
 
     def _frames(self, ws: Workspace, g: Optional[int]) -> str:
         """Train key frames as mini-swe-agent multimodal content (none for a text-only model)."""
-        frames = getattr(context, "train_frames", None)
-        if not self.train_images or g is None or frames is None:
+        if not self.train_images or g is None:
             return ""
-        parts = []
-        for frame in frames(ws, g):
-            data = base64.b64encode(Path(frame["path"]).read_bytes()).decode()
-            parts.append(f"{frame['caption']}:\n" + IMAGE.format(f"data:image/png;base64,{data}"))
+        parts = [f"{f['caption']}:\n" + IMAGE.format(context.png_data_url(f["path"]))
+                 for f in context.train_frames(ws, g, limit=MAX_PROMPT_FRAMES)]
         return "\n# Key frames of Train episodes\n\n" + "\n".join(parts) if parts else ""
 
     # ------------------------------------------------------------------ the session
