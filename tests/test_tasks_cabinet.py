@@ -14,10 +14,11 @@ from clo.demos.hdf5 import record_demos, replay_demo
 from clo.sim import cabinet as cb
 from clo.sim.cases import make_case, make_cases
 from clo.sim.registry import get_task
-from clo.sim.tasks.cabinet_tasks import (CLOSE_SUCCESS, INSIDE_FULL_TH, OPEN_TH, CloseDrawer, OpenCabinet,
-                                         PickPlaceCounterToCabinet, bbox_corners, counter_to_cabinet_success,
-                                         doors_open, drawer_close_success, half_extents, obj_inside_region)
-from clo.sim.tasks.open_drawer import drawer_open_fraction
+from clo.sim.tasks.cabinet_tasks import (CLOSE_ROBOT_BACK, CLOSE_SUCCESS, INSIDE_FULL_TH, OPEN_TH, CloseDrawer,
+                                         OpenCabinet, PickPlaceCounterToCabinet, bbox_corners,
+                                         counter_to_cabinet_success, doors_open, drawer_close_success, half_extents,
+                                         obj_inside_region, robot_back_room)
+from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
 from clo.sim.tasks.predicates import GRIPPER_FAR, gripper_obj_far, joint_norm
 
 TASKS = {"CloseDrawer": CloseDrawer, "OpenCabinet": OpenCabinet,
@@ -161,7 +162,8 @@ def test_close_drawer_initial_state_and_threshold(envs):
     env = envs("CloseDrawer")
     env.reset_to_case(make_case("CloseDrawer", "val", 0))
     meta = env.layout.meta
-    assert 0.88 <= env.open_fraction() <= 1.0 and 0.90 <= meta["drawer_init_fraction"] <= 1.0
+    assert 0.27 <= meta["drawer_init_fraction"] <= 1.0
+    assert env.open_fraction() == pytest.approx(meta["drawer_init_fraction"], abs=0.02)
     assert not env.check_success()
     assert env.instruction() == f"Close the {meta['drawer_side']} drawer." and get_task(env.task_name).horizon == 450
     # the utensil came out with the drawer: it lies over the drawer bottom
@@ -268,6 +270,26 @@ def test_different_seeds_randomise_the_layout():
     cd = [facts("CloseDrawer", i) for i in range(12)]
     assert len({m["drawer_init_q"] for _, m, _ in cd}) == 12
     assert {m["drawer_side"] for _, m, _ in cd} == {"left", "right"}
+
+
+def test_close_drawer_varies_what_an_open_loop_push_depends_on():
+    """A replayed push closes the drawer only where its handle and face stand where the demo's
+    did: 30 dev cases open the drawer from RoboCasa's ~0.3 to fully open, and stand the base at
+    distances to the counter front that differ by well over the 1.5 cm a short push may miss by;
+    the base keeps DRIVE_ROOM from an island or a run across the aisle."""
+    fractions, ys = [], []
+    for i in range(30):
+        e = layout_of("CloseDrawer", "train", i)
+        m, lay = e.layout.meta, e.layout
+        fractions.append(m["drawer_init_fraction"])
+        ys.append(lay.robot_task_pos()[1])
+        # OpenDrawer's layout from the same random stream: the base before it steps back
+        opened = OpenDrawer.__new__(OpenDrawer).sample_layout(
+            CloseDrawer._case_rngs(make_case("CloseDrawer", "train", i))[0])
+        assert 0.0 <= m["robot_back"] <= robot_back_room(opened) <= CLOSE_ROBOT_BACK
+        assert lay.robot_task_pos()[1] == pytest.approx(opened.robot_task_pos()[1] - m["robot_back"])
+    assert min(fractions) < 0.40 and max(fractions) > 0.90
+    assert max(ys) - min(ys) > 0.15
 
 
 def test_variation_records_every_cabinet_and_drawer_variant():

@@ -27,7 +27,7 @@ from clo.sim import cabinet as cb
 from clo.sim.handles import HANDLE_TYPES
 from clo.sim.kitchen_env import KitchenEnv
 from clo.sim.objects import category_phrase, footprint_radius, half_extents, sample_object
-from clo.sim.scene import COUNTER_DEPTH, COUNTER_TOP, KitchenScene, fixture_rgba
+from clo.sim.scene import BASE_BACK_EXTENT, COUNTER_DEPTH, COUNTER_TOP, DRIVE_ROOM, KitchenScene, fixture_rgba
 from clo.sim.spec import Layout
 from clo.sim.tasks.open_drawer import OpenDrawer, drawer_open_fraction
 from clo.sim.tasks.predicates import gripper_obj_far, joint_norm
@@ -37,10 +37,10 @@ OPEN_TH = 0.90              # is_open threshold (every door joint)
 INSIDE_FULL_TH = 0.05       # obj_inside_of full check: region grown by 0.05
 OBJ_SIDE_MARGIN = 0.16      # the object stays this far inside the cabinet's sides (doors open 90-100%)
 DOOR_KEEP_OUT = 0.08        # distractors stay this far beside the cabinet (open doors, the arm)
-# RoboCasa's CloseDrawer range q ~ U(-0.30, -0.27) m is given for its drawers; 0.30 m is the full
-# open travel (0.55 * depth) of a drawer this deep, so we scale by our depth / this reference.
-ROBOCASA_DRAWER_DEPTH = 0.30 / 0.55
-CLOSE_INIT_Q = (-0.30, -0.27)
+# CloseDrawer's initial open fraction (of the travel 0.55 * depth): from RoboCasa's (Drawer.open_door
+# with partial_open: U(0.90, 1.00) * 0.3 = 0.27-0.30) up to fully open
+CLOSE_INIT_FRACTION = (0.27, 1.00)
+CLOSE_ROBOT_BACK = 0.20    # CloseDrawer's base stands up to this much farther off than OpenDrawer's (m)
 CABINET_BOTTOM = (1.10, 1.40)   # wall cabinet underside (m)
 CABINET_DEPTH = (0.32, 0.40)
 CABINET_HEIGHT = (0.45, 0.70)
@@ -77,15 +77,29 @@ def counter_to_cabinet_success(corners, lo, hi, eef, obj_pos) -> bool:
     return obj_inside_region(corners, lo, hi) and gripper_obj_far(eef, obj_pos)
 
 
+def robot_back_room(lay: Layout) -> float:
+    """How much farther off the counter the base may stand: CLOSE_ROBOT_BACK, less where an island
+    or a facing run across the aisle would come nearer its footprint than DRIVE_ROOM."""
+    behind = lay.meta["kitchen"]["behind"]
+    if behind is None:
+        return CLOSE_ROBOT_BACK
+    footprint_back = lay.robot_task_pos()[1] - BASE_BACK_EXTENT
+    return float(np.clip(footprint_back + behind["aisle"] - DRIVE_ROOM, 0.0, CLOSE_ROBOT_BACK))
+
+
 # ------------------------------------------------------------------ CloseDrawer
 class CloseDrawer(OpenDrawer):
     """RoboCasa CloseDrawer (target): OpenDrawer's scene with the drawer partially open.
 
-    Initial state: RoboCasa sets q ~ U(-0.30, -0.27) m. Our drawers are 0.49-0.56 m deep, and the
-    open fraction normalises by 0.55 * depth, so we scale that range by depth / 0.545 (0.545 m is
-    the depth whose full travel 0.55 * depth is 0.30 m): q = U(-0.30, -0.27) * depth / 0.545,
-    i.e. an open fraction U(0.90, 1.00). The utensil inside moves out with the drawer. The robot
-    stands beside the drawer as in OpenDrawer. Success: open fraction <= 0.05.
+    Initial state: an open fraction U(0.27, 1.00), q = -fraction * 0.55 * depth; the utensil inside
+    moves out with the drawer. The robot stands beside the drawer as in OpenDrawer, then U(0, 0.20)
+    m farther off the counter (less where an island or a facing run would come nearer its footprint
+    than DRIVE_ROOM: :func:`robot_back_room`). Deviations: RoboCasa opens the drawer U(0.27, 0.30)
+    (``Drawer.open_door``, partial_open) and jitters the base by +-0.05 m; we vary both more, so
+    that neither where the drawer front stands (0.07-0.31 m out) nor how deep the push must go is
+    the same from case to case: a push replayed open-loop from another case's demo comes down on
+    the drawer or stops short (dev, transfer Test: 6/10 replay successes before, 2/10 after), while
+    the closed-loop expert still closes it. Success: open fraction <= 0.05.
     """
 
     task_name = "CloseDrawer"
@@ -93,13 +107,16 @@ class CloseDrawer(OpenDrawer):
     def sample_layout(self, rng: np.random.Generator) -> Layout:
         lay = super().sample_layout(rng)
         depth = self.drawer.drawer_depth
-        q0 = float(rng.uniform(*CLOSE_INIT_Q)) * depth / ROBOCASA_DRAWER_DEPTH
-        q0 = max(q0, -depth)
+        q0 = -float(rng.uniform(*CLOSE_INIT_FRACTION)) * 0.55 * depth
         for obj in lay.objects:
             if obj.name.startswith("obj_"):  # the utensil in the drawer comes out with it
                 obj.pos = [obj.pos[0], obj.pos[1] + q0, obj.pos[2]]
         lay.meta["drawer_init_q"] = q0
         lay.meta["drawer_init_fraction"] = drawer_open_fraction(q0, depth)
+        back = float(rng.uniform(0.0, robot_back_room(lay)))  # the base stands farther off the counter
+        x, y = lay.robot_task_pos()
+        lay.robot_pos = lay.task_frame.xy_to_world([x, y - back])
+        lay.meta["robot_back"] = back
         return lay
 
     def init_articulation(self, rng: np.random.Generator) -> None:
