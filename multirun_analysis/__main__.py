@@ -25,6 +25,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "statements in; may be repeated")
     p.add_argument("--no-reported", action="store_true",
                    help="do not add the paper's reported rows to Table I")
+    p.add_argument("--html", action="store_true",
+                   help="also write OUTDIR/report.html (self-contained: tables linked to one page per run, "
+                        "figures, videos) with its assets in OUTDIR/report_files/")
     return p
 
 
@@ -33,7 +36,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out or default_out(args.dirs)
     try:
         written = analyze(args.dirs, out, archives=args.archive,
-                          reported=not args.no_reported, log=print)
+                          reported=not args.no_reported, log=print, html=args.html)
     except NoRunsError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

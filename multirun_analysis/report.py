@@ -107,9 +107,9 @@ def _load(dirs: Sequence[str | os.PathLike[str]], warn: Log | None) -> tuple[pd.
 
 
 def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[str],
-                  say: Log) -> dict[str, Path]:
-    """Tables I-III and LLM usage, and cells.csv (every cell's run ids and results-row count, from
-    the tables' own provenance); a table without data is reported through ``say``."""
+                  say: Log, tables: list[Table]) -> dict[str, Path]:
+    """Tables I-III and LLM usage (appended to ``tables``), and cells.csv (every cell's run ids and
+    results-row count, from the tables' own provenance); a table without data is reported through ``say``."""
     builders: dict[str, Callable[[], Table | None]] = {
         "table1_source": lambda: table1(df, reported=reported, notes=notes),
         "table2_ablation": lambda: table2(df, notes=notes),
@@ -117,7 +117,6 @@ def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[s
         "llm_usage": lambda: usage_table(df),
     }
     written: dict[str, Path] = {}
-    tables: list[Table] = []
     for name, build in builders.items():
         table = build()
         if table is None:
@@ -140,13 +139,15 @@ def _write_figure(df: pd.DataFrame, out_dir: Path, say: Log) -> dict[str, Path]:
     return figs
 
 
-def _write_branch_counts(archives: list[Path], out_dir: Path, notes: list[str], say: Log) -> dict[str, Path]:
+def _write_branch_counts(archives: list[Path], out_dir: Path, notes: list[str], say: Log,
+                         tables: list[Table]) -> dict[str, Path]:
     if not archives:
         return {}
     table = branch_table(archives, notes=notes)
     if table is None:
         say("branch_counts: no archived implementations found, not written")
         return {}
+    tables.append(table)
     return write_table(table, out_dir)
 
 
@@ -167,13 +168,14 @@ def analyze(
     reported: bool = True,
     log: Log | None = None,
     warn: Log | None = _stderr,
+    html: bool = False,
 ) -> dict[str, Path]:
     """Load every run below ``dirs`` and write the tables and figure into ``out``.
 
     Returns file name -> path of everything written. ``log`` gets progress notes (tables not
     written and why, runs counted as 0) and the runs-not-counted table (also written as
     runs_not_counted.md/.csv; it says "none" when every run counted); ``warn`` gets the
-    skipped-runs line.
+    skipped-runs line. ``html``: also report.html and its assets (``multirun_analysis.html``).
     Raises NoRunsError when no usable run is found.
     """
     df, skipped = _load(dirs, warn)
@@ -183,14 +185,20 @@ def analyze(
     say(f"loaded {df['run_dir'].nunique()} runs, {len(df)} episodes")
 
     notes: list[str] = []
-    written = _write_tables(df, out_dir, reported, notes, say)
+    tables: list[Table] = []
+    written = _write_tables(df, out_dir, reported, notes, say, tables)
     written.update(_write_figure(df, out_dir, say))
     archive_list = [Path(a) for a in archives] or found_archives(dirs)
-    written.update(_write_branch_counts(archive_list, out_dir, notes, say))
+    written.update(_write_branch_counts(archive_list, out_dir, notes, say, tables))
     written.update(_write_not_counted(skipped, int(df["run_dir"].nunique()), out_dir, say))
-    summary = out_dir / "runs.csv"
-    run_summary(df).to_csv(summary, index=False)
-    written[summary.name] = summary
+    summary_path, summary = out_dir / "runs.csv", run_summary(df)
+    summary.to_csv(summary_path, index=False)
+    written[summary_path.name] = summary_path
     for note in dict.fromkeys(notes):
         say(note)
+    if html:
+        from .html import write_report  # jinja2 only when a report is written
+
+        written.update(write_report(df, tables, not_counted_table(skipped, int(df["run_dir"].nunique())),
+                                    summary, dict(written), out_dir, [str(d) for d in dirs]))
     return written
