@@ -220,7 +220,9 @@ class RuntimeConfig:
     init_timeout_s: float = SandboxConfig.init_timeout_s
     episode_timeout_s: float = SandboxConfig.episode_timeout_s
     progress: bool = True
-    video: bool = False          # MP4 of the left camera per episode, beside the episode records
+    #: rollout MP4s (policy cameras + front view, clo.runtime.video) of each tested package's first Test
+    #: success and first Test failure, re-executed after its Test evaluation into test/videos/<digest>/
+    video: bool = False
     #: a generation byte-identical to an earlier one reuses that one's episodes on the same split
     reuse_identical_evaluations: bool = True
     #: a directory shared by a sweep's runs: an episode of a byte-identical package on the same case

@@ -16,7 +16,7 @@ import numpy as np
 from clo.obs.builder import ObservationBuilder
 from clo.protocols import ControllerError, PolicyController
 from clo.runtime.keyframes import KeyframeRecorder
-from clo.runtime.video import VIDEO_CAMERA, VideoWriter
+from clo.runtime.video import RolloutVideo
 from clo.sim.cases import Case
 
 
@@ -38,7 +38,7 @@ class EpisodeResult:
     #: renderer passes by kind (rgb/depth/segmentation), incl. video and key frames; lazy-field reads
     render_passes: dict = field(default_factory=dict)
     fetch_counts: dict = field(default_factory=dict)
-    video: str = ""              # path of the MP4 of the left camera ("" if none was asked for)
+    video: str = ""              # path of the rollout MP4 (clo.runtime.video; "" if none was asked for)
     #: latched task state (microwave/coffee machine on) at the start and the end of the episode;
     #: it is not part of the MuJoCo state, so the episode record keeps it
     latches: dict = field(default_factory=dict)
@@ -79,8 +79,8 @@ class Trace:
 def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs,
                 video_path: Path | None = None, frame_cameras: tuple[str, ...] = ()) -> EpisodeResult:
     """One episode of ``case`` under ``controller``; ``obs``: the observation settings (an
-    ``ObsConfig``). ``video_path``: also write an MP4 of the left camera there (one frame per
-    observation, so a policy's own read of that image is not rendered twice). ``frame_cameras``:
+    ``ObsConfig``). ``video_path``: also write a rollout MP4 there (``clo.runtime.video``: the policy
+    cameras, shared with the policy's own reads, and a front view; one frame per observation). ``frame_cameras``:
     key frames of these cameras (``clo.runtime.keyframes``; rendered after the episode)."""
     t0 = time.perf_counter()
     env.reset_to_case(case)
@@ -90,7 +90,7 @@ def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs
     trace = Trace()
     result = EpisodeResult(case=case, success=False, steps=0, horizon=horizon)
     sim_s = time.perf_counter() - t0
-    video = VideoWriter(video_path) if video_path is not None else None
+    video = RolloutVideo(video_path, env, builder) if video_path is not None else None
     keys = KeyframeRecorder(env, frame_cameras) if frame_cameras else None
     try:
         controller.start(env.instruction())
@@ -104,7 +104,7 @@ def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs
                 keys.observe(t, controller.phase, step.eager.get("contact_gripper"))
             ts = time.perf_counter()
             if video is not None:
-                video.add(lambda: builder.frame(VIDEO_CAMERA))  # the frame the policy acted on
+                video.add()  # the frame the policy acted on
             builder.record_action(action)
             success = env.step_action(action)
             result.steps = t + 1
@@ -120,9 +120,7 @@ def run_episode(env, controller: PolicyController, case: Case, horizon: int, obs
     finally:
         controller.close()
         if video is not None:
-            video.add(lambda: builder.frame(VIDEO_CAMERA))  # the state the episode ended in
-            video.close()
-            result.video = str(video_path) if video.ok else ""
+            result.video = video.finish()  # with the state the episode ended in
         if keys is not None:
             result.frames = keys.render(builder, result.steps)
         builder.close()

@@ -25,6 +25,7 @@ from clo.config import ObsConfig
 from clo.runtime.episode import EpisodeResult
 from clo.runtime.package import run_package_episode
 from clo.runtime.sandbox import SandboxConfig
+from clo.runtime.video import example_cases, package_digest, write_index
 from clo.sim.cases import Case
 from clo.sim.registry import make_env
 
@@ -136,11 +137,35 @@ class Evaluator:
     # -- running --------------------------------------------------------------------------
     def run(self, policy_dir: Path, interface: dict, cases: list[Case], label: str,
             video_dir: Optional[Path] = None, frame_cameras: tuple[str, ...] = ()) -> list[EpisodeResult]:
-        """One episode per case, results in case order. ``video_dir``: also write an MP4 of
-        the left camera per episode there, as ``{split}_{case_id}.mp4`` (off by default).
+        """One episode per case, results in case order. ``video_dir`` (``runtime.video``): then
+        the Test cases among them worth a video (``clo.runtime.video.example_cases``: the first
+        success and the first failure) run again, each writing a rollout MP4 into
+        ``video_dir/<package digest>/`` (:meth:`record_videos`); no video otherwise.
         ``frame_cameras``: key frames of these cameras per episode (Train feedback; none by default)."""
         policy_dir = Path(policy_dir).resolve()
-        video_dir = Path(video_dir).resolve() if video_dir is not None else None
+        results = self._episodes(policy_dir, interface, cases, label, None, tuple(frame_cameras))
+        if video_dir is not None and cases and cases[0].split == "test":
+            examples = example_cases(results)
+            out = Path(video_dir).resolve() / package_digest(policy_dir)
+            reruns = self.record_videos(policy_dir, interface, [r.case for r in examples], out, f"{label} videos")
+            for first, again in zip(examples, reruns):
+                if (first.success, first.steps) != (again.success, again.steps):
+                    log.warning("%s case %s: the video's episode differs from the counted one (success %s/%s, "
+                                "steps %s/%s)", label, first.case.case_id, again.success, first.success,
+                                again.steps, first.steps)
+                first.video = again.video
+        return results
+
+    def record_videos(self, policy_dir: Path, interface: dict, cases: list[Case], out_dir: Path,
+                      label: str = "videos") -> list[EpisodeResult]:
+        """Episodes of ``cases``, each with its rollout MP4 ``{split}_{case_id}.mp4`` in ``out_dir``,
+        listed in ``out_dir/index.json`` (``clo.runtime.video.write_index``)."""
+        policy_dir = Path(policy_dir).resolve()
+        results = self._episodes(policy_dir, interface, cases, label, Path(out_dir).resolve(), ())
+        write_index(out_dir, policy_dir, results)
+        return results
+
+    def _episodes(self, policy_dir, interface, cases, label, video_dir, frame_cameras) -> list[EpisodeResult]:
         columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("ok {task.fields[ok]}"), TimeElapsedColumn()]
         with Progress(*columns, disable=not self.progress, transient=False) as bar:
@@ -155,8 +180,8 @@ class Evaluator:
                 bar.update(tid, advance=1, ok=ok)
 
             if self.workers == 1 or len(cases) <= 1:
-                return self._run_serial(policy_dir, interface, cases, video_dir, done, tuple(frame_cameras))
-            return self._run_pool(policy_dir, interface, cases, video_dir, done, tuple(frame_cameras))
+                return self._run_serial(policy_dir, interface, cases, video_dir, done, frame_cameras)
+            return self._run_pool(policy_dir, interface, cases, video_dir, done, frame_cameras)
 
     def _video_path(self, video_dir: Optional[Path], case: Case) -> Optional[Path]:
         return video_dir / f"{episode_name(case)}.mp4" if video_dir is not None else None
