@@ -65,7 +65,7 @@ def diff_files(new: dict[str, str], old: dict[str, str] | None, new_label: str, 
     """Every file of ``new`` (and those ``old`` had and ``new`` dropped) with its diff against ``old``;
     no diffs when there is no parent (``old`` None)."""
     files = []
-    for path in sorted(set(new) | set(old or {}), key=lambda p: (not p.endswith(".py"), p)):
+    for path in sorted(set(new) | set(old or {}), key=lambda p: (p != "policy.py", not p.endswith(".py"), p)):
         text = new.get(path)
         if old is None:
             files.append(PolicyFile(path, text or ""))

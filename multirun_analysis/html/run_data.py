@@ -167,6 +167,9 @@ def transcript_notes(entries: list[dict[str, Any]]) -> list[str]:
                 notes.append(str(e["decision"]))
         elif e.get("event") == "session_stopped":
             notes.append(f"session stopped: {e.get('kind')}: {e.get('reason')}")
+        elif isinstance(e.get("step"), str):  # synth's other steps: their scalar fields
+            fields = [f"{k}={v}" for k, v in e.items() if k != "step" and isinstance(v, (str, int, float, bool))]
+            notes.append(f"{e['step']}: {', '.join(fields)}" if fields else e["step"])
     return notes
 
 
