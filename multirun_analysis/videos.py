@@ -38,8 +38,8 @@ def run_policy(run_dir: Path) -> Path | None:
 
 def run_videos(run_dir: Path) -> list[dict]:
     """The run's Test videos of its selected policy, ``{"case_id", "success", "path" (absolute),
-    "split", "steps"}`` in case order: the index of the package's video folder, then the videos
-    the selected generation's Test episode records name (runs recorded before the index)."""
+    "split", "steps"}`` in case order: the index of the package's video folder or, for a run
+    recorded before there was one, the videos its selected generation's Test episode records name."""
     run_dir = Path(run_dir)
     policy = run_policy(run_dir)
     found = {}
@@ -50,7 +50,7 @@ def run_videos(run_dir: Path) -> list[dict]:
             if path.is_file() and e.get("split") == "test":
                 found[str(e["case_id"])] = {"case_id": e["case_id"], "success": bool(e["success"]),
                                             "path": path.resolve(), "split": "test", "steps": e.get("steps")}
-    for e in _episode_records(run_dir):
+    for e in [] if found else _episode_records(run_dir):
         path = Path(e.get("video") or "")
         path = path if path.is_absolute() else run_dir / path
         if e.get("video") and str(e.get("case_id")) not in found and path.is_file():
