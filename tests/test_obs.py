@@ -213,12 +213,14 @@ def test_video_shares_the_policy_render_and_is_a_valid_mp4(env, case, tmp_path):
     r = run_package_episode(env, case, pdir, interface("rgb_only", env), obs_cfg("rgb_only"), sandbox(),
                             tmp_path / "scratch", horizon=5, video_path=video)
     assert r.error == "" and r.video == str(video)
-    # one render per step shared by the policy and the video, plus the final state
-    assert r.render_passes == {"rgb": 6}
+    # the policy reads the left camera at each of 5 steps (5 passes); a video frame every
+    # FRAME_STRIDE=2 steps (t = 0, 2, 4) adds the two other policy cameras and the front view but
+    # shares the left one the policy read (3 x 3), and the final state renders all four (4)
+    assert r.render_passes == {"rgb": 5 + 3 * 3 + 4}
     reader = imageio_ffmpeg.read_frames(str(video))
     meta = next(reader)
-    assert tuple(meta["size"]) == (128, 128)
-    assert sum(1 for _ in reader) == 6
+    assert tuple(meta["size"]) == (3 * 128, 3 * 128)  # three camera tiles over a front view two tiles high
+    assert sum(1 for _ in reader) == 4
 
 
 # ---------------------------------------------------------------------------------------------
