@@ -22,11 +22,7 @@ def write_train(ws: Workspace, generation: int, results: list[EpisodeResult]) ->
     episodes = []
     arrays = {}
     for r in results:
-        s = r.summary()
-        s["traceback"] = r.traceback
-        phases = r.trace.get("phase", [])
-        s["last_phase"] = phases[-1] if phases else ""
-        s["phase_sequence"] = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]
+        s = dict(r.summary(), traceback=r.traceback, **phase_summary(r))
         if r.frames:
             s["frames"] = write_frames(out, r)
         episodes.append(s)
@@ -58,9 +54,16 @@ def write_val(ws: Workspace, generation: int, results: list[EpisodeResult]) -> d
     return summary
 
 
+def phase_summary(r: EpisodeResult) -> dict:
+    """The last phase the policy reported and its phases in order (repeats collapsed)."""
+    phases = r.trace.get("phase", [])
+    return {"last_phase": phases[-1] if phases else "",
+            "phase_sequence": [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]}
+
+
 def write_episodes(path: Path, results: list[EpisodeResult]) -> None:
     """Full per-episode records for the run directory (outside the workspace)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps([dict(r.summary(), traceback=r.traceback, render_passes=dict(r.render_passes),
-                                     video=str(r.video) if r.video else None, latches=r.latches)
+                                     video=str(r.video) if r.video else None, latches=r.latches, **phase_summary(r))
                                 for r in results], indent=1))
