@@ -49,3 +49,23 @@ def server():
     from llm_server import FakeLLMServer
     with FakeLLMServer() as s:
         yield s
+
+
+@pytest.fixture(scope="session")
+def smoke(tmp_path_factory):
+    """One `clo -m experiment=smoke` per session (tests/test_smoke_sweep.py, tests/test_report_browser.py):
+    (sweep directory, the analysis's written files)."""
+    import subprocess
+    import sys
+
+    from multirun_analysis import analyze
+
+    root = tmp_path_factory.mktemp("smoke")
+    sweep = root / "sweep"
+    cmd = [sys.executable, "-m", "clo", "-m", "experiment=smoke", f"hydra.sweep.dir={sweep}",
+           "runtime.progress=false"]
+    done = subprocess.run(cmd, cwd=root, env=dict(os.environ, PYTHONUNBUFFERED="1"), capture_output=True,
+                          text=True, timeout=3600)
+    assert done.returncode == 0, done.stderr[-4000:]
+    assert not (root / "outputs").exists(), "a moved sweep left files in ./outputs"  # the archives follow the sweep
+    return sweep, analyze([sweep], root / "analysis")

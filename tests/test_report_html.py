@@ -164,3 +164,16 @@ def test_no_asset_comes_from_the_network(report: Path) -> None:
         text = p.read_text(encoding="utf-8")
         assert not re.search(r'(src|href)\s*=\s*"(https?:)?//', text), p
         assert "<script src" not in text
+
+
+def test_every_revised_generation_shows_its_changes_even_when_not_selected(tmp_path: Path) -> None:
+    from multirun_analysis.html.code_diff import revisions
+
+    for g, code in ((1, POLICY_G1), (2, POLICY_G2), (3, POLICY_G2)):
+        (tmp_path / "generations" / f"g{g:02d}" / "policy").mkdir(parents=True)
+        (tmp_path / "generations" / f"g{g:02d}" / "policy" / "policy.py").write_text(code)
+    revs = revisions(tmp_path, {1: None, 2: 1, 3: 2})
+    assert [(r.generation, r.parent) for r in revs] == [(2, 1), (3, 2)]
+    assert [f.status for f in revs[0].files] == ["changed"]
+    assert any(line.kind == "add" and "added in g2" in line.text for line in revs[0].files[0].diff)
+    assert revs[1].files == []                                   # g3 is byte-identical to g2

@@ -1,11 +1,9 @@
 """`clo -m experiment=smoke` gives all three tables and the figure, and the tables count exactly
-what the runs' results.parquet files hold (a real sweep, end to end)."""
+what the runs' results.parquet files hold (a real sweep, end to end; the session fixture
+``smoke`` of conftest.py, shared with tests/test_report_browser.py)."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
@@ -13,24 +11,8 @@ import pytest
 
 from clo.job.records import read_results
 
-from multirun_analysis import analyze
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    root = tmp_path_factory.mktemp("smoke")
-    sweep = root / "sweep"
-    cmd = [sys.executable, "-m", "clo", "-m", "experiment=smoke", f"hydra.sweep.dir={sweep}",
-           "runtime.progress=false"]
-    done = subprocess.run(cmd, cwd=root, env=dict(os.environ, PYTHONUNBUFFERED="1"), capture_output=True,
-                          text=True, timeout=3600)
-    assert done.returncode == 0, done.stderr[-4000:]
-    assert not (root / "outputs").exists(), "a moved sweep left files in ./outputs"  # the archives follow the sweep
-    return sweep, analyze([sweep], root / "analysis")
-
-
 
 
 def runs(sweep: Path) -> pd.DataFrame:

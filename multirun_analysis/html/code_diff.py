@@ -1,4 +1,5 @@
-"""The selected policy's files and a unified diff against its parent generation (``difflib``)."""
+"""The selected policy's files and a unified diff against its parent generation, and each revised
+generation's diff against the one it was revised from (``difflib``)."""
 
 from __future__ import annotations
 
@@ -88,3 +89,24 @@ def selected_code(run_dir: Path, selected: int | None, parent: int | None) -> li
         new = policy_files(run_dir / "selected" / "policy")
     old = policy_files(gen_dir(run_dir, parent) / "policy") if parent is not None else {}
     return diff_files(new, old or None, f"g{selected:02d}", f"g{parent:02d}" if parent is not None else "")
+
+
+@dataclass
+class Revision:
+    generation: int
+    parent: int
+    files: list[PolicyFile]       # the files that changed (added, changed, removed)
+
+
+def revisions(run_dir: Path, parents: dict[int, int | None]) -> list[Revision]:
+    """For every generation with a parent (``parents``: generation -> parent), its changed files
+    against the parent's package; a generation byte-identical to its parent has none."""
+    out = []
+    for g, p in sorted(parents.items()):
+        new, old = policy_files(gen_dir(run_dir, g) / "policy"), policy_files(gen_dir(run_dir, p) / "policy") \
+            if p is not None else {}
+        if p is None or not new or not old:
+            continue
+        changed = [f for f in diff_files(new, old, f"g{g:02d}", f"g{p:02d}") if f.status != "unchanged"]
+        out.append(Revision(g, p, changed))
+    return out

@@ -8,7 +8,7 @@ from typing import Any
 
 import pandas as pd
 
-from .code_diff import PolicyFile, selected_code
+from .code_diff import PolicyFile, Revision, revisions, selected_code
 from .media import Video, copy_videos
 from .pages import render
 from .run_data import Generation, Usage, policy_changelog, read_json, timeline
@@ -32,6 +32,7 @@ class RunPage:
     test_generation: int | None
     cases: list[TestCase]
     videos: dict[str, list[Video]] = field(default_factory=dict)   # split -> videos
+    revisions: list[Revision] = field(default_factory=list)        # every generation against its parent
     back: str = "../../report.html"
 
 
@@ -77,7 +78,8 @@ def build_run_page(run_dir: Path, rows: pd.DataFrame, video_dest: Path, video_re
     return RunPage(title=title, run_dir=str(run_dir), identity=_identity(rows, meta), generations=gens,
                    selected=selected, parent=parent, files=selected_code(run_dir, selected, parent),
                    changelog=policy_changelog(run_dir, selected), total_usage=_total(gens, rows),
-                   test_generation=test_gen, cases=cases, videos=_videos(run_dir, video_dest, video_rel))
+                   test_generation=test_gen, cases=cases, videos=_videos(run_dir, video_dest, video_rel),
+                   revisions=revisions(run_dir, {g.number: g.parent for g in gens}))
 
 
 def write_run_page(run_dir: Path, rows: pd.DataFrame, runs_dir: Path, stem: str) -> Path:
