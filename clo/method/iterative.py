@@ -13,12 +13,13 @@ from __future__ import annotations
 import json
 import logging
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 from clo import archive
 from clo.agents import build_agent
 from clo.method import feedback
+from clo.method.candidates import Candidate, best_candidate, improvement_parent
 from clo.job.records import NO_EXECUTABLE, POLICY_SELECTED
 from clo.method.setup import RunContext
 from clo.protocols import AgentTurn, CodingAgent, Usage, Workspace
@@ -30,41 +31,6 @@ MEMORY = "workspace_memory"  # per generation: the agent's own workspace files w
 NO_EXECUTABLE_GENERATION = 0                 # the generation column of its Test rows (no generation)
 SANDBOX_START_FAILED = "could not start the policy process"  # clo.runtime.policy_process
 LLM_INFRASTRUCTURE_STOPS = {"provider_error"}  # agent sessions ended by the provider, not the model
-
-
-@dataclass
-class Candidate:
-    generation: int
-    executable: bool
-    train_successes: int
-    train_episodes: int
-    val_successes: int
-    val_episodes: int
-    attempts: int
-
-    @property
-    def train_rate(self) -> float:
-        return self.train_successes / self.train_episodes if self.train_episodes else 0.0
-
-    @property
-    def val_rate(self) -> float:
-        return self.val_successes / self.val_episodes if self.val_episodes else 0.0
-
-
-def best_candidate(candidates: list[Candidate], use_val: bool) -> Candidate | None:
-    """Validation success, then Train success, then the earlier generation. Without Validation
-    cases (the transfer protocol) the latest executable candidate is the final one."""
-    eligible = [c for c in candidates if c.executable]
-    if not eligible:
-        return None
-    if not use_val:
-        return eligible[-1]
-    return max(eligible, key=lambda c: (c.val_rate, c.train_rate, -c.generation))
-
-
-def improvement_parent(candidates: list[Candidate]) -> Candidate | None:
-    """Each revision starts from the best eligible evaluated candidate (Validation, then Train)."""
-    return best_candidate(candidates, use_val=True)
 
 
 def completed_generations(run_dir: Path, K: int) -> list[Candidate]:

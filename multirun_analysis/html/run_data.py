@@ -8,15 +8,18 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from clo.method.candidates import Candidate, improvement_parent
+
 from ..usage import USAGE
 
 GEN_DIR = "generations"
+CANDIDATE_FIELDS = {f.name for f in fields(Candidate)}  # what a complete candidate.json holds
 _LABEL = re.compile(r"^g(\d+) (train|val|test)$")
 SPLIT_NAMES = {"train": "Train", "val": "Validation", "test": "Test"}
 
@@ -120,25 +123,17 @@ def _candidates(run_dir: Path) -> dict[int, dict[str, Any]]:
     out = {}
     for p in sorted((run_dir / GEN_DIR).glob("g*/candidate.json")):
         data = read_json(p, {})
-        if isinstance(data, dict) and isinstance(data.get("generation"), int):
+        if isinstance(data, dict) and isinstance(data.get("generation"), int) and CANDIDATE_FIELDS <= set(data):
             out[data["generation"]] = data
     return out
 
 
-def _rate(s: Any, n: Any) -> float:
-    return s / n if n else 0.0
-
-
 def recomputed_parent(g: int, candidates: dict[int, dict[str, Any]]) -> int | None:
-    """The generation ``g`` was revised from, by clo's rule (``clo.method.iterative.improvement_parent``):
-    the best executable earlier candidate by Validation, then Train success, then the earlier one."""
-    eligible = [c for k, c in candidates.items() if k < g and c.get("executable")]
-    if not eligible:
-        return None
-    best = max(eligible, key=lambda c: (_rate(c.get("val_successes"), c.get("val_episodes")),
-                                        _rate(c.get("train_successes"), c.get("train_episodes")),
-                                        -c["generation"]))
-    return int(best["generation"])
+    """The generation ``g`` was revised from, by clo's own rule
+    (``clo.method.candidates.improvement_parent`` over the candidates before ``g``)."""
+    best = improvement_parent([Candidate(**{f: c[f] for f in CANDIDATE_FIELDS})
+                               for k, c in sorted(candidates.items()) if k < g])
+    return best.generation if best is not None else None
 
 
 def transcript_parent(entries: list[dict[str, Any]]) -> int | None:

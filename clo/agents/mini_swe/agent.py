@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from clo.agents.tools import context
-from clo.agents.tools.agent import MAX_PROMPT_FRAMES
+from clo.agents.tools.agent import MAX_PROMPT_FRAMES, _DefaultBudget
 from clo.config import MiniSweAgentConfig
 from clo.llm import LLMClient, SessionStopped
 from clo.protocols import AgentTurn, Usage, Workspace
@@ -172,10 +172,6 @@ class MiniSweAgent:
         return LLMClient(self.cfg, self.budget or _DefaultBudget(), transcript_path=run_dir / "llm" / "calls.jsonl",
                          cache_dir=self.cache_dir or self.cfg.cache_dir or run_dir / "llm" / "cache",
                          replay=self.replay, seed=self.seed, session=session)
-
-
-class _DefaultBudget:
-    wall_clock_s, api_calls, cost_usd = 1800.0, 80, 20.0
 
 
 def _read(reader) -> dict:
