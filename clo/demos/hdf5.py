@@ -5,6 +5,10 @@ Layout: ``data`` (attr ``env_args``) / ``demo_N`` (attrs ``model_file``, ``ep_me
 action), ``actions``, ``rewards``, ``dones``, ``latches`` (JSON of latched task state per step), ``obs/<field>`` per step for non-camera fields and
 ``obs/<camera field>`` for step 0 only (shape (1, ...)), since rendering every step would cost
 more than the demo itself and the agent needs only the initial view to locate targets.
+``record_demos(..., camera_fields=(...))`` stores the named camera fields at every step instead
+(shape (N, H, W, 3) uint8 for images, N = number of actions), as robomimic's ``SequenceDataset``
+needs for image policies (``clo.bc``). ``data`` also carries ``total`` (the sum of
+``num_samples``), like RoboCasa's files.
 """
 from __future__ import annotations
 
@@ -43,15 +47,30 @@ def _obs_row(eager: dict) -> dict[str, np.ndarray]:
     return {k: np.asarray(v) for k, v in eager.items() if k not in SKIP_PER_STEP}
 
 
-def record_episode(env, case: Case, builder_kw: dict) -> tuple[dict, bool]:
+def check_camera_fields(camera_fields) -> tuple[str, ...]:
+    """The names as a tuple; each must be a camera (lazy) field of the schema."""
+    lazy = {f.name for f in present_fields("full") if f.lazy}
+    unknown = [n for n in camera_fields if n not in lazy]
+    if unknown:
+        raise ValueError(f"not camera fields: {unknown}; choose from {sorted(lazy)}")
+    return tuple(camera_fields)
+
+
+def record_episode(env, case: Case, builder_kw: dict, camera_fields: tuple[str, ...] = ()) -> tuple[dict, bool]:
+    """Run the expert on ``case``; the lazy fields in ``camera_fields`` are fetched at every step
+    (``ep['frames']``), the other lazy fields at step 0 only (``ep['initial']``)."""
     env.reset_to_case(case)
     expert = make_expert(env)
     builder = ObservationBuilder(env, "full", **builder_kw)
-    initial = {f.name: builder.fetch(f.name) for f in present_fields("full") if f.lazy}
+    initial = {f.name: builder.fetch(f.name) for f in present_fields("full")
+               if f.lazy and f.name not in camera_fields}
+    frames = {name: [] for name in camera_fields}
     rows, states, actions, latches, success = [], [], [], [], False
     for _ in range(get_task(case.task).horizon):
         builder.begin_step()
         rows.append(_obs_row(builder.eager()))
+        for name, seq in frames.items():
+            seq.append(np.array(builder.fetch(name)))
         states.append(np.array(env.sim.get_state().flatten()))
         latches.append(json.dumps(env.latch_state()))
         a = np.clip(expert.act(), -1, 1)
@@ -62,7 +81,7 @@ def record_episode(env, case: Case, builder_kw: dict) -> tuple[dict, bool]:
             break
     ep = {
         "states": np.array(states), "actions": np.array(actions), "rows": rows, "initial": initial,
-        "latches": latches,
+        "frames": {name: np.stack(seq) for name, seq in frames.items()}, "latches": latches,
         "model_file": env.model_xml(), "ep_meta": json.dumps(env.ep_meta, default=float),
         "geom_table": json.dumps(builder.table),
     }
@@ -87,17 +106,23 @@ def write_demo(group: h5py.Group, ep: dict) -> None:
         obs.create_dataset(key, data=np.stack([r[key] for r in ep["rows"]]))
     for key, value in ep["initial"].items():
         obs.create_dataset(key, data=value[None], compression="gzip", compression_opts=4)
+    for key, value in ep.get("frames", {}).items():  # per step, one chunk per frame
+        obs.create_dataset(key, data=value, chunks=(1, *value.shape[1:]), compression="gzip", compression_opts=4)
 
 
-def demo_is_valid(group: h5py.Group) -> bool:
+def demo_is_valid(group: h5py.Group, camera_fields: tuple[str, ...] = ()) -> bool:
+    """Complete, and holds every field of ``camera_fields`` at every step."""
     try:
-        return len(group["actions"]) == len(group["states"]) == group.attrs["num_samples"] > 0
+        n = group.attrs["num_samples"]
+        return (len(group["actions"]) == len(group["states"]) == n > 0
+                and all(len(group["obs"][name]) == n for name in camera_fields))
     except Exception:  # noqa: BLE001 - a truncated group is simply re-recorded
         return False
 
 
 def record_demos(env, cases: list[Case], path: Path, builder_kw: dict | None = None,
-                 progress=None, seed_base: int | None = None) -> list[DemoRecord]:
+                 progress=None, seed_base: int | None = None,
+                 camera_fields: tuple[str, ...] = ()) -> list[DemoRecord]:
     """One successful expert demo per case, appended to ``path`` as ``demo_<slot>``; valid existing
     demos are kept (the run resumes).
 
@@ -110,8 +135,12 @@ def record_demos(env, cases: list[Case], path: Path, builder_kw: dict | None = N
     ``DemoRecord.failed`` the ones it replaced; the failures are kept in the file
     (``data.attrs['failed_cases']``), so a resumed run neither simulates them again nor picks
     other cases. At most ``TRIES_PER_DEMO * len(cases)`` cases are tried; then a RuntimeError
-    lists every failure."""
+    lists every failure.
+
+    ``camera_fields`` (e.g. the three ``<camera>_image`` fields): stored at every step (see the
+    module docstring); a kept demo without them at every step is recorded again."""
     builder_kw = builder_kw or {}
+    camera_fields = check_camera_fields(camera_fields)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     spare = _spare_cases(cases, seed_base) if seed_base is not None else None
@@ -126,12 +155,13 @@ def record_demos(env, cases: list[Case], path: Path, builder_kw: dict | None = N
             name, case, failed = f"demo_{i}", first, []
             while True:
                 tried += 1
-                if name in data and demo_is_valid(data[name]) and _demo_seed(data[name]) == case.seed:
+                if (name in data and demo_is_valid(data[name], camera_fields)
+                        and _demo_seed(data[name]) == case.seed):
                     records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"]), tuple(failed)))
                     break
                 reason = failures.get((case.case_id, case.seed))
                 if reason is None:
-                    reason = _record(env, case, builder_kw, data, name)
+                    reason = _record(env, case, builder_kw, data, name, camera_fields)
                     if reason is None:
                         f.flush()
                         records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"]), tuple(failed)))
@@ -184,10 +214,12 @@ def _demo_seed(group: h5py.Group):
     return json.loads(group.attrs["ep_meta"])["case"]["seed"]
 
 
-def _record(env, case: Case, builder_kw: dict, data: h5py.Group, name: str) -> str | None:
+def _record(env, case: Case, builder_kw: dict, data: h5py.Group, name: str,
+            camera_fields: tuple[str, ...] = ()) -> str | None:
     """Record the expert on ``case`` into ``data[name]``; None on success, else why it failed."""
+    extra = {"camera_fields": camera_fields} if camera_fields else {}  # () keeps the 3-argument call
     try:
-        ep, ok = record_episode(env, case, builder_kw)
+        ep, ok = record_episode(env, case, builder_kw, **extra)
     except Exception as err:  # noqa: BLE001 - a case the expert cannot run is a failed case
         return f"the expert raised {type(err).__name__}: {err}"
     if not ok:
