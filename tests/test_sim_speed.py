@@ -1,5 +1,8 @@
 """The fast step path (``KitchenEnv.fast_step``) leaves the dynamics exactly as robosuite's stock
-path: same case, same actions -> the same joint positions (and velocities) after 300 steps."""
+path: same case, same actions -> the same joint positions (and velocities). The fast path is
+built to be bit-identical (same floating-point operations on the same arrays); the issue's
+contract is 1e-6 after 300 steps on every task, checked against an unmodified env."""
+
 import numpy as np
 import pytest
 
@@ -23,24 +26,38 @@ def action_sequence(steps: int, seed: int = 0) -> np.ndarray:
     return np.array(acts[:steps])
 
 
-def rollout(task: str, fast: bool, steps: int) -> tuple[np.ndarray, np.ndarray]:
+def _env(task: str, fast: bool):
     env = make_env(task, make_case(task, "test", 0))
     env.fast_step = fast
     env.reset_to_case(make_case(task, "test", 0))
+    return env
+
+
+def _run(env, steps: int) -> tuple[np.ndarray, np.ndarray]:
     for a in action_sequence(steps):
         env.step_action(a)
     return np.array(env.sim.data.qpos), np.array(env.sim.data.qvel)
 
 
-def assert_same(task: str, steps: int) -> None:
+def rollout(task: str, fast: bool, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    return _run(_env(task, fast), steps)
+
+
+def assert_same(task: str, steps: int, exact: bool = False) -> None:
     q_fast, v_fast = rollout(task, True, steps)
     q_stock, v_stock = rollout(task, False, steps)
+    if exact:
+        np.testing.assert_array_equal(q_fast, q_stock, err_msg=task)
+        np.testing.assert_array_equal(v_fast, v_stock, err_msg=task)
     assert np.max(np.abs(q_fast - q_stock)) <= TOL, task
     assert np.max(np.abs(v_fast - v_stock)) <= TOL, task
 
 
-def test_fast_step_matches_stock_robosuite_open_drawer():
-    assert_same("OpenDrawer", 60)
+@pytest.mark.parametrize("task", ["OpenDrawer", "TurnOffSinkFaucet"])
+def test_fast_step_is_bit_identical_to_stock_robosuite(task):
+    # TurnOffSinkFaucet's first step after reset reads the controllers' state from the reset
+    # (robosuite's new_update flag): a fast path that re-read it differed there by one ulp
+    assert_same(task, 30, exact=True)
 
 
 @pytest.mark.slow
@@ -49,15 +66,37 @@ def test_fast_step_matches_stock_robosuite_300_steps(task):
     assert_same(task, 300)
 
 
+def test_fast_step_after_restore_matches_stock():
+    """A recorded step 0 restored (demo replay's path: composite controller reset, no settle)."""
+    src = _env("OpenDrawer", True)
+    _run(src, 20)
+    xml, state = src.model_xml(), np.array(src.sim.get_state().flatten())
+    ctrl_state, case = src.controller_state(), src.case
+    results = []
+    for fast in (True, False):
+        env = make_env("OpenDrawer", case)
+        env.fast_step = fast
+        env.restore(xml, state, case, controller_state=ctrl_state)
+        results.append(_run(env, 20))
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+
+
 def test_fast_step_toggles_back_to_stock_classes():
-    env = make_env("OpenDrawer", make_case("OpenDrawer", "test", 0))
-    env.reset_to_case(make_case("OpenDrawer", "test", 0))
+    env = _env("OpenDrawer", True)
     robot = env.robots[0]
+    env.step_action(np.zeros(ACTION_DIM))
     assert getattr(type(robot), "_clo_fast", False)
+    assert all(
+        getattr(type(c), "_clo_fast", False)
+        for n, c in robot.composite_controller.part_controllers.items()
+        if n in ("right", "torso")
+    )
     lo, hi = robot.action_limits
     assert lo.shape == (ACTION_DIM,) and robot.action_dim == ACTION_DIM
     env.fast_step = False
     env.step_action(np.zeros(ACTION_DIM))
     assert not getattr(type(robot), "_clo_fast", False)
+    assert not any(getattr(type(c), "_clo_fast", False) for c in robot.composite_controller.part_controllers.values())
     np.testing.assert_array_equal(robot.action_limits[0], lo)
     np.testing.assert_array_equal(robot.action_limits[1], hi)

@@ -8,26 +8,39 @@ still compute every control input; what goes is work whose result is constant or
   composite controller;
 - ``WheeledRobot.control`` fancy-indexes ``actuator_ctrlrange`` for every part at every substep:
   the ranges (model constants) are cached per model and composite controller;
-- the OSC reads its reference site with four name lookups and four ``mj_jacSite`` calls (one for
-  each of jacp, jacr, and again inside the two site-velocity helpers): one lookup, cached, and one
-  ``mj_jacSite`` call that fills both, with the same ``np.dot`` for the velocities.
+- the gripper's and the base's controllers output a function of their goal alone (no
+  interpolator: ``bias + weight * goal``), and the goal changes only at the policy step, so their
+  ``ctrl`` entries written at the first substep hold for the other 24: they run once per control
+  step, at the policy step (robosuite's own code), and are not rerun at the substeps;
+- the composite controller's ``update_state`` looks the arm's base-centre site up by name twice
+  per substep: the id is cached;
+- the arm's OSC and the torso's joint-position controller run at every substep with less Python
+  around robosuite's kernels (:mod:`clo.sim.fast_control`).
 
 Each replacement does the same floating-point operations on the same arrays, so the control inputs
 are bit-identical (``tests/test_sim_speed.py`` compares against the stock path). The robot and
 controller objects get a subclass of their own class (``__class__`` swap), undone by :func:`restore`.
-Only robosuite 1.5.2's ``WheeledRobot`` and ``OperationalSpaceController`` are swapped; anything
-else runs stock code.
+Only robosuite 1.5.2's ``WheeledRobot``, ``OperationalSpaceController`` and
+``JointPositionController`` are swapped; anything else runs stock code.
 """
+
 from __future__ import annotations
 
 import mujoco
 import numpy as np
 import robosuite
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
+from robosuite.controllers.parts.generic.joint_pos import JointPositionController
+from robosuite.controllers.parts.gripper.simple_grip import SimpleGripController
+from robosuite.controllers.parts.mobile_base.joint_vel import MobileBaseJointVelocityController
 from robosuite.robots.wheeled_robot import WheeledRobot
+
+from clo.sim.fast_control import FastJointPosition, FastOSC
 
 SUPPORTED = robosuite.__version__ == "1.5.2"
 FLAG = "_clo_fast"
+#: part controllers whose output is a function of their goal alone when they have no interpolator
+GOAL_ONLY = (SimpleGripController, MobileBaseJointVelocityController)
 
 
 def _limits(robot) -> tuple:
@@ -47,10 +60,29 @@ def _ctrl_ranges(robot) -> dict:
     if cached is None or any(a is not b for a, b in zip(cached[0], key)):
         ranges = {}
         for part, idx in robot._ref_actuators_indexes_dict.items():
+            idx = np.asarray(idx, dtype=int)
             ranges[part] = (idx, robot.sim.model.actuator_ctrlrange[idx, 0], robot.sim.model.actuator_ctrlrange[idx, 1])
         cached = (key, ranges)
         robot.__dict__["_clo_ranges"] = cached
     return cached[1]
+
+
+def _plan(robot) -> tuple[list, list]:
+    """(arm controller, base-centre site id) pairs for ``update_state``, and (controller, actuator
+    indexes, low, high, held) for every enabled part, in robosuite's order; ``held``: its output is
+    a function of its goal alone, so its ctrl entries written at the policy step hold until the next."""
+    cc = robot.composite_controller
+    origins = []
+    for arm in cc.arms:
+        c = cc.part_controllers[arm]
+        origins.append((c, robot.sim.model.site_name2id(f"{c.naming_prefix}{c.part_name}_center")))
+    ranges = _ctrl_ranges(robot)
+    parts = []
+    for part, c in cc.part_controllers.items():
+        if robot._enabled_parts.get(part, False):
+            held = isinstance(c, GOAL_ONLY) and getattr(c, "interpolator", None) is None
+            parts.append((c, *ranges[part], held))
+    return origins, parts
 
 
 class FastWheeledRobot(WheeledRobot):
@@ -66,44 +98,43 @@ class FastWheeledRobot(WheeledRobot):
         return _limits(self)[1].shape[0]
 
     def control(self, action, policy_step=False):
-        if policy_step:   # once per control step: the goal and robosuite's buffers, stock code
-            super().control(action, policy_step=True)
-            _swap_controllers(self)
-            return
-        # WheeledRobot.control for a substep (no new goal), with the control ranges cached
+        """WheeledRobot.control without the proprioception buffers (``recent_qpos``,
+        ``recent_ee_pose``, ...: robosuite's observables and rewards read them, clo does not)."""
         assert len(action) == self.action_dim, f"expected a {self.action_dim}-D action, got {len(action)}"
-        applied_action_dict = self.composite_controller.run_controller(self._enabled_parts)
-        ranges = _ctrl_ranges(self)
-        ctrl = self.sim.data.ctrl
-        for part_name, applied_action in applied_action_dict.items():
-            idx, low, high = ranges[part_name]
-            ctrl[idx] = np.clip(applied_action, low, high)
+        if policy_step:  # once per control step: robosuite's own set_goal for every part
+            _swap_controllers(self)
+            self.composite_controller.set_goal(action)
+            self.__dict__["_clo_plan"] = _plan(self)
+        self._run_parts(policy_step)
+
+    def _substep(self) -> None:
+        """``control`` at a substep (no new goal)."""
+        self._run_parts(False)
+
+    def _run_parts(self, policy_step: bool) -> None:
+        """The composite controller's run_controller (update_state, then each enabled part) and the
+        clipped ctrl writes; at a substep the held parts are not rerun."""
+        plan = self.__dict__.get("_clo_plan")
+        if plan is None:
+            plan = self.__dict__["_clo_plan"] = _plan(self)
+        origins, parts = plan
+        data = self.sim.data._data
+        for controller, site_id in origins:
+            controller.update_origin(
+                np.array(data.site_xpos[site_id]), np.array(data.site_xmat[site_id].reshape([3, 3]))
+            )
+        ctrl = data.ctrl
+        for controller, idx, low, high, held in parts:
+            if policy_step or not held:
+                # np.clip's values without its wrappers (minimum of maximum, NaN included)
+                ctrl[idx] = np.minimum(np.maximum(controller.run_controller(), low), high)
 
 
-class FastOSC(OperationalSpaceController):
-    _clo_fast = True
-
-    def _update_single_reference(self, name: str, index: int):
-        if self.num_ref_sites != 1:
-            return super()._update_single_reference(name, index)
-        model, data = self.sim.model._model, self.sim.data._data
-        cached = self.__dict__.get("_clo_site")
-        if cached is None or cached[0] is not model or cached[1] != name:
-            cached = (model, name, self.sim.model.site_name2id(name))
-            self.__dict__["_clo_site"] = cached
-        ref_id = cached[2]
-        self.ref_pos[:] = np.array(data.site_xpos[ref_id])
-        self.ref_ori_mat[:, :] = np.array(data.site_xmat[ref_id].reshape([3, 3]))
-        jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
-        mujoco.mj_jacSite(model, data, jacp, jacr, ref_id)
-        self.ref_pos_vel[:] = np.dot(jacp, data.qvel)
-        self.ref_ori_vel[:] = np.dot(jacr, data.qvel)
-        self.J_pos[:, :] = jacp[:, self.qvel_index]
-        self.J_ori[:, :] = jacr[:, self.qvel_index]
-        self.J_full[:, :] = np.vstack([self.J_pos, self.J_ori])
-
-
-_FAST = {WheeledRobot: FastWheeledRobot, OperationalSpaceController: FastOSC}
+_FAST = {
+    WheeledRobot: FastWheeledRobot,
+    OperationalSpaceController: FastOSC,
+    JointPositionController: FastJointPosition,
+}
 _STOCK = {fast: stock for stock, fast in _FAST.items()}
 
 
@@ -112,6 +143,28 @@ def _swap_controllers(robot) -> None:
         fast = _FAST.get(type(controller))
         if fast is not None:
             controller.__class__ = fast
+
+
+def advance(env, action: np.ndarray) -> None:
+    """MujocoEnv.step (lite physics, one robot that :func:`prepare` took, no viewer) without what
+    clo does not read: the reward (``KitchenEnv.step_action`` checks success itself, after the
+    latches) and the observations (robosuite's are off on this path). The substeps call MuJoCo and
+    the robot directly instead of through robosuite's wrappers and ``_pre_action``."""
+    if env.done:
+        raise ValueError("executing action in terminated episode")
+    env.timestep += 1
+    robot = env.robots[0]
+    assert len(action) == robot.action_dim, f"expected a {robot.action_dim}-D action, got {len(action)}"
+    model, data = env.sim.model._model, env.sim.data._data
+    mujoco.mj_step1(model, data)
+    robot.control(action, policy_step=True)
+    mujoco.mj_step2(model, data)
+    for _ in range(int(env.control_timestep / env.model_timestep) - 1):
+        mujoco.mj_step1(model, data)
+        robot._substep()
+        mujoco.mj_step2(model, data)
+    env.cur_time += env.control_timestep
+    env.done = (env.timestep >= env.horizon) and not env.ignore_done
 
 
 def prepare(robot) -> bool:

@@ -41,8 +41,9 @@ class KitchenEnv(ManipulationEnv):
     #: Skip work whose results clo never reads (robosuite's observables) or that is constant
     #: (action limits, control ranges, site ids; :mod:`clo.sim.fast_step`). The physics, the
     #: controllers and every control input are unchanged (tests/test_sim_speed.py checks the
-    #: joint positions against ``fast_step = False``, robosuite's stock path).
-    fast_step: bool = True
+    #: joint positions against ``fast_step = False``, robosuite's stock path). ``CLO_STOCK_STEP=1``
+    #: in the environment makes the stock path the default (``benchmarks/bench_protocol.py --stock``).
+    fast_step: bool = os.environ.get("CLO_STOCK_STEP", "0") != "1"
 
     def __init__(self, case: Case | None = None):
         cfg = load_composite_controller_config(robot="PandaOmron")
@@ -189,10 +190,17 @@ class KitchenEnv(ManipulationEnv):
         self.sim.forward()
         self.step_count = 0
 
+    def _fast_path(self) -> bool:
+        """Whether this step takes the fast path (else robosuite's own classes are put back)."""
+        robot = self.robots[0]
+        if self.fast_step and len(self.robots) == 1 and fast_path.prepare(robot):
+            return True
+        fast_path.restore(robot)
+        return False
+
     def _pre_action(self, action, policy_step=False):
         robot = self.robots[0]
-        if not (self.fast_step and len(self.robots) == 1 and fast_path.prepare(robot)):
-            fast_path.restore(robot)
+        if not self._fast_path():
             return super()._pre_action(action, policy_step)
         # RobotEnv._pre_action, for the single robot: its slice of the action is the whole action
         assert len(action) == robot.action_dim, f"expected a {robot.action_dim}-D action, got {len(action)}"
@@ -218,7 +226,11 @@ class KitchenEnv(ManipulationEnv):
     # ---------------------------------------------------------------- stepping
     def step_action(self, action: np.ndarray) -> bool:
         """Apply one 12-D action for one control step; return task success after it."""
-        super().step(np.asarray(action, dtype=float))
+        action = np.asarray(action, dtype=float)
+        if self._fast_path() and self.lite_physics and self.viewer is None:
+            fast_path.advance(self, action)
+        else:
+            super().step(action)
         self.update_latches()
         self.step_count += 1
         return bool(self.check_success())
