@@ -42,22 +42,35 @@ class _Buffers:
         self.qpos_index = np.asarray(controller.qpos_index)
         self.qvel_index = np.asarray(controller.qvel_index)
         self.qvel_block = _block(controller.qvel_index)
+        self.qvel_cols = self.qvel_index if self.qvel_block is None else self.qvel_block
         self.full_mass = np.ndarray(shape=(model.nv, model.nv), dtype=np.float64, order="C")
         self.site_ids = [controller.sim.model.site_name2id(name) for name in sites]
-        self.jacs = [(np.zeros((3, model.nv)), np.zeros((3, model.nv))) for _ in sites]
+        #: a single dof's mass-matrix entry: mj_fullM copies it from qM[dof_Madr], read directly
+        self.single_madr = np.array([[model.dof_Madr[self.qvel_index[0]]]]) if len(self.qvel_index) == 1 else None
+        #: per site, one (6, nv) jacobian: rows 0-2 jacp, 3-5 jacr (each a C-contiguous (3, nv) view)
+        self.jacs = [np.zeros((6, model.nv)) for _ in sites]
+        #: the OSC's 6-vectors: pose error, velocity error, wrench (elementwise robosuite's 3 + 3)
+        self.err, self.vel_err, self.wrench = np.zeros(6), np.zeros(6), np.zeros(6)
+        self.base_vel = np.zeros(6)
 
-    def mass_matrix(self) -> np.ndarray:
-        """robosuite's ``mass_matrix[qvel_index, :][:, qvel_index]``: the same entries, and the same
-        (Fortran) layout, so that the numba kernels run the same compiled specialisation."""
+    def mass_matrix(self, data) -> np.ndarray:
+        """robosuite's ``mass_matrix[qvel_index, :][:, qvel_index]`` after ``mj_fullM``: the same
+        entries, and the same (Fortran) layout, so that the numba kernels run the same compiled
+        specialisation."""
+        if self.single_madr is not None:
+            return data.qM[self.single_madr]
+        mujoco.mj_fullM(self.model, self.full_mass, data.qM)
         if self.qvel_block is not None:
             return np.asfortranarray(self.full_mass[self.qvel_block, self.qvel_block])
         return self.full_mass[self.qvel_index, :][:, self.qvel_index]
 
 
-def _buffers(controller, sites: tuple[str, ...] = ()) -> _Buffers:
+def _buffers(controller, ref_site: str | None = None) -> _Buffers:
+    """The controller's buffers for the current model (and reference site, with the base centre)."""
     model = controller.sim.model._model
     cached = controller.__dict__.get("_clo_buffers")
-    if cached is None or cached.model is not model or cached.sites != sites:
+    if cached is None or cached.model is not model or (ref_site is not None and cached.sites[0] != ref_site):
+        sites = () if ref_site is None else (ref_site, f"{controller.naming_prefix}{controller.part_name}_center")
         cached = _Buffers(controller, model, sites)
         controller.__dict__["_clo_buffers"] = cached
     return cached
@@ -67,15 +80,17 @@ def _joint_state(controller, buf: _Buffers, data) -> None:
     """Controller.update's joint and mass-matrix reads (lite physics: no ``sim.forward``)."""
     controller.joint_pos = data.qpos[buf.qpos_index]
     controller.joint_vel = data.qvel[buf.qvel_index]
-    mujoco.mj_fullM(buf.model, buf.full_mass, data.qM)
-    controller.mass_matrix = buf.mass_matrix()
+    controller.mass_matrix = buf.mass_matrix(data)
 
 
-def _site_velocity(buf: _Buffers, data, qvel, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Site ``k``'s jacobians (one ``mj_jacSite``) and robosuite's ``np.dot(jac, qvel)`` velocities."""
-    jacp, jacr = buf.jacs[k]
+def _site_velocity(buf: _Buffers, data, qvel, k: int, pos_vel: np.ndarray, ori_vel: np.ndarray) -> None:
+    """Site ``k``'s jacobians (one ``mj_jacSite``) and robosuite's ``np.dot(jac, qvel)`` velocities,
+    written into ``pos_vel`` and ``ori_vel``."""
+    jac = buf.jacs[k]
+    jacp, jacr = jac[:3], jac[3:]
     mujoco.mj_jacSite(buf.model, data, jacp, jacr, buf.site_ids[k])
-    return np.dot(jacp, qvel), np.dot(jacr, qvel)
+    np.dot(jacp, qvel, out=pos_vel)
+    np.dot(jacr, qvel, out=ori_vel)
 
 
 class FastOSC(OperationalSpaceController):
@@ -89,12 +104,13 @@ class FastOSC(OperationalSpaceController):
             and self.input_ref_frame == "base"
             and self.uncoupling
             and self.lite_physics
+            and np.shape(self.kp) == (6,)
         )
 
     def _update_single_reference(self, name: str, index: int):
         if self.num_ref_sites != 1:
             return super()._update_single_reference(name, index)
-        buf = _buffers(self, (name, f"{self.naming_prefix}{self.part_name}_center"))
+        buf = _buffers(self, name)
         data = self.sim.data._data
         self._read_reference(buf, data, data.qvel)
 
@@ -102,40 +118,43 @@ class FastOSC(OperationalSpaceController):
         ref_id = buf.site_ids[0]
         self.ref_pos[:] = data.site_xpos[ref_id]
         self.ref_ori_mat[:, :] = data.site_xmat[ref_id].reshape([3, 3])
-        self.ref_pos_vel[:], self.ref_ori_vel[:] = _site_velocity(buf, data, qvel, 0)
-        jacp, jacr = buf.jacs[0]
-        self.J_pos[:, :] = jacp[:, buf.qvel_index]
-        self.J_ori[:, :] = jacr[:, buf.qvel_index]
-        self.J_full[:3] = self.J_pos
-        self.J_full[3:] = self.J_ori
+        _site_velocity(buf, data, qvel, 0, self.ref_pos_vel, self.ref_ori_vel)
+        if self.J_pos.base is not self.J_full or self.J_ori.base is not self.J_full:
+            # J_pos and J_ori become the row blocks of J_full (C-contiguous views: numba sees the
+            # same array types), so that filling J_full fills them; robosuite's own update still
+            # writes all three consistently
+            self.J_pos, self.J_ori = self.J_full[:3], self.J_full[3:]
+        self.J_full[:, :] = buf.jacs[0][:, buf.qvel_cols]
 
     def run_controller(self):
         """OperationalSpaceController.run_controller (fixed frame, uncoupled, no interpolators)."""
         if not self._fast_ok():
             return super().run_controller()
         data = self.sim.data._data
-        buf = _buffers(self, (self.ref_name, f"{self.naming_prefix}{self.part_name}_center"))
+        buf = _buffers(self, self.ref_name)
         qvel = data.qvel
         if self.new_update:  # Controller.update: not since the last run (reset, set_goal) read it
             self._read_reference(buf, data, qvel)
             _joint_state(self, buf, data)
             self.new_update = False
 
-        desired_world_pos = self.origin_pos + np.dot(self.origin_ori, self.goal_pos)
-        desired_world_ori = np.dot(self.origin_ori, self.goal_ori)
-        ori_error = orientation_error(desired_world_ori, self.ref_ori_mat)
-        position_error = desired_world_pos - self.ref_pos
-        base_pos_vel, base_ori_vel = _site_velocity(buf, data, qvel, 1)
-        vel_pos_error = -(self.ref_pos_vel - base_pos_vel)
-        desired_force = np.multiply(position_error, self.kp[0:3]) + np.multiply(vel_pos_error, self.kd[0:3])
-        vel_ori_error = -(self.ref_ori_vel - base_ori_vel)
-        desired_torque = np.multiply(ori_error, self.kp[3:6]) + np.multiply(vel_ori_error, self.kd[3:6])
+        # robosuite's force (rows 0-2) and torque (3-5) terms, elementwise on 6-vectors; its
+        # -(ref_vel - base_vel) as base_vel - ref_vel: the same rounding (a zero may change sign)
+        err, vel_err, wrench = buf.err, buf.vel_err, buf.wrench
+        np.subtract(self.origin_pos + np.dot(self.origin_ori, self.goal_pos), self.ref_pos, out=err[:3])
+        err[3:] = orientation_error(np.dot(self.origin_ori, self.goal_ori), self.ref_ori_mat)
+        base_vel = buf.base_vel
+        _site_velocity(buf, data, qvel, 1, base_vel[:3], base_vel[3:])
+        np.subtract(base_vel[:3], self.ref_pos_vel, out=vel_err[:3])
+        np.subtract(base_vel[3:], self.ref_ori_vel, out=vel_err[3:])
+        desired = np.multiply(err, self.kp) + np.multiply(vel_err, self.kd)
 
         _, lambda_pos, lambda_ori, nullspace_matrix = opspace_matrices(
             self.mass_matrix, self.J_full, self.J_pos, self.J_ori
         )
-        decoupled_wrench = np.concatenate([np.dot(lambda_pos, desired_force), np.dot(lambda_ori, desired_torque)])
-        self.torques = np.dot(self.J_full.T, decoupled_wrench) + data.qfrc_bias[buf.qvel_index]
+        np.dot(lambda_pos, desired[:3], out=wrench[:3])
+        np.dot(lambda_ori, desired[3:], out=wrench[3:])
+        self.torques = np.dot(self.J_full.T, wrench) + data.qfrc_bias[buf.qvel_index]
         self.torques += nullspace_torques(
             self.mass_matrix, nullspace_matrix, self.initial_joint, self.joint_pos, self.joint_vel
         )
@@ -158,7 +177,7 @@ class FastJointPosition(JointPositionController):
         if self.new_update:  # as in run_controller's self.update()
             _joint_state(self, buf, data)
             self.new_update = False
-        position_error = np.array(self.goal_qpos) - self.joint_pos
+        position_error = np.subtract(self.goal_qpos, self.joint_pos)
         desired_torque = np.multiply(position_error, self.kp) + np.multiply(-self.joint_vel, self.kd)
         if self.use_torque_compensation:
             self.torques = np.dot(self.mass_matrix, desired_torque) + data.qfrc_bias[buf.qvel_index]

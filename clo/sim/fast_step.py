@@ -119,11 +119,9 @@ class FastWheeledRobot(WheeledRobot):
             plan = self.__dict__["_clo_plan"] = _plan(self)
         origins, parts = plan
         data = self.sim.data._data
+        site_xpos, site_xmat, ctrl = data.site_xpos, data.site_xmat, data.ctrl
         for controller, site_id in origins:
-            controller.update_origin(
-                np.array(data.site_xpos[site_id]), np.array(data.site_xmat[site_id].reshape([3, 3]))
-            )
-        ctrl = data.ctrl
+            controller.update_origin(np.array(site_xpos[site_id]), np.array(site_xmat[site_id].reshape([3, 3])))
         for controller, idx, low, high, held in parts:
             if policy_step or not held:
                 # np.clip's values without its wrappers (minimum of maximum, NaN included)
@@ -159,10 +157,11 @@ def advance(env, action: np.ndarray) -> None:
     mujoco.mj_step1(model, data)
     robot.control(action, policy_step=True)
     mujoco.mj_step2(model, data)
+    run_parts, step1, step2 = robot._run_parts, mujoco.mj_step1, mujoco.mj_step2
     for _ in range(int(env.control_timestep / env.model_timestep) - 1):
-        mujoco.mj_step1(model, data)
-        robot._substep()
-        mujoco.mj_step2(model, data)
+        step1(model, data)
+        run_parts(False)
+        step2(model, data)
     env.cur_time += env.control_timestep
     env.done = (env.timestep >= env.horizon) and not env.ignore_done
 

@@ -237,7 +237,18 @@ class KitchenEnv(ManipulationEnv):
 
     # ---------------------------------------------------------------- helpers for tasks
     def joint_qpos(self, name: str) -> float:
-        return float(self.sim.data.get_joint_qpos(name))
+        # sim.data.get_joint_qpos's value; the address (robosuite looks it up by name at each call:
+        # check_success reads joints every step) is cached per compiled model
+        model = self.sim.model._model
+        cache = self.__dict__.get("_qpos_addr")
+        if cache is None or cache[0] is not model:
+            cache = self._qpos_addr = (model, {})
+        addr = cache[1].get(name)
+        if addr is None:
+            addr = cache[1][name] = self.sim.model.get_joint_qpos_addr(name)
+        if isinstance(addr, tuple):
+            return float(self.sim.data.qpos[addr[0] : addr[1]])
+        return float(self.sim.data.qpos[addr])
 
     def set_joint_qpos(self, name: str, value: float) -> None:
         self.sim.data.set_joint_qpos(name, value)
