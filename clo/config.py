@@ -139,6 +139,8 @@ class MethodConfig:
     uses_model: ClassVar[bool] = False
     #: ref=initial4|best4 gives the agent the archive (missing archives are built first)
     reads_references: ClassVar[bool] = False
+    #: the model column of a method that runs no model= backend and no agent scaffold ("": model=)
+    row_model: ClassVar[str] = ""
 
     def runs_trusted_code_only(self, model_name: str) -> bool:
         """Only clo's own code runs in the policy sandbox (no model-written or foreign package)."""
@@ -208,6 +210,58 @@ class EvaluateMethodConfig(MethodConfig):
             raise ConfigError(f"policy={job.policy}: no policy.py in that folder")
         if job.split_name not in ("train", "val", "test"):
             raise ConfigError(f"split_name={job.split_name!r}; choose train, val or test")
+
+
+@dataclass
+class BCMethodConfig(MethodConfig):
+    """method=bc: robomimic's BC-Transformer trained on the Train demos (RGB of ``cameras`` plus
+    ``low_dim`` proprioception, RoboCasa's recipe), its last checkpoint frozen and evaluated on Test
+    through the policy sandbox (clo/method/bc.py). The defaults are a reduced schedule for a 2-core
+    CPU; ``method=bc_robocasa`` is RoboCasa's full schedule for a GPU."""
+    _target_: str = "clo.method.bc.run_bc"
+    name: str = "bc"
+    schedule: str = "cpu"            # the schedule's name, recorded in run.json
+    epochs: int = 10
+    steps_per_epoch: Optional[int] = None  # gradient steps per epoch (None: one pass over the demos)
+    batch_size: int = 16
+    image_size: int = 64             # the cameras' frames are block-mean downsampled to this size
+    context_length: int = 10         # frames the transformer sees
+    backbone: str = "ShallowConv"    # robomimic visual backbone (RoboCasa: ResNet18Conv)
+    embed_dim: int = 256
+    num_layers: int = 4
+    num_heads: int = 4
+    lr: float = 1e-4
+    device: str = "cpu"
+    num_data_workers: int = 0
+    cameras: list = field(default_factory=lambda: [
+        "robot0_agentview_left_image", "robot0_agentview_right_image", "robot0_eye_in_hand_image"])
+    low_dim: list = field(default_factory=lambda: [
+        "robot0_base_to_eef_pos", "robot0_base_to_eef_quat", "robot0_base_pos", "robot0_base_quat",
+        "robot0_gripper_qpos"])
+    policy_memory_mb: int = 16384    # the policy process loads torch: more address space and start-up
+    policy_init_timeout_s: float = 180.0
+    policy_step_timeout_s: float = 10.0
+    #: the model column of its rows (it runs no LLM and no agent scaffold)
+    row_model: ClassVar[str] = "bc_transformer"
+
+    def runs_trusted_code_only(self, model_name: str) -> bool:
+        return True  # clo's own policy file and a checkpoint it trained
+
+    def check(self, job: CloConfig) -> None:
+        import importlib.util
+
+        if importlib.util.find_spec("robomimic") is None or importlib.util.find_spec("torch") is None:
+            raise ConfigError("method=bc needs robomimic and torch, which are not installed: pip install 'clo[bc]'")
+        if job.split.train < 1 or job.split.test < 1:
+            raise ConfigError("method=bc trains on the Train demos and tests on Test: split.train and split.test "
+                              "must be >= 1")
+        if job.ref.reads_archive:
+            raise ConfigError("method=bc learns from demonstrations only; use ref=none")
+        if self.epochs < 1 or self.batch_size < 1 or self.context_length < 1:
+            raise ConfigError("method.epochs, method.batch_size and method.context_length must be >= 1")
+        if job.obs.height % self.image_size or job.obs.width % self.image_size:
+            raise ConfigError(f"method.image_size={self.image_size} must divide obs.height={job.obs.height} and "
+                              f"obs.width={job.obs.width} (frames are downsampled by block means)")
 
 
 @dataclass
@@ -353,7 +407,7 @@ def register_configs() -> None:
     cs.store(group="agent", name="tools_schema", node=ToolLoopAgentConfig)
     cs.store(group="agent", name="mini_swe_agent_schema", node=MiniSweAgentConfig)
     for name, node in (("iterative", IterativeMethodConfig), ("online", OnlineMethodConfig),
-                       ("evaluate", EvaluateMethodConfig)):
+                       ("evaluate", EvaluateMethodConfig), ("bc", BCMethodConfig)):
         cs.store(group="method", name=f"{name}_schema", node=node)
 
 

@@ -79,7 +79,7 @@ DEFAULT_AGENT = "tools"
 AGENT_NAMES: dict[str, str] = {"tools": "tools", "mini_swe_agent": "mini-swe-agent"}
 # Methods whose model runs without an agent scaffold (online: the LLM answers each control step
 # itself), so their rows are named and grouped by the model alone whatever ``agent`` a run recorded.
-SCAFFOLD_FREE_METHODS: frozenset[str] = frozenset({"online"})
+SCAFFOLD_FREE_METHODS: frozenset[str] = frozenset({"online", "bc"})
 
 
 def infer_agent(model: str) -> str:

@@ -284,6 +284,7 @@ def _tidy(df: pd.DataFrame, meta: dict[str, Any], run_dir: Path) -> pd.DataFrame
     df["task_role"] = meta.get("task_role") or default_role(task)
     for col in RUN_GENERATIONS:
         df[col] = pd.array([meta.get(col)] * len(df), dtype="Int64")
+    df["train_cases"] = pd.array([(meta.get("cases") or {}).get("train")] * len(df), dtype="Int64")  # = demos
     df["run_dir"] = str(run_dir)
     df["model_id"] = model_id(meta, run_dir) or str(df["model"].iloc[0])
     df["model_label"] = model_label(str(df["model_id"].iloc[0]), str(df["agent"].iloc[0]),

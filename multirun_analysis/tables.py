@@ -83,6 +83,16 @@ def _probe_rows(it: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
             for model, label in PROBES.items() if (it["model"] == model).any()]
 
 
+def _bc_rows(bc: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
+    """method=bc runs: robomimic's BC-Transformer trained on each run's demos, one row per demo count."""
+    rows = []
+    for demos in sorted(set(bc["train_cases"].dropna().astype(int))):
+        mine = bc[bc["train_cases"] == demos]
+        rows.append(_counted(f"BC-Transformer-{demos} (measured, robomimic)", "ours", model_and_agent(mine),
+                             per_run_counts(mine, "selected", notes)))
+    return rows
+
+
 def _reported_rows(tasks: list[str]) -> list[MethodRow]:
     """The paper's Table I rows, restricted to the paper's tasks among ``tasks``."""
     paper_tasks = [t for t in tasks if t in SOURCE_TASKS]
@@ -135,10 +145,11 @@ def table1(df: pd.DataFrame, reported: bool = True,
     """Source success: selected vs first-executable generation (+ online, + paper rows)."""
     it = source_candidates(df, "iterative")
     on = source_candidates(df, "online")
-    if it.empty and on.empty:
+    bc = source_candidates(df, "bc")
+    if it.empty and on.empty and bc.empty:
         return None
-    tasks = source_first(set(it["task"]) | set(on["task"]))
-    spec = _our_rows(without_probes(it), without_probes(on), notes) + _probe_rows(it, notes)
+    tasks = source_first(set(it["task"]) | set(on["task"]) | set(bc["task"]))
+    spec = _our_rows(without_probes(it), without_probes(on), notes) + _bc_rows(bc, notes) + _probe_rows(it, notes)
     if reported:
         spec += _reported_rows(tasks)
     rows, records, cells = [], [], []

@@ -95,7 +95,8 @@ def identity(job: CloConfig, run_id: str) -> dict:
     """The columns that name a run in every results row (and in run.json): ``model`` is the LLM backend
     option, ``agent`` the coding-agent scaffold option (``conf/agent/``: tools, mini_swe_agent, ...)."""
     return {"run_id": run_id, "experiment": job.experiment, "task": job.task.name, "obs": job.obs.option,
-            "ref": job.ref.name, "model": job.model.name, "agent": job.agent.option, "method": job.method.name,
+            "ref": job.ref.name, "model": job.method.row_model or job.model.name,
+            "agent": "none" if job.method.row_model else job.agent.option, "method": job.method.name,
             "replicate": job.replicate}
 
 
