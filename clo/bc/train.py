@@ -227,7 +227,15 @@ def train_bc(
         step_log = TrainUtils.run_epoch(model, loader, epoch, num_steps=schedule["steps_per_epoch"])
         model.on_epoch_end(epoch)
         train_s += time.time() - t
-        log.info("bc epoch %d/%d: loss %.4f (%.1f s)", epoch, epochs, step_log["Loss"], time.time() - t)
+        log.info(
+            "bc epoch %d/%d: loss %.4f (%.1f s; data loading %.1f s, training %.1f s)",
+            epoch,
+            epochs,
+            step_log["Loss"],
+            time.time() - t,
+            60 * step_log["Time_Data_Loading"],
+            60 * step_log["Time_Train_Batch"],
+        )
         _save(model, config, env_meta, shape_meta, ckpt_dir / f"epoch_{epoch:03d}.pth", epoch, train_s)
         _atomic_json(ckpt_dir / STATE_FILE, {"epochs": epoch, "train_s": train_s, "parameters": parameters})
         _prune(ckpt_dir, keep_checkpoints)
