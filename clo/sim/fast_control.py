@@ -127,9 +127,11 @@ class FastOSC(OperationalSpaceController):
         self.J_full[:, :] = buf.jacs[0][:, buf.qvel_cols]
 
     def run_controller(self):
+        """OperationalSpaceController.run_controller; :meth:`_clo_run` where ``_fast_ok``."""
+        return self._clo_run() if self._fast_ok() else super().run_controller()
+
+    def _clo_run(self):
         """OperationalSpaceController.run_controller (fixed frame, uncoupled, no interpolators)."""
-        if not self._fast_ok():
-            return super().run_controller()
         data = self.sim.data._data
         buf = _buffers(self, self.ref_name)
         qvel = data.qvel
@@ -169,9 +171,11 @@ class FastJointPosition(JointPositionController):
         return self.goal_qpos is not None and self.interpolator is None and self.ref_name is None and self.lite_physics
 
     def run_controller(self):
+        """JointPositionController.run_controller; :meth:`_clo_run` where ``_fast_ok``."""
+        return self._clo_run() if self._fast_ok() else super().run_controller()
+
+    def _clo_run(self):
         """JointPositionController.run_controller (no interpolator, no reference site)."""
-        if not self._fast_ok():
-            return super().run_controller()
         data = self.sim.data._data
         buf = _buffers(self)
         if self.new_update:  # as in run_controller's self.update()

@@ -67,22 +67,27 @@ def _ctrl_ranges(robot) -> dict:
     return cached[1]
 
 
-def _plan(robot) -> tuple[list, list]:
-    """(arm controller, base-centre site id) pairs for ``update_state``, and (controller, actuator
-    indexes, low, high, held) for every enabled part, in robosuite's order; ``held``: its output is
-    a function of its goal alone, so its ctrl entries written at the policy step hold until the next."""
+def _plan(robot) -> tuple[list, list, list]:
+    """What ``_run_parts`` runs, built at each policy step after the goals are set: (arm controller,
+    base-centre site id) pairs for ``update_state``; for every enabled part in robosuite's order,
+    (run, actuator indexes, low, high), ``run`` being its run_controller (the fast body directly
+    where the fast class applies: its conditions hold until the next goal); and the same for the
+    parts rerun at substeps, which leaves out the held ones: their output is a function of their
+    goal alone, so their ctrl entries written at the policy step hold until the next."""
     cc = robot.composite_controller
     origins = []
     for arm in cc.arms:
         c = cc.part_controllers[arm]
         origins.append((c, robot.sim.model.site_name2id(f"{c.naming_prefix}{c.part_name}_center")))
     ranges = _ctrl_ranges(robot)
-    parts = []
+    parts, rerun = [], []
     for part, c in cc.part_controllers.items():
         if robot._enabled_parts.get(part, False):
-            held = isinstance(c, GOAL_ONLY) and getattr(c, "interpolator", None) is None
-            parts.append((c, *ranges[part], held))
-    return origins, parts
+            run = c._clo_run if getattr(type(c), FLAG, False) and c._fast_ok() else c.run_controller
+            parts.append((run, *ranges[part]))
+            if not (isinstance(c, GOAL_ONLY) and getattr(c, "interpolator", None) is None):
+                rerun.append(parts[-1])
+    return origins, parts, rerun
 
 
 class FastWheeledRobot(WheeledRobot):
@@ -117,15 +122,14 @@ class FastWheeledRobot(WheeledRobot):
         plan = self.__dict__.get("_clo_plan")
         if plan is None:
             plan = self.__dict__["_clo_plan"] = _plan(self)
-        origins, parts = plan
+        origins, parts, rerun = plan
         data = self.sim.data._data
         site_xpos, site_xmat, ctrl = data.site_xpos, data.site_xmat, data.ctrl
         for controller, site_id in origins:
             controller.update_origin(np.array(site_xpos[site_id]), np.array(site_xmat[site_id].reshape([3, 3])))
-        for controller, idx, low, high, held in parts:
-            if policy_step or not held:
-                # np.clip's values without its wrappers (minimum of maximum, NaN included)
-                ctrl[idx] = np.minimum(np.maximum(controller.run_controller(), low), high)
+        for run, idx, low, high in parts if policy_step else rerun:
+            # np.clip's values without its wrappers (minimum of maximum, NaN included)
+            ctrl[idx] = np.minimum(np.maximum(run(), low), high)
 
 
 _FAST = {
