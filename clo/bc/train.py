@@ -185,8 +185,8 @@ def _loader(dataset: Path, config, cameras: list[str], size: int) -> DataLoader:
 def _seed(seed: int, device: str) -> None:
     np.random.seed(seed)
     torch.manual_seed(seed)
-    if device == "cpu":  # one thread per core this process may use
-        torch.set_num_threads(max(1, len(os.sched_getaffinity(0))))
+    if device == "cpu":  # half the cores: on a shared 2-core machine 2 threads ran a step ~6x slower than 1
+        torch.set_num_threads(max(1, len(os.sched_getaffinity(0)) // 2))
 
 
 def train_bc(
