@@ -222,7 +222,7 @@ class BCMethodConfig(MethodConfig):
     name: str = "bc"
     schedule: str = "cpu"            # the schedule's name, recorded in run.json
     epochs: int = 10
-    steps_per_epoch: Optional[int] = None  # gradient steps per epoch (None: one pass over the demos)
+    steps_per_epoch: Optional[int] = 50  # gradient steps per epoch (None: one pass over the demos)
     batch_size: int = 16
     image_size: int = 64             # the cameras' frames are block-mean downsampled to this size
     context_length: int = 10         # frames the transformer sees
@@ -233,6 +233,7 @@ class BCMethodConfig(MethodConfig):
     lr: float = 1e-4
     device: str = "cpu"
     num_data_workers: int = 0
+    keep_checkpoints: Optional[int] = 2  # newest epoch checkpoints kept (None: all; a full-schedule one is ~0.6 GB)
     cameras: list = field(default_factory=lambda: [
         "robot0_agentview_left_image", "robot0_agentview_right_image", "robot0_eye_in_hand_image"])
     low_dim: list = field(default_factory=lambda: [
@@ -259,6 +260,12 @@ class BCMethodConfig(MethodConfig):
             raise ConfigError("method=bc learns from demonstrations only; use ref=none")
         if self.epochs < 1 or self.batch_size < 1 or self.context_length < 1:
             raise ConfigError("method.epochs, method.batch_size and method.context_length must be >= 1")
+        if self.device.startswith("cuda"):
+            import torch
+
+            if not torch.cuda.is_available():
+                raise ConfigError(f"method.device={self.device} but torch sees no GPU here; use method.device=cpu "
+                                  f"(the reduced schedule, method=bc) or run on a machine with one")
         if job.obs.height % self.image_size or job.obs.width % self.image_size:
             raise ConfigError(f"method.image_size={self.image_size} must divide obs.height={job.obs.height} and "
                               f"obs.width={job.obs.width} (frames are downsampled by block means)")

@@ -27,6 +27,7 @@ def bc_run(compose, tmp_path_factory):
     return root / "run", summary, root
 
 
+@pytest.mark.slow  # demos with cameras every step, training, a sandboxed torch policy: ~2.5 min
 def test_bc_run_trains_freezes_and_tests_in_the_sandbox(bc_run):
     run, summary, _ = bc_run
     info = json.loads((run / "run.json").read_text())
@@ -42,6 +43,7 @@ def test_bc_run_trains_freezes_and_tests_in_the_sandbox(bc_run):
     assert summary["test_episodes"] == 1
 
 
+@pytest.mark.slow  # demos with cameras every step, training, a sandboxed torch policy: ~2.5 min
 def test_bc_run_resumes_without_training_again(bc_run, compose):
     run, _, root = bc_run
     before = json.loads((run / "run.json").read_text())["bc"]["train_s"]
@@ -50,6 +52,7 @@ def test_bc_run_resumes_without_training_again(bc_run, compose):
     assert json.loads((run / "run.json").read_text())["bc"]["train_s"] == before
 
 
+@pytest.mark.slow  # demos with cameras every step, training, a sandboxed torch policy: ~2.5 min
 def test_table1_shows_the_measured_bc_row(bc_run):
     from multirun_analysis.load import load_runs
     from multirun_analysis.tables import table1

@@ -77,7 +77,8 @@ def run_bc(ctx: RunContext) -> dict:
     method, rec = ctx.cfg.method, ctx.recorder
     dataset = record_bc_demos(ctx, method)
     trained = train_bc(dataset, ctx.run_dir / "bc", schedule_of(method), list(method.cameras),
-                       list(method.low_dim), seed=ctx.cfg.seed + ctx.cfg.replicate, progress=ctx.cfg.runtime.progress)
+                       list(method.low_dim), seed=ctx.cfg.seed + ctx.cfg.replicate, progress=ctx.cfg.runtime.progress,
+                       keep_checkpoints=method.keep_checkpoints)
     rec.write_run_json(model_id="BC-Transformer (robomimic)", bc={
         "schedule": schedule_of(method), "train_s": trained["train_s"], "epochs": trained["epochs"],
         "parameters": trained["parameters"], "demos": len(ctx.cases["train"]),
