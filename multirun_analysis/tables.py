@@ -83,12 +83,18 @@ def _probe_rows(it: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
             for model, label in PROBES.items() if (it["model"] == model).any()]
 
 
+BC_LABEL = "BC-Transformer-{demos} (measured, robomimic)"  # method=bc rows
+BC_NOTE = ("BC-Transformer-N (measured, robomimic): robomimic's BC-Transformer trained per task on the run's "
+           "N Train demos (three RGB views + proprioception), its last checkpoint run on the Test cases in the "
+           "policy sandbox; each run's schedule is in its run.json (bc.schedule).")
+
+
 def _bc_rows(bc: pd.DataFrame, notes: list[str] | None) -> list[MethodRow]:
     """method=bc runs: robomimic's BC-Transformer trained on each run's demos, one row per demo count."""
     rows = []
     for demos in sorted(set(bc["train_cases"].dropna().astype(int))):
         mine = bc[bc["train_cases"] == demos]
-        rows.append(_counted(f"BC-Transformer-{demos} (measured, robomimic)", "ours", model_and_agent(mine),
+        rows.append(_counted(BC_LABEL.format(demos=demos), "ours", model_and_agent(mine),
                              per_run_counts(mine, "selected", notes)))
     return rows
 
@@ -132,6 +138,8 @@ def _table1_notes(spec: list[MethodRow], tasks: list[str]) -> list[str]:
     notes += [f"{r.label}: {r.calls:.1f} LLM calls per Test episode on average."
               for r in spec if not math.isnan(r.calls)]
     notes += model_notes(r.model for r in spec if r.source == "ours")
+    if any(r.label.endswith(BC_LABEL.split("}")[1]) for r in spec):
+        notes.append(BC_NOTE)
     if any(r.source == "probe" for r in spec):
         notes.append(PROBE_NOTE)
     if any(r.source == "reported" for r in spec):
