@@ -15,7 +15,15 @@ still compute every control input; what goes is work whose result is constant or
 - the composite controller's ``update_state`` looks the arm's base-centre site up by name twice
   per substep: the id is cached;
 - the arm's OSC and the torso's joint-position controller run at every substep with less Python
-  around robosuite's kernels (:mod:`clo.sim.fast_control`).
+  around robosuite's kernels (:mod:`clo.sim.fast_control`);
+- the proprioception buffers ``WheeledRobot.control`` fills at each policy step (``recent_qpos``,
+  ``recent_ee_pose``, ``recent_ee_acc``, ...) feed robosuite's observables and rewards, which clo
+  does not read: not filled;
+- :func:`advance` is ``MujocoEnv.step`` for ``KitchenEnv.step_action``: ``mj_step1``, the robot's
+  control, ``mj_step2`` per substep, without robosuite's wrappers, observables and reward.
+
+robosuite's goals (``set_goal`` of every part) are still set by robosuite's own code at each policy
+step.
 
 Each replacement does the same floating-point operations on the same arrays, so the control inputs
 are bit-identical (``tests/test_sim_speed.py`` compares against the stock path). The robot and
