@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
+import clo.bc  # noqa: E402,F401  first: marks triton absent before torch loads (clo/bc/__init__.py)
 pytest.importorskip("robomimic")
 
 from clo.demos import hdf5  # noqa: E402

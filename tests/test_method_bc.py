@@ -12,6 +12,7 @@ from clo.job.records import read_results
 from clo.job.runner import run_job
 from clo.job.validate import validate
 
+import clo.bc  # noqa: E402,F401  first: marks triton absent before torch loads (clo/bc/__init__.py)
 pytest.importorskip("robomimic")
 
 TINY = ["method=bc", "task=turn_off_sink_faucet", "split.train=2", "split.val=0", "split.test=1", "task.horizon=30",
