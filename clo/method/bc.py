@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import shutil
 from pathlib import Path
 
@@ -57,7 +58,10 @@ def freeze_package(ctx: RunContext, checkpoint: Path, method: BCMethodConfig) ->
     shutil.rmtree(pkg, ignore_errors=True)
     pkg.mkdir(parents=True)
     shutil.copy2(PACKAGE_FILES / "policy.py", pkg / "policy.py")
-    shutil.copy2(checkpoint, pkg / "checkpoint.pth")
+    try:  # the checkpoint is tens of MB (GBs on the full schedule): a second name, not a copy
+        os.link(checkpoint, pkg / "checkpoint.pth")
+    except OSError:
+        shutil.copy2(checkpoint, pkg / "checkpoint.pth")
     return pkg
 
 
@@ -75,12 +79,12 @@ def run_bc(ctx: RunContext) -> dict:
     from clo.bc.train import train_bc  # torch and robomimic load only for this method
 
     method, rec = ctx.cfg.method, ctx.recorder
-    dataset = record_bc_demos(ctx, method)
-    trained = train_bc(dataset, ctx.run_dir / "bc", schedule_of(method), list(method.cameras),
+    dataset, schedule = record_bc_demos(ctx, method), schedule_of(method)
+    trained = train_bc(dataset, ctx.run_dir / "bc", schedule, list(method.cameras),
                        list(method.low_dim), seed=ctx.cfg.seed + ctx.cfg.replicate, progress=ctx.cfg.runtime.progress,
                        keep_checkpoints=method.keep_checkpoints)
     rec.write_run_json(model_id="BC-Transformer (robomimic)", bc={
-        "schedule": schedule_of(method), "train_s": trained["train_s"], "epochs": trained["epochs"],
+        "schedule": schedule, "train_s": trained["train_s"], "epochs": trained["epochs"],
         "parameters": trained["parameters"], "demos": len(ctx.cases["train"]),
         "checkpoint": str(Path(trained["checkpoint"]).relative_to(ctx.run_dir))})
     pkg = freeze_package(ctx, Path(trained["checkpoint"]), method)
