@@ -5,6 +5,7 @@ of the wrong type fails at start with OmegaConf's message naming the key and its
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar, Optional
@@ -391,9 +392,10 @@ class CloConfig:
     policy: Optional[str] = None           # method=evaluate: the policy package to score
     split_name: str = "test"               # method=evaluate: which split to score
     archive_root: str = "outputs/archives" # where source runs export initial4/ and best4/
-    #: the archive version of this replicate: source replicate r exports to it, transfer replicate r
-    #: reads it (ref=initial4|best4 point into it), so replicates never share a source run
-    archive_dir: str = "${archive_root}/r${replicate}"
+    #: the archive version of this writer (model and agent, ``archive_writer``) and replicate: source
+    #: replicate r exports to it, transfer replicate r reads it (ref=initial4|best4 point into it), so
+    #: replicates never share a source run and two models' implementations never mix
+    archive_dir: str = "${archive_root}/${clo.archive_writer:${model.name},${model.model},${agent._target_}}/r${replicate}"
     export_archive: bool = True            # source runs with ref=none and obs=full export to archive_root
     archive_autobuild: bool = True         # ref=initial4|best4 with no archive: run the source tasks first
     resume: bool = True
@@ -406,7 +408,20 @@ class CloConfig:
         return family_seed_base(self.split.family, self.replicate)
 
 
+def archive_writer(model_name: str, model_string: Optional[str], agent_target: str) -> str:
+    """The path component naming who wrote an archive version: the model option, or its litellm
+    model string, then the agent scaffold where the model does not imply it (``synth``,
+    ``openai-gpt-4.1_tools``, ``openai-gpt-4.1_mini_swe_agent``); characters other than
+    letters, digits, ``.``, ``_`` and ``-`` become ``-``."""
+    options = [c for c in AgentConfig.__subclasses__() if getattr(c, "_target_", None) == agent_target]
+    agent = options[0].option if options else agent_target.rsplit(".", 1)[-1]
+    parts = [model_string or model_name] + ([] if agent == model_name else [agent])
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", "_".join(parts))
+
+
 def register_configs() -> None:
+    if not OmegaConf.has_resolver("clo.archive_writer"):
+        OmegaConf.register_new_resolver("clo.archive_writer", archive_writer)
     cs = ConfigStore.instance()
     cs.store(name="clo_schema", node=CloConfig)
     cs.store(group="agent", name="synth_schema", node=SynthAgentConfig)

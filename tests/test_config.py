@@ -78,7 +78,7 @@ def test_the_users_sweep_line_composes(compose):
             cfg = compose([f"obs={obs}", f"ref={ref}"])
             assert cfg.obs.option == obs and cfg.ref.name == ref
             if ref != "none":
-                assert cfg.ref.archive.endswith(f"archives/r0/{ref}")
+                assert cfg.ref.archive.endswith(f"archives/synth/r0/{ref}")
 
 
 def test_the_archive_version_and_the_cases_follow_the_replicate(compose):
@@ -86,8 +86,8 @@ def test_the_archive_version_and_the_cases_follow_the_replicate(compose):
     from clo.config import job_config
     from clo.sim.cases import family_seed_base
     jobs = [job_config(compose([f"replicate={r}", "ref=best4"])) for r in (0, 1, 2)]
-    assert [j.ref.archive for j in jobs] == [f"outputs/archives/r{r}/best4" for r in (0, 1, 2)]
-    assert [j.archive_dir for j in jobs] == [f"outputs/archives/r{r}" for r in (0, 1, 2)]
+    assert [j.ref.archive for j in jobs] == [f"outputs/archives/synth/r{r}/best4" for r in (0, 1, 2)]
+    assert [j.archive_dir for j in jobs] == [f"outputs/archives/synth/r{r}" for r in (0, 1, 2)]
     assert len({j.seed_base for j in jobs}) == 3
     assert jobs[0].seed_base == family_seed_base("dev", 0) == 0  # today's dev cases
     # the conditions of one replicate share its cases (paired comparisons)
@@ -153,7 +153,7 @@ def test_preset_paths_follow_a_moved_sweep(conf_dir, tmp_path, preset, key, unde
     HydraConfig.instance().set_config(cfg)
     assert OmegaConf.select(cfg, key) == f"{moved}/{under}"
     if preset == "smoke":
-        assert cfg.ref.archive == f"{moved}/archives/r0/best4"
+        assert cfg.ref.archive == f"{moved}/archives/synth/r0/best4"
 
 
 def test_each_method_option_has_its_own_typed_schema(compose):
@@ -171,6 +171,29 @@ def test_each_method_option_has_its_own_typed_schema(compose):
         job_config(compose(["method=online", "method.calls_per_episode=0"]))
 
 
+def test_each_model_and_agent_gets_its_own_archive_version(compose, tmp_path):
+    """Source runs of two models (or one model under two agents) never export into one archive
+    version; an archive_dir pointed at another writer's version is refused at export, naming both."""
+    from clo import archive
+    from clo.config import job_config
+    dirs = {o: job_config(compose(list(o))).archive_dir for o in
+            [(), ("model=openai",), ("model=openai", "agent=mini_swe_agent"), ("model=openai", "model.model=openai/gpt-4.1"),
+             ("model=anthropic",)]}
+    assert dirs[()] == "outputs/archives/synth/r0"
+    assert dirs[("model=openai", "model.model=openai/gpt-4.1")] == "outputs/archives/openai-gpt-4.1_tools/r0"
+    assert len(set(dirs.values())) == len(dirs)
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "policy.py").write_text("A = 1\n")
+    synth = {"model": "synth", "model_string": None, "agent": "synth"}
+    archive.export(tmp_path / "best4", "OpenDrawer", pkg, {"run_id": "a", **synth})
+    archive.export(tmp_path / "best4", "TurnOnMicrowave", pkg, {"run_id": "b", **synth})  # same writer: fine
+    gpt = {"model": "openai", "model_string": "openai/gpt-4.1", "agent": "tools"}
+    with pytest.raises(archive.ArchiveConflict, match=r"written by .*synth.*openai/gpt-4.1.*archive_dir"):
+        archive.export(tmp_path / "best4", "OpenDrawer", pkg, {"run_id": "c", **gpt})
+    assert archive.writers(archive.read_manifest(tmp_path / "best4")) == [synth]
+
+
 def test_archive_source_runs_are_composed(compose):
     """The archive builder's source-run config: composed with the source conditions, the rest
     (split, budget, model, runtime, ...) taken from the config that needs the archive."""
@@ -184,4 +207,4 @@ def test_archive_source_runs_are_composed(compose):
     assert (src.split.name, src.budget.generations, src.runtime.workers) == ("ablation", 2, 2)
     # replicate 2's archive is built from replicate 2's source cases, into its own version
     assert (src.experiment, src.replicate, src.export_archive) == ("archive_build", 2, True)
-    assert src.archive_dir == job_config(cfg).archive_dir == "outputs/archives/r2"
+    assert src.archive_dir == job_config(cfg).archive_dir == "outputs/archives/synth/r2"

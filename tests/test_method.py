@@ -50,7 +50,7 @@ def test_generated_policy_is_plain_code_without_simulator_access(tiny_run):
 
 def test_archive_exported_with_manifest(tiny_run):
     run, summary, root = tiny_run
-    version = root / "archives" / "r0"  # replicate 0's archive version
+    version = root / "archives" / "synth" / "r0"  # synth's replicate-0 archive version
     for kind in ("initial4", "best4"):
         manifest = json.loads((version / kind / "manifest.json").read_text())
         rec = manifest["tasks"]["OpenDrawer"]
@@ -213,19 +213,27 @@ def test_a_run_whose_set_up_fails_is_marked_failed(compose, tmp_path, monkeypatc
 
 
 class TracingEvaluator:
-    """Simulates nothing: an episode of case c succeeds when c.index is even; its trace is c's."""
+    """Simulates nothing: an episode of case c succeeds when c.index is even; its trace is c's.
+    ``stop_after=k``: interrupted (KeyboardInterrupt) after k episodes."""
 
-    def __init__(self, error_kind=""):
-        self.calls, self.error_kind = [], error_kind
+    def __init__(self, error_kind="", stop_after=None):
+        self.calls, self.error_kind, self.stop_after = [], error_kind, stop_after
 
-    def run(self, policy_dir, interface, cases, label, video_dir=None):
+    def run(self, policy_dir, interface, cases, label, video_dir=None, on_result=None):
         from clo.runtime.episode import EpisodeResult
 
         self.calls.append((label, [c.index for c in cases]))
-        return [EpisodeResult(case=c, success=c.index % 2 == 0, steps=10 + c.index, horizon=50,
-                              error_kind=self.error_kind, sim_s=0.5,
-                              trace={"eef_pos": np.full((3, 3), float(c.index)), "phase": ["reach", "grasp", ""]})
-                for c in cases]
+        results = []
+        for c in cases:
+            if self.stop_after is not None and len(results) == self.stop_after:
+                raise KeyboardInterrupt  # the run is interrupted mid-evaluation
+            results.append(EpisodeResult(case=c, success=c.index % 2 == 0, steps=10 + c.index, horizon=50,
+                                         error_kind=self.error_kind, sim_s=0.5,
+                                         trace={"eef_pos": np.full((3, 3), float(c.index)),
+                                                "phase": ["reach", "grasp", ""]}))
+            if on_result is not None:
+                on_result(results[-1])
+        return results
 
 
 def test_a_sweep_shares_episodes_of_byte_identical_packages(compose, tmp_path):
@@ -262,3 +270,37 @@ def test_a_sweep_shares_episodes_of_byte_identical_packages(compose, tmp_path):
     assert run("r4", "A = 1\n", cases=more)[1] == [("g1 train", [3])]                # only the new case
     run("r5", "B = 1\n", evaluator=TracingEvaluator(error_kind="timeout"))
     assert run("r6", "B = 1\n")[1] == [("g1 train", [0, 1, 2])]                      # timeouts not kept
+
+
+def test_an_interrupted_evaluation_resumes_with_the_episodes_it_had_left(compose, tmp_path):
+    """The run's episode journal (run_dir/episodes/): a Test evaluation killed after 2 of its 5
+    episodes simulates only the other 3 when the run resumes, and returns all 5 in case order;
+    run.json says how many were resumed. A changed package is simulated in full."""
+    from clo.method.setup import RunContext
+    from clo.runtime.episode_cache import EpisodeCache
+    from clo.sim.cases import make_cases
+
+    cfg = job_config(compose([]))
+    cases = {"test": make_cases("OpenDrawer", "test", 5)}
+    pkg = tmp_path / "run" / "policy"
+    pkg.mkdir(parents=True)
+    (pkg / "policy.py").write_text("A = 1\n")
+
+    def attempt(evaluator):
+        recorder = InfoRecorder()
+        journal = EpisodeCache(tmp_path / "run" / "episodes", {"task": "OpenDrawer"}, code_bound=False)
+        ctx = RunContext(cfg, tmp_path / "run", "run", tmp_path, recorder, None, evaluator, {}, cases,
+                         episode_journal=journal)
+        return ctx.evaluate(pkg, "test", "g1 test"), recorder.info
+
+    with pytest.raises(KeyboardInterrupt):
+        attempt(TracingEvaluator(stop_after=2))
+    resumed = TracingEvaluator()
+    results, info = attempt(resumed)
+    assert resumed.calls == [("g1 test", [2, 3, 4])] and info["episodes_resumed"] == {"g1 test": 2}
+    assert [r.case.index for r in results] == [0, 1, 2, 3, 4]
+    assert [r.success for r in results] == [True, False, True, False, True]
+    (pkg / "policy.py").write_text("A = 2\n")
+    changed = TracingEvaluator()
+    attempt(changed)
+    assert changed.calls == [("g1 test", [0, 1, 2, 3, 4])]

@@ -1,6 +1,7 @@
 """The software archive: frozen implementations from source tasks, read-only for later agents.
 
-An archive version is one replicate's: ``<archive_root>/r<replicate>/`` (``archive_dir``). Its
+An archive version is one writer's (model and agent) and one replicate's:
+``<archive_root>/<writer>/r<replicate>/`` (``archive_dir``; ``clo.config.archive_writer``). Its
 ``initial4/`` holds the first executable policy of each source task and ``best4/`` the
 Validation-selected one; each has ``manifest.json`` and ``<Task>/policy/``. Source replicate r
 exports to version r and transfer replicate r reads it, so transfer replicates are independent. Exports are serialised with a file lock so parallel sweep jobs can share it.
@@ -53,10 +54,36 @@ def policy_path(archive: Path, task: str) -> Path:
     return Path(archive) / task / "policy"
 
 
+#: the keys of an export record that name who wrote it; one archive version has one writer
+WRITER_KEYS = ("model", "model_string", "agent")
+
+
+class ArchiveConflict(RuntimeError):
+    pass
+
+
+def writers(manifest: dict) -> list[dict]:
+    """The distinct writers (model, model string, agent) of a manifest's implementations."""
+    found = []
+    for entry in manifest["tasks"].values():
+        writer = {k: entry.get(k) for k in WRITER_KEYS}
+        if writer not in found:
+            found.append(writer)
+    return found
+
+
 def export(archive: Path, task: str, policy_dir: Path, record: dict) -> dict:
-    """Copy a frozen policy package into the archive and update its manifest."""
+    """Copy a frozen policy package into the archive and update its manifest. An archive version
+    holds one writer's implementations: exporting another model's or agent's is an error."""
     archive = Path(archive)
     with _locked(archive):
+        writer = {k: record.get(k) for k in WRITER_KEYS}
+        others = [w for w in writers(read_manifest(archive)) if w != writer]
+        if others:
+            raise ArchiveConflict(
+                f"the archive {archive} holds implementations written by {others[0]}; this run "
+                f"({writer}) would mix its own into them. Leave archive_dir at its default (one version "
+                f"per model and agent) or point archive_dir/archive_root elsewhere.")
         dst = policy_path(archive, task)
         shutil.rmtree(dst, ignore_errors=True)
         shutil.copytree(policy_dir, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))

@@ -24,7 +24,7 @@ log = logging.getLogger("clo")
 #: what a finished run returns when it is run again (from its run.json)
 SUMMARY_KEYS = ("outcome", "selected_generation", "first_executable_generation", "test_successes", "test_episodes")
 #: what a run started over (resume=false) loses
-STARTED_OVER = ("generations", "workspace", "selected", "test", "scratch")
+STARTED_OVER = ("generations", "workspace", "selected", "test", "scratch", "episodes")
 
 
 class ResumeError(RuntimeError):

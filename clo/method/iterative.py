@@ -258,7 +258,7 @@ def export_to_archive(ctx: RunContext, first: Candidate, selected: Candidate) ->
         record = {"run_id": ctx.run_id, "run_dir": str(ctx.run_dir), "generation": cand.generation,
                   "val_successes": cand.val_successes, "val_episodes": cand.val_episodes,
                   "train_successes": cand.train_successes, "train_episodes": cand.train_episodes,
-                  "model": cfg.model.name, "agent": cfg.agent.option}
+                  "model": cfg.model.name, "model_string": cfg.model.model, "agent": cfg.agent.option}
         manifest = archive.export(ctx.archive_dir / kind, cfg.task.name,
                                   generation_dir(ctx.run_dir, cand.generation) / "policy", record)
         out[kind] = {"path": str(ctx.archive_dir / kind), "version": manifest["version"]}

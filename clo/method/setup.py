@@ -43,6 +43,8 @@ class RunContext:
 
     #: episodes shared with the sweep's other runs (``runtime.episode_cache``), or None
     episode_cache: EpisodeCache | None = None
+    #: this run's own episodes, kept as each one ends (``run_dir/episodes/``; None without ``resume``)
+    episode_journal: EpisodeCache | None = None
 
     def evaluate(self, policy_dir: Path, split: str, label: str, video_dir: Path | None = None,
                  frame_cameras: tuple[str, ...] = ()):
@@ -50,9 +52,11 @@ class RunContext:
         code and its case, so a package byte-identical to one already evaluated on this split
         (a generation the agent left unchanged) reuses those results instead of re-simulating
         them (``runtime.reuse_identical_evaluations``); the reuse is logged and kept in run.json.
-        With ``runtime.episode_cache``, episodes another run of the sweep simulated for the same
-        package and case are taken from there (run.json ``episodes_from_cache``). ``frame_cameras``:
-        key frames per episode (Train feedback; such an evaluation bypasses the episode cache)."""
+        Episodes this run finished before an interruption come from its journal (run.json
+        ``episodes_resumed``); with ``runtime.episode_cache``, episodes another run of the sweep
+        simulated for the same package and case come from there (``episodes_from_cache``).
+        ``frame_cameras``: key frames per episode (Train feedback; such an evaluation, and one that
+        records videos, bypasses both stores)."""
         digest = policy_digest(policy_dir)
         key = (digest, split)
         if self.cfg.runtime.reuse_identical_evaluations and key in self.evaluated:
@@ -62,22 +66,28 @@ class RunContext:
             self.recorder.write_run_json(reused_evaluations=reused)
             return list(results)
         video = video_dir if self.cfg.runtime.video else None
-        cases, cache = self.cases[split], self.episode_cache if video is None and not frame_cameras else None
-        cached = {}
-        if cache is not None:
-            cached = {i: r for i, c in enumerate(cases) if (r := cache.get(digest, c)) is not None}
-        todo = [c for i, c in enumerate(cases) if i not in cached]
+        stores = [] if video is not None or frame_cameras else \
+            [(s, n) for s, n in ((self.episode_journal, "episodes_resumed"), (self.episode_cache, "episodes_from_cache"))
+             if s is not None]
+        cases, found = self.cases[split], {}
+        for store, record in stores:
+            hits = {i: r for i, c in enumerate(cases) if i not in found and (r := store.get(digest, c)) is not None}
+            found.update(hits)
+            if hits:
+                log.info("%s: %d of %d episodes taken from %s", label, len(hits), len(cases), store.root)
+                self.recorder.write_run_json(**{record: dict(self.recorder.info.get(record) or {}, **{label: len(hits)})})
+        todo = [c for i, c in enumerate(cases) if i not in found]
+
+        def keep(result) -> None:  # as each episode ends, so an interruption loses only those in flight
+            for store, _ in stores:
+                store.put(digest, result)
+
         keys = {"frame_cameras": tuple(frame_cameras)} if frame_cameras else {}
+        if stores:
+            keys["on_result"] = keep
         fresh = self.evaluator.run(policy_dir, self.interface, todo, label, video_dir=video, **keys) if todo else []
-        if cache is not None:
-            for r in fresh:
-                cache.put(digest, r)
         simulated = iter(fresh)
-        results = [cached[i] if i in cached else next(simulated) for i in range(len(cases))]
-        if cached:
-            log.info("%s: %d of %d episodes taken from the episode cache %s", label, len(cached), len(cases), cache.root)
-            from_cache = dict(self.recorder.info.get("episodes_from_cache") or {}, **{label: len(cached)})
-            self.recorder.write_run_json(episodes_from_cache=from_cache)
+        results = [found[i] if i in found else next(simulated) for i in range(len(cases))]
         self.evaluated[key] = (label, list(results))
         return results
 
@@ -118,13 +128,16 @@ def make_context(job: CloConfig, run_dir: Path, run_id: str, config_digest: str,
         prepare_workspace(ctx, job.task, job.obs, job.runtime.progress)
         if job.method.reads_references and job.ref.reads_archive:
             give_references(ctx, job.ref, absolute(job.ref.archive, original_cwd))
+    episode_context = {
+        "task": task.name, "horizon": job.task.horizon, "obs": asdict(job.obs),
+        "sandbox": {**{k: getattr(job.runtime, k) for k in ("sandbox", "memory_mb", "step_timeout_s",
+                                                             "init_timeout_s", "episode_timeout_s")},
+                    "backend": sandbox["backend"]},
+        "interface": interface}
     if job.runtime.episode_cache:
-        ctx.episode_cache = EpisodeCache(absolute(job.runtime.episode_cache, original_cwd), {
-            "task": task.name, "horizon": job.task.horizon, "obs": asdict(job.obs),
-            "sandbox": {**{k: getattr(job.runtime, k) for k in ("sandbox", "memory_mb", "step_timeout_s",
-                                                                 "init_timeout_s", "episode_timeout_s")},
-                        "backend": sandbox["backend"]},
-            "interface": interface})
+        ctx.episode_cache = EpisodeCache(absolute(job.runtime.episode_cache, original_cwd), episode_context)
+    if job.resume:
+        ctx.episode_journal = EpisodeCache(run_dir / "episodes", episode_context, code_bound=False)
     return ctx
 
 
@@ -165,7 +178,8 @@ def give_references(ctx: RunContext, ref: RefConfig, ref_dir: Path) -> None:
     link_archive(ctx.workspace, ref_dir)
     ctx.recorder.write_run_json(archive_read={"path": str(ref_dir), "replicate": ctx.cfg.replicate,
                                               "version": manifest.get("version"),
-                                              "tasks": sorted(manifest["tasks"])})
+                                              "tasks": sorted(manifest["tasks"]),
+                                              "writers": archive.writers(manifest)})
 
 
 def link_archive(ws: Workspace, archive_dir: Path) -> None:

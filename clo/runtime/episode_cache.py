@@ -6,9 +6,13 @@ reads, clo's own source and the simulator's versions. A run whose policy is byte
 another run already evaluated on a case (the replicates of a deterministic agent; a reference
 condition that reused nothing) takes that episode from here instead of simulating it again.
 
-Entries are ``.npz`` files (one per episode, written atomically, read with ``allow_pickle=False``:
-nothing in the cache can run code in this process). Runs that record videos, and Train evaluations
-with key frames, bypass the cache.
+Entries are ``.npz`` files (one per episode, written atomically as each episode ends, read with
+``allow_pickle=False``: nothing in the cache can run code in this process). Runs that record videos,
+and Train evaluations with key frames, bypass the cache.
+
+The same store, inside a run directory and not bound to clo's code (``code_bound=False``), is the
+run's *episode journal* (``run_dir/episodes/``): an evaluation interrupted after k of its n episodes
+resumes with the n - k it had left, as a resumed run keeps its completed generations.
 """
 from __future__ import annotations
 
@@ -45,9 +49,10 @@ def code_digest() -> str:
 
 
 class EpisodeCache:
-    def __init__(self, root: Path, context: dict):
+    def __init__(self, root: Path, context: dict, code_bound: bool = True):
         self.root = Path(root)
-        blob = json.dumps({"context": context, "code": code_digest()}, sort_keys=True, default=str)
+        code = code_digest() if code_bound else "any"
+        blob = json.dumps({"context": context, "code": code}, sort_keys=True, default=str)
         self.context = hashlib.sha256(blob.encode()).hexdigest()[:32]
 
     def path(self, policy_digest: str, case: Case) -> Path:

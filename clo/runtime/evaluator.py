@@ -17,7 +17,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import fields
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -136,14 +136,16 @@ class Evaluator:
 
     # -- running --------------------------------------------------------------------------
     def run(self, policy_dir: Path, interface: dict, cases: list[Case], label: str,
-            video_dir: Optional[Path] = None, frame_cameras: tuple[str, ...] = ()) -> list[EpisodeResult]:
-        """One episode per case, results in case order. ``video_dir`` (``runtime.video``): then
+            video_dir: Optional[Path] = None, frame_cameras: tuple[str, ...] = (),
+            on_result: Optional[Callable[[EpisodeResult], None]] = None) -> list[EpisodeResult]:
+        """One episode per case, results in case order; ``on_result`` is called with each result as
+        its episode ends (in completion order; the run's episode journal keeps it). ``video_dir`` (``runtime.video``): then
         the Test cases among them worth a video (``clo.runtime.video.example_cases``: the first
         success and the first failure) run again, each writing a rollout MP4 into
         ``video_dir/<package digest>/`` (:meth:`record_videos`); no video otherwise.
         ``frame_cameras``: key frames of these cameras per episode (Train feedback; none by default)."""
         policy_dir = Path(policy_dir).resolve()
-        results = self._episodes(policy_dir, interface, cases, label, None, tuple(frame_cameras))
+        results = self._episodes(policy_dir, interface, cases, label, None, tuple(frame_cameras), on_result)
         if video_dir is not None and cases and cases[0].split == "test":
             examples = example_cases(results)
             out = Path(video_dir).resolve() / package_digest(policy_dir)
@@ -165,7 +167,8 @@ class Evaluator:
         write_index(out_dir, policy_dir, results)
         return results
 
-    def _episodes(self, policy_dir, interface, cases, label, video_dir, frame_cameras) -> list[EpisodeResult]:
+    def _episodes(self, policy_dir, interface, cases, label, video_dir, frame_cameras,
+                  on_result=None) -> list[EpisodeResult]:
         columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("ok {task.fields[ok]}"), TimeElapsedColumn()]
         with Progress(*columns, disable=not self.progress, transient=False) as bar:
@@ -178,6 +181,8 @@ class Evaluator:
                 if r.error:
                     log.info("%s case %s: %s", label, r.case.case_id, r.error)
                 bar.update(tid, advance=1, ok=ok)
+                if on_result is not None:
+                    on_result(r)
 
             if self.workers == 1 or len(cases) <= 1:
                 return self._run_serial(policy_dir, interface, cases, video_dir, done, frame_cameras)
