@@ -117,6 +117,7 @@ def test_too_many_failures_are_a_clear_error(tmp_path, monkeypatch):
     assert calls == []
 
 
+@pytest.mark.slow
 def test_a_run_goes_on_with_the_replaced_train_case(compose, tmp_path, monkeypatch):
     """End to end: the expert 'fails' on Train case 0; the run records case 1's demo instead,
     evaluates Train on case 1 in every generation, finishes, and run.json names the replacement."""

@@ -109,6 +109,7 @@ def test_rerunning_a_no_code_run_skips_it(nocode_run, compose, monkeypatch):
     assert again["outcome"] == "no_executable_policy" and again["test_episodes"] == 2
 
 
+@pytest.mark.slow
 def test_a_mixed_sweep_counts_the_no_code_run_and_lists_the_failed_ones(nocode_run, compose, tmp_path,
                                                                          monkeypatch, capsys):
     """A no-code run next to a normal synth run, a run of the same LLM that did write working code,

@@ -53,6 +53,7 @@ def test_expert_opens_the_drawer_on_fresh_cases(drawer_env):
     assert wins >= 18, f"expert succeeded on {wins}/20"
 
 
+@pytest.mark.slow
 def test_demos_in_robocasa_layout_replay_to_success(drawer_env, tmp_path, monkeypatch):
     path = tmp_path / "demos.hdf5"
     cases = make_cases("OpenDrawer", "train", 2)

@@ -61,6 +61,7 @@ def test_an_archive_without_revisions_changes_nothing(tmp_path):
     assert transfer.reuse(new, arch, lambda _: None) == [] and new == before
 
 
+@pytest.mark.slow
 def test_generated_policy_succeeds_where_no_demo_had_the_drawer(compose, tmp_path):
     """Synthesize from 3 demos, then test on the 2 of 12 Test cases whose handle offset from the
     gripper (in the robot's base frame) is farthest from every demo's, among the cases with the

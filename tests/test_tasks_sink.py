@@ -197,6 +197,7 @@ def test_different_seeds_differ(task):
     assert n_distr <= {1, 2, 3}
 
 
+@pytest.mark.slow
 def test_sides_and_categories_vary():
     env = get_env("PickPlaceCounterToSink")
     sides, cats = set(), set()

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from types import SimpleNamespace
 
+import pytest
+
 from clo.job.records import read_results
 from clo.runtime.video import FRONT_ROWS, VIDEO_FPS, example_cases
 
@@ -47,6 +49,7 @@ def test_example_cases_are_the_first_success_and_the_first_failure():
     assert [r.case.case_id for r in example_cases(results)] == [1]
 
 
+@pytest.mark.slow
 def test_run_records_its_first_failure_and_the_cli_adds_a_case(tmp_path):
     policy, run = tmp_path / "policy", tmp_path / "run"
     policy.mkdir()
