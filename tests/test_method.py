@@ -275,7 +275,8 @@ def test_a_sweep_shares_episodes_of_byte_identical_packages(compose, tmp_path):
 def test_an_interrupted_evaluation_resumes_with_the_episodes_it_had_left(compose, tmp_path):
     """The run's episode journal (run_dir/episodes/): a Test evaluation killed after 2 of its 5
     episodes simulates only the other 3 when the run resumes, and returns all 5 in case order;
-    run.json says how many were resumed. A changed package is simulated in full."""
+    run.json says how many were resumed. A changed package, or the same package in another
+    evaluation (another generation), is simulated in full."""
     from clo.method.setup import RunContext
     from clo.runtime.episode_cache import EpisodeCache
     from clo.sim.cases import make_cases
@@ -304,3 +305,11 @@ def test_an_interrupted_evaluation_resumes_with_the_episodes_it_had_left(compose
     changed = TracingEvaluator()
     attempt(changed)
     assert changed.calls == [("g1 test", [0, 1, 2, 3, 4])]
+    # another evaluation of the same code (another generation) is not served by the journal
+    cfg.runtime.reuse_identical_evaluations = False
+    other = TracingEvaluator()
+    recorder = InfoRecorder()
+    journal = EpisodeCache(tmp_path / "run" / "episodes", {"task": "OpenDrawer"}, code_bound=False)
+    RunContext(cfg, tmp_path / "run", "run", tmp_path, recorder, None, other, {}, cases,
+               episode_journal=journal).evaluate(pkg, "test", "g2 test")
+    assert other.calls == [("g2 test", [0, 1, 2, 3, 4])] and "episodes_resumed" not in recorder.info

@@ -66,12 +66,14 @@ class RunContext:
             self.recorder.write_run_json(reused_evaluations=reused)
             return list(results)
         video = video_dir if self.cfg.runtime.video else None
+        # the journal serves this evaluation (its label) only: another generation's identical code is
+        # the business of reuse_identical_evaluations
         stores = [] if video is not None or frame_cameras else \
-            [(s, n) for s, n in ((self.episode_journal, "episodes_resumed"), (self.episode_cache, "episodes_from_cache"))
-             if s is not None]
+            [(s, k, n) for s, k, n in ((self.episode_journal, f"{label}/{digest}", "episodes_resumed"),
+                                       (self.episode_cache, digest, "episodes_from_cache")) if s is not None]
         cases, found = self.cases[split], {}
-        for store, record in stores:
-            hits = {i: r for i, c in enumerate(cases) if i not in found and (r := store.get(digest, c)) is not None}
+        for store, store_key, record in stores:
+            hits = {i: r for i, c in enumerate(cases) if i not in found and (r := store.get(store_key, c)) is not None}
             found.update(hits)
             if hits:
                 log.info("%s: %d of %d episodes taken from %s", label, len(hits), len(cases), store.root)
@@ -79,8 +81,8 @@ class RunContext:
         todo = [c for i, c in enumerate(cases) if i not in found]
 
         def keep(result) -> None:  # as each episode ends, so an interruption loses only those in flight
-            for store, _ in stores:
-                store.put(digest, result)
+            for store, store_key, _ in stores:
+                store.put(store_key, result)
 
         keys = {"frame_cameras": tuple(frame_cameras)} if frame_cameras else {}
         if stores:

@@ -56,6 +56,7 @@ class EpisodeCache:
         self.context = hashlib.sha256(blob.encode()).hexdigest()[:32]
 
     def path(self, policy_digest: str, case: Case) -> Path:
+        """``policy_digest``: the package's digest (the journal prefixes the evaluation's label)."""
         key = hashlib.sha256(f"{self.context}/{policy_digest}/{case}".encode()).hexdigest()
         return self.root / key[:2] / f"{key}.npz"
 
