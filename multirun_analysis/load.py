@@ -131,10 +131,9 @@ def _identity(meta: dict[str, Any]) -> dict[str, str]:
 
 def _agent_option(target: object) -> str:
     """The ``agent=`` option whose class is ``target`` (a Hydra config's ``agent._target_``)."""
-    from clo.config import AgentConfig  # loads no simulator; only for jobs that never started
+    from clo.agents.config import agent_option  # loads no simulator; only for jobs that never started
 
-    options = {getattr(c, "_target_", None): c.option for c in AgentConfig.__subclasses__()}
-    return options.get(target, "")
+    return agent_option(target)
 
 
 def _hydra_identity(job_dir: Path) -> dict[str, str]:

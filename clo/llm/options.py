@@ -11,7 +11,8 @@ import os
 from dataclasses import fields
 from typing import Any
 
-from clo.config import ClientConfig, MiniSweAgentConfig, ModelConfig, ToolLoopAgentConfig
+from clo.agents.config import MiniSweAgentConfig, ToolLoopAgentConfig
+from clo.config import ClientConfig, ModelConfig
 from clo.llm.errors import SessionStopped
 
 

@@ -3,7 +3,7 @@
 # retries, response cache, model.replay, llm/calls.jsonl); every bash command runs in the policy
 # sandbox (workspace as working directory, archive/ read-only, no network, no API keys). Pick it
 # with an LLM model=: `clo agent=mini_swe_agent model=openai_compatible`. Its options and their
-# defaults: clo.config.MiniSweAgentConfig (agent.tool_calling=false: the text protocol;
+# defaults: clo.agents.config.MiniSweAgentConfig (agent.tool_calling=false: the text protocol;
 # agent.train_images=false for a text-only model).
 defaults:
   - mini_swe_agent_schema

@@ -23,7 +23,7 @@ from typing import Any, Optional
 
 from clo.agents.tools import context
 from clo.agents.tools.agent import MAX_PROMPT_FRAMES, _DefaultBudget
-from clo.config import MiniSweAgentConfig
+from clo.agents.config import MiniSweAgentConfig
 from clo.llm import LLMClient, SessionStopped
 from clo.protocols import AgentTurn, Usage, Workspace
 

@@ -26,7 +26,7 @@ from typing import Any, Optional
 
 from clo.agents.tools import context
 from clo.agents.tools.workspace_tools import SPECS, WorkspaceTools, extract_policy
-from clo.config import ToolLoopAgentConfig
+from clo.agents.config import ToolLoopAgentConfig
 from clo.llm import LLMClient, SessionStopped
 from clo.protocols import AgentTurn, Usage, Workspace
 
