@@ -101,8 +101,13 @@ def count_archive(archive: Path) -> dict[str, BranchCount]:
 
 
 def _label(archive: Path, all_archives: list[Path]) -> str:
+    """The archive's name, or where several share it, its path below their common folder
+    (``r0/best4``, ``r1/best4``)."""
     names = [a.name for a in all_archives]
-    return archive.name if names.count(archive.name) == 1 else str(archive)
+    if names.count(archive.name) == 1:
+        return archive.name
+    common = Path(os.path.commonpath([str(a) for a in all_archives]))
+    return str(archive.relative_to(common)) if archive != common else str(archive)
 
 
 def branch_table(archives: list[Path], notes: list[str] | None = None) -> Table | None:

@@ -78,10 +78,9 @@ def not_counted_table(skipped: list[SkippedRun], counted: int) -> Table:
 def found_archives(dirs: Sequence[str | os.PathLike[str]]) -> list[Path]:
     """initial4/best4 archives (with a manifest) inside the given directories, e.g. a smoke sweep's."""
     out = []
-    for d in dirs:
+    for d in dirs:  # at any depth: a sweep's archives/<writer>/r<replicate>/<kind>/
         for kind in ("initial4", "best4"):
-            out += sorted(p.parent for p in Path(d).glob(f"*/{kind}/manifest.json"))
-            out += sorted(p.parent for p in Path(d).glob(f"{kind}/manifest.json"))
+            out += sorted(p.parent for p in Path(d).rglob(f"{kind}/manifest.json"))
     return list(dict.fromkeys(out))
 
 

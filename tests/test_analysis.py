@@ -441,6 +441,25 @@ def test_branch_counts_cli(source_sweep: Path, tmp_path: Path,
     assert str(out / "branch_counts.csv") in capsys.readouterr().out
 
 
+def test_a_sweeps_archives_are_found_per_writer_and_replicate(tmp_path: Path) -> None:
+    """Without --archive, the archives inside a sweep directory are counted wherever the writer
+    and replicate put them (archives/<writer>/r<replicate>/<kind>/), each labelled by its path
+    below the folder the archives share."""
+    from multirun_analysis.branches import branch_table
+    from multirun_analysis.report import found_archives
+
+    versions = [tmp_path / "archives" / "synth" / f"r{r}" for r in (0, 1)]
+    for version in versions:
+        for kind in ("initial4", "best4"):
+            make_archive(version / kind)
+            (version / kind / "manifest.json").write_text('{"tasks": {}}')
+    (tmp_path / "0_OpenDrawer_full_none_r0" / "generations").mkdir(parents=True)  # a run: no archive
+    found = found_archives([tmp_path])
+    assert found == [v / k for k in ("initial4", "best4") for v in versions]
+    labels = set(branch_table(found).data["archive"])
+    assert labels == {f"r{r}/{k}" for r in (0, 1) for k in ("initial4", "best4")}
+
+
 def test_package_exports() -> None:
     assert callable(multirun_analysis.analyze) and callable(multirun_analysis.load_runs)
 
