@@ -62,11 +62,16 @@ class ArchiveConflict(RuntimeError):
     pass
 
 
+def writer_of(record: dict) -> dict:
+    """Who wrote an export record: its model, model string and agent."""
+    return {k: record.get(k) for k in WRITER_KEYS}
+
+
 def writers(manifest: dict) -> list[dict]:
     """The distinct writers (model, model string, agent) of a manifest's implementations."""
     found = []
     for entry in manifest["tasks"].values():
-        writer = {k: entry.get(k) for k in WRITER_KEYS}
+        writer = writer_of(entry)
         if writer not in found:
             found.append(writer)
     return found
@@ -77,7 +82,7 @@ def export(archive: Path, task: str, policy_dir: Path, record: dict) -> dict:
     holds one writer's implementations: exporting another model's or agent's is an error."""
     archive = Path(archive)
     with _locked(archive):
-        writer = {k: record.get(k) for k in WRITER_KEYS}
+        writer = writer_of(record)
         others = [w for w in writers(read_manifest(archive)) if w != writer]
         if others:
             raise ArchiveConflict(
