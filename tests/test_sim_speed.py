@@ -100,3 +100,14 @@ def test_fast_step_toggles_back_to_stock_classes():
     assert not any(getattr(type(c), "_clo_fast", False) for c in robot.composite_controller.part_controllers.values())
     np.testing.assert_array_equal(robot.action_limits[0], lo)
     np.testing.assert_array_equal(robot.action_limits[1], hi)
+
+
+def test_substeps_run_the_compiled_controllers():
+    """Between policy steps the arm's OSC and the torso run as compiled calls; a silent fallback to
+    the Python bodies would keep the dynamics and lose most of the speed."""
+    env = _env("OpenDrawer", True)
+    env.step_action(np.zeros(ACTION_DIM))
+    writers = env.robots[0]._plan().writers
+    owners = sorted(w.__qualname__.split(".")[0] for w in writers)
+    assert owners == ["FastJointPosition", "FastOSC"], owners
+    assert env.robots[0]._plan().substep_origins == []

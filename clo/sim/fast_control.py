@@ -11,6 +11,10 @@ robosuite's own numba kernels (``opspace_matrices``, ``nullspace_torques``,
 - one ``mj_jacSite`` call per site fills jacp and jacr (robosuite calls it once per quantity:
   four times for the reference site, twice for the base centre), into buffers kept per model.
 
+At the substeps between policy steps, where only the state changes, :meth:`FastOSC.substep_writer`
+and :meth:`FastJointPosition.substep_writer` go further: the whole ``run_controller`` and the ctrl
+write are one compiled call (:mod:`clo.sim.osc_kernel`) that still calls robosuite's kernels.
+
 The results are bit-identical to the stock path (``tests/test_sim_speed.py``). Configurations that
 these replacements do not cover (interpolators, a world input frame, several reference sites,
 coupled OSC) fall back to robosuite's own methods.
@@ -23,6 +27,8 @@ import numpy as np
 from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 from robosuite.controllers.parts.generic.joint_pos import JointPositionController
 from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
+
+from clo.sim import osc_kernel
 
 
 def _block(index) -> slice | None:
@@ -130,6 +136,35 @@ class FastOSC(OperationalSpaceController):
         """OperationalSpaceController.run_controller; :meth:`_clo_run` where ``_fast_ok``."""
         return self._clo_run() if self._fast_ok() else super().run_controller()
 
+    def substep_writer(self, act_index, low, high):
+        """A zero-argument function for the substeps until the next goal: ``run_controller``
+        (with the origin that ``update_state`` just set) and the clipped ``ctrl`` write in one
+        :func:`osc_kernel.osc_substep` call (None where the kernel does not apply). Binds the goal and gains set at this policy
+        step, and MuJoCo's arrays (fixed for the life of one ``MjData``)."""
+        if not (osc_kernel.AVAILABLE and self._fast_ok()):
+            return None
+        buf = _buffers(self, self.ref_name)
+        model, data = buf.model, self.sim.data._data
+        center_id = buf.site_ids[1]
+        (jacp, jacr), (base_jacp, base_jacr) = ((j[:3], j[3:]) for j in buf.jacs)
+        jac_site, full_m, kernel = mujoco.mj_jacSite, mujoco.mj_fullM, osc_kernel.osc_substep
+        floats = [np.ascontiguousarray(v, dtype=np.float64)
+                  for v in (self.goal_pos, self.goal_ori, self.kp, self.kd, self.initial_joint, low, high)]
+        goal_pos, goal_ori, kp, kd, initial_joint, low, high = floats
+        args = (buf.full_mass, data.qpos, data.qvel, data.qfrc_bias, data.site_xpos, data.site_xmat,
+                buf.jacs[0], buf.jacs[1], buf.site_ids[0], center_id, buf.qpos_index, buf.qvel_index,
+                goal_pos, goal_ori, kp, kd, initial_joint, data.ctrl, np.asarray(act_index, dtype=np.int64),
+                low, high)
+        qM, ref_id = data.qM, buf.site_ids[0]
+
+        def write() -> None:
+            jac_site(model, data, jacp, jacr, ref_id)
+            jac_site(model, data, base_jacp, base_jacr, center_id)
+            full_m(model, buf.full_mass, qM)
+            kernel(*args)
+
+        return write
+
     def _clo_run(self):
         """OperationalSpaceController.run_controller (fixed frame, uncoupled, no interpolators)."""
         data = self.sim.data._data
@@ -189,3 +224,25 @@ class FastJointPosition(JointPositionController):
             self.torques = desired_torque
         self.new_update = True
         return self.torques
+
+    def substep_writer(self, act_index, low, high):
+        """As :meth:`FastOSC.substep_writer`, with :func:`osc_kernel.joint_position_substep` (for a
+        single joint, as the PandaOmron's torso; None otherwise)."""
+        if not (osc_kernel.AVAILABLE and self._fast_ok()):
+            return None
+        buf = _buffers(self)
+        if buf.single_madr is None:  # the kernel reads a single dof's mass-matrix entry from qM
+            return None
+        data = self.sim.data._data
+        goal, kp, kd, low, high = (np.ascontiguousarray(v, dtype=np.float64)
+                                   for v in (self.goal_qpos, self.kp, self.kd, low, high))
+        act_index = np.asarray(act_index, dtype=np.int64)
+        qpos, qvel, qfrc_bias, ctrl = data.qpos, data.qvel, data.qfrc_bias, data.ctrl
+        compensate = bool(self.use_torque_compensation)
+        kernel, qM, madr = osc_kernel.joint_position_substep, data.qM, int(buf.single_madr[0, 0])
+
+        def write() -> None:
+            kernel(qM, madr, qpos, qvel, qfrc_bias, buf.qpos_index, buf.qvel_index, goal, kp, kd,
+                   compensate, ctrl, act_index, low, high)
+
+        return write

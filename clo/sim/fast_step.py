@@ -15,7 +15,8 @@ still compute every control input; what goes is work whose result is constant or
 - the composite controller's ``update_state`` looks the arm's base-centre site up by name twice
   per substep: the id is cached;
 - the arm's OSC and the torso's joint-position controller run at every substep with less Python
-  around robosuite's kernels (:mod:`clo.sim.fast_control`);
+  around robosuite's kernels (:mod:`clo.sim.fast_control`), and between policy steps as one
+  compiled call each that calls robosuite's kernels (:mod:`clo.sim.osc_kernel`);
 - the proprioception buffers ``WheeledRobot.control`` fills at each policy step (``recent_qpos``,
   ``recent_ee_pose``, ``recent_ee_acc``, ...) feed robosuite's observables and rewards, which clo
   does not read: not filled;
@@ -33,6 +34,8 @@ Only robosuite 1.5.2's ``WheeledRobot``, ``OperationalSpaceController`` and
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -75,27 +78,62 @@ def _ctrl_ranges(robot) -> dict:
     return cached[1]
 
 
-def _plan(robot) -> tuple[list, list, list]:
-    """What ``_run_parts`` runs, built at each policy step after the goals are set: (arm controller,
-    base-centre site id) pairs for ``update_state``; for every enabled part in robosuite's order,
-    (run, actuator indexes, low, high), ``run`` being its run_controller (the fast body directly
-    where the fast class applies: its conditions hold until the next goal); and the same for the
-    parts rerun at substeps, which leaves out the held ones: their output is a function of their
-    goal alone, so their ctrl entries written at the policy step hold until the next."""
+def _writer(run, idx, low, high, ctrl):
+    """A substep's ctrl write for a part without a compiled one: run_controller, clipped."""
+    def write() -> None:
+        # np.clip's values without its wrappers (minimum of maximum, NaN included)
+        ctrl[idx] = np.minimum(np.maximum(run(), low), high)
+    return write
+
+
+class _Plan(NamedTuple):
+    """What one control step runs, built at its policy step after the goals are set."""
+
+    #: (arm controller, base-centre site id): ``update_state``'s ``update_origin`` calls
+    origins: list
+    #: per enabled part in robosuite's order, (run, actuator indexes, low, high); ``run`` is its
+    #: run_controller (the fast body directly where the fast class applies: its conditions hold
+    #: until the next goal)
+    parts: list
+    #: the substeps' ctrl writers. The held parts are left out (their output is a function of
+    #: their goal alone, so the ctrl entries written at the policy step hold until the next); the
+    #: arm's OSC and the torso use their compiled substep (:mod:`clo.sim.osc_kernel`) where it applies
+    writers: list
+    #: the origins a substep must update: those of arms whose writer reads the controller's
+    #: origin attributes (a compiled one reads the site itself)
+    substep_origins: list
+
+
+def _plan(robot) -> _Plan:
     cc = robot.composite_controller
-    origins = []
+    ranges = _ctrl_ranges(robot)
+    ctrl = robot.sim.data._data.ctrl
+    parts, writers, compiled_parts = [], [], set()
+    for part, c in cc.part_controllers.items():
+        if robot._enabled_parts.get(part, False):
+            fast = getattr(type(c), FLAG, False) and c._fast_ok()
+            run = c._clo_run if fast else c.run_controller
+            parts.append((run, *ranges[part]))
+            if isinstance(c, GOAL_ONLY) and getattr(c, "interpolator", None) is None:
+                continue
+            compiled = c.substep_writer(*ranges[part]) if fast and hasattr(c, "substep_writer") else None
+            if compiled is not None:
+                compiled_parts.add(part)
+            writers.append(compiled or _writer(run, *ranges[part], ctrl))
+    origins, substep_origins = [], []
     for arm in cc.arms:
         c = cc.part_controllers[arm]
         origins.append((c, robot.sim.model.site_name2id(f"{c.naming_prefix}{c.part_name}_center")))
-    ranges = _ctrl_ranges(robot)
-    parts, rerun = [], []
-    for part, c in cc.part_controllers.items():
-        if robot._enabled_parts.get(part, False):
-            run = c._clo_run if getattr(type(c), FLAG, False) and c._fast_ok() else c.run_controller
-            parts.append((run, *ranges[part]))
-            if not (isinstance(c, GOAL_ONLY) and getattr(c, "interpolator", None) is None):
-                rerun.append(parts[-1])
-    return origins, parts, rerun
+        if arm not in compiled_parts:
+            substep_origins.append(origins[-1])
+    return _Plan(origins, parts, writers, substep_origins)
+
+
+def _update_origins(data, origins) -> None:
+    """The composite controller's ``update_state``: each arm's origin from its base-centre site."""
+    site_xpos, site_xmat = data.site_xpos, data.site_xmat
+    for controller, site_id in origins:
+        controller.update_origin(np.array(site_xpos[site_id]), np.array(site_xmat[site_id].reshape([3, 3])))
 
 
 class FastWheeledRobot(WheeledRobot):
@@ -120,24 +158,46 @@ class FastWheeledRobot(WheeledRobot):
             self.__dict__["_clo_plan"] = _plan(self)
         self._run_parts(policy_step)
 
-    def _substep(self) -> None:
-        """``control`` at a substep (no new goal)."""
-        self._run_parts(False)
+    def reset(self, *args, **kwargs):
+        """WheeledRobot.reset; the plan (bound to this ``MjData``'s arrays) goes with the old state."""
+        self.__dict__.pop("_clo_plan", None)
+        return super().reset(*args, **kwargs)
+
+    def _plan(self) -> _Plan:
+        plan = self.__dict__.get("_clo_plan")
+        if plan is None:
+            plan = self.__dict__["_clo_plan"] = _plan(self)
+        return plan
 
     def _run_parts(self, policy_step: bool) -> None:
         """The composite controller's run_controller (update_state, then each enabled part) and the
         clipped ctrl writes; at a substep the held parts are not rerun."""
-        plan = self.__dict__.get("_clo_plan")
-        if plan is None:
-            plan = self.__dict__["_clo_plan"] = _plan(self)
-        origins, parts, rerun = plan
-        data = self.sim.data._data
-        site_xpos, site_xmat, ctrl = data.site_xpos, data.site_xmat, data.ctrl
-        for controller, site_id in origins:
-            controller.update_origin(np.array(site_xpos[site_id]), np.array(site_xmat[site_id].reshape([3, 3])))
-        for run, idx, low, high in parts if policy_step else rerun:
-            # np.clip's values without its wrappers (minimum of maximum, NaN included)
-            ctrl[idx] = np.minimum(np.maximum(run(), low), high)
+        plan, data = self._plan(), self.sim.data._data
+        _update_origins(data, plan.origins)
+        if policy_step:
+            ctrl = data.ctrl
+            for run, idx, low, high in plan.parts:
+                # np.clip's values without its wrappers (minimum of maximum, NaN included)
+                ctrl[idx] = np.minimum(np.maximum(run(), low), high)
+        else:
+            for write in plan.writers:
+                write()
+
+    def substeps(self, model, data, count: int) -> None:
+        """``count`` physics substeps after a policy step: ``mj_step1``, the writers, ``mj_step2``.
+        Only the arms without a compiled writer get ``update_state``'s origin at every substep;
+        every arm gets it after the last (``mj_step2`` leaves site poses as ``mj_step1`` set
+        them), which is where the next policy step's ``set_goal`` reads it."""
+        plan = self._plan()
+        step1, step2, writers, substep_origins = mujoco.mj_step1, mujoco.mj_step2, plan.writers, plan.substep_origins
+        for _ in range(count):
+            step1(model, data)
+            if substep_origins:
+                _update_origins(data, substep_origins)
+            for write in writers:
+                write()
+            step2(model, data)
+        _update_origins(data, plan.origins)
 
 
 _FAST = {
@@ -169,11 +229,7 @@ def advance(env, action: np.ndarray) -> None:
     mujoco.mj_step1(model, data)
     robot.control(action, policy_step=True)
     mujoco.mj_step2(model, data)
-    run_parts, step1, step2 = robot._run_parts, mujoco.mj_step1, mujoco.mj_step2
-    for _ in range(int(env.control_timestep / env.model_timestep) - 1):
-        step1(model, data)
-        run_parts(False)
-        step2(model, data)
+    robot.substeps(model, data, int(env.control_timestep / env.model_timestep) - 1)
     env.cur_time += env.control_timestep
     env.done = (env.timestep >= env.horizon) and not env.ignore_done
 
