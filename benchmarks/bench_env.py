@@ -2,7 +2,8 @@
 ``mujoco.mj_step`` on the same model (the physics limit), for robosuite's stock step path
 (``KitchenEnv.fast_step = False``) and clo's fast path, measured side by side in one process
 (interleaved blocks of steps, so a loaded machine slows all three alike). Also the reset time and,
-with ``--episode``, a 750-step episode's drift (mean of the last 100 steps / the first 100).
+with ``--episode``, a 750-step episode's drift: ms per step over the last 100 steps against the
+first 100, and fast/raw over each (raw from the same states, so only clo's overhead is compared).
 
     python benchmarks/bench_env.py [--steps 300] [--tasks OpenDrawer ...] [--episode 750]
 """
@@ -60,17 +61,29 @@ def bench(task: str, steps: int) -> dict:
             "raw_ms": t_raw / n * 1e3, "substeps": substeps, "reset_s_median": float(np.median(resets))}
 
 
-def drift(task: str, steps: int) -> tuple[float, float]:
-    """ms per step of the first and last 100 steps of one ``steps``-step episode (fast path)."""
+def drift(task: str, steps: int) -> dict:
+    """One ``steps``-step episode (fast path): ms per step over its first and last 100 steps, and
+    fast/raw over each, raw being the same 25 ``mj_step`` calls from a copy of the state before
+    each step (so that a state that costs more physics, more contacts, is not read as drift)."""
     env = _env(task, True)
     env.reset_to_case(make_case(task, "test", 0))
+    m = env.sim.model._model
+    substeps = int(round(env.control_timestep / env.model_timestep))
     a = neutral_action()
-    times = []
+    times, raws = [], []
     for _ in range(steps):
+        d = copy.copy(env.sim.data._data)
+        t = time.perf_counter()
+        for _ in range(substeps):
+            mujoco.mj_step(m, d)
+        raws.append(time.perf_counter() - t)
         t = time.perf_counter()
         env.step_action(a)
         times.append(time.perf_counter() - t)
-    return float(np.mean(times[:100]) * 1e3), float(np.mean(times[-100:]) * 1e3)
+    first, last = slice(0, 100), slice(-100, None)
+    return {"first_ms": float(np.mean(times[first]) * 1e3), "last_ms": float(np.mean(times[last]) * 1e3),
+            "first_ratio": float(np.sum(times[first]) / np.sum(raws[first])),
+            "last_ratio": float(np.sum(times[last]) / np.sum(raws[last]))}
 
 
 def main() -> None:
@@ -80,14 +93,15 @@ def main() -> None:
     ap.add_argument("--episode", type=int, default=0, help="also time one episode this long (0: skip)")
     args = ap.parse_args()
     print(f"{'task':28s} {'stock ms':>9s} {'fast ms':>8s} {'mj_step x25 ms':>15s} {'stock/raw':>10s} "
-          f"{'fast/raw':>9s} {'reset s':>8s}" + (f" {'first100 ms':>12s} {'last100 ms':>11s}" if args.episode else ""))
+          f"{'fast/raw':>9s} {'reset s':>8s}"
+          + (f" {'first100 ms':>12s} {'last100 ms':>11s} {'first/raw':>10s} {'last/raw':>9s}" if args.episode else ""))
     for task in args.tasks:
         r = bench(task, args.steps)
         line = (f"{r['task']:28s} {r['stock_ms']:9.2f} {r['fast_ms']:8.2f} {r['raw_ms']:15.2f} "
                 f"{r['stock_ms'] / r['raw_ms']:10.2f} {r['fast_ms'] / r['raw_ms']:9.2f} {r['reset_s_median']:8.2f}")
         if args.episode:
-            first, last = drift(task, args.episode)
-            line += f" {first:12.2f} {last:11.2f}"
+            d = drift(task, args.episode)
+            line += f" {d['first_ms']:12.2f} {d['last_ms']:11.2f} {d['first_ratio']:10.2f} {d['last_ratio']:9.2f}"
         print(line, flush=True)
 
 
