@@ -1,89 +1,107 @@
 """Whole-protocol wall time: Table I's source protocol (the four source tasks, split=source
 10/10/30 cases, budget=source 5 generations, obs=full, ref=none) with model=synth and
-runtime.workers=2, run through clo's own entry point (``clo -m``, one sweep, jobs one after the
-other) on the dev case family, every output under a temporary directory. Runs it with robosuite's
-stock step path (``CLO_STOCK_STEP=1``, read by ``clo.sim.kitchen_env``) and with clo's fast path,
-one after the other in this one run, and prints both wall times and their ratio.
+runtime.workers=2, run through clo's own entry point (``clo -m``) on the dev case family, with
+robosuite's stock step path (``CLO_STOCK_STEP=1``, read by ``clo.sim.kitchen_env``) and with clo's
+fast path. Prints each task's wall time on both paths, the protocol's totals and their ratio.
+
+Each task is timed on the stock path and then at once on the fast path, so the two numbers of a
+pair come from the same minutes of the machine. The stock protocol takes hours on 2 cores, so the
+walls are kept in ``DIR/walls.json`` (``--keep DIR``, default ``benchmarks/.protocol``): rerun the
+same command after an interruption and the pairs already timed are not rerun (a pair cut off
+midway is timed again from its start, in a fresh folder). ``--fresh`` forgets them.
 
     python benchmarks/bench_protocol.py [--paths stock fast] [--tasks open_drawer ...]
-                                        [--split source] [--budget source] [--keep DIR]
+                                        [--split source] [--budget source] [--keep DIR] [--fresh]
 
-``--split quick --budget quick --tasks open_drawer`` is a quick check that the script works.
+``--split quick --budget quick --tasks open_drawer --keep /tmp/q`` is a quick check that it works.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 SOURCE_TASKS = ["turn_off_sink_faucet", "open_drawer", "pick_place_counter_to_sink", "turn_on_microwave"]
 
 
-def command(out: Path, tasks: list[str], split: str, budget: str, generations: int | None) -> list[str]:
-    """The sweep: one job per task, all outputs (runs, archives) under ``out``."""
+def command(out: Path, task: str, split: str, budget: str, generations: int | None) -> list[str]:
+    """One task's run, all outputs (run, archives) under ``out``."""
     cmd = [
-        sys.executable,
-        "-m",
-        "clo.cli",
-        "-m",
-        f"task={','.join(tasks)}",
-        f"split={split}",
-        "split.family=dev",
-        f"budget={budget}",
-        "obs=full",
-        "ref=none",
-        "model=synth",
-        "runtime.workers=2",
-        "runtime.progress=false",
-        f"archive_root={out / 'archives'}",
-        f"hydra.sweep.dir={out / 'multirun'}",
+        sys.executable, "-m", "clo.cli", "-m", f"task={task}", f"split={split}", "split.family=dev",
+        f"budget={budget}", "obs=full", "ref=none", "model=synth", "runtime.workers=2",
+        "runtime.progress=false", f"archive_root={out / 'archives'}", f"hydra.sweep.dir={out / 'multirun'}",
     ]
     if generations is not None:
         cmd.append(f"budget.generations={generations}")
     return cmd
 
 
-def run(path: str, out: Path, args) -> tuple[float, int]:
-    """One sweep on one step path: (wall seconds, exit status)."""
+def time_run(path: str, task: str, out: Path, args) -> dict:
+    """One task on one step path, in a fresh ``out``: its wall seconds and exit status."""
+    shutil.rmtree(out, ignore_errors=True)
     env = dict(os.environ, CLO_STOCK_STEP="1" if path == "stock" else "0")
-    cmd = command(out, args.tasks, args.split, args.budget, args.generations)
+    cmd = command(out, task, args.split, args.budget, args.generations)
     print(f"[{path}] " + " ".join(cmd), flush=True)
     t = time.perf_counter()
-    rc = subprocess.run(cmd, env=env).returncode
+    rc = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL).returncode
     wall = time.perf_counter() - t
-    print(f"bench_protocol: {path} step path: wall {wall:.0f} s ({wall / 60:.1f} min), exit {rc}", flush=True)
-    return wall, rc
+    print(f"bench_protocol: {task} {path}: wall {wall:.0f} s ({wall / 60:.1f} min), exit {rc}", flush=True)
+    shutil.rmtree(out, ignore_errors=True)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).parent).stdout.strip()
+    return {"wall_s": wall, "exit": rc, "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit or None}
+
+
+def report(walls: dict, tasks: list[str], paths: list[str]) -> None:
+    print(f"{'task':28s}" + "".join(f" {p + ' s':>9s}" for p in paths) + ("  stock/fast" if len(paths) == 2 else ""))
+    totals = dict.fromkeys(paths, 0.0)
+    for task in tasks:
+        row = [walls.get(f"{task}/{p}", {}).get("wall_s") for p in paths]
+        for p, w in zip(paths, row):
+            totals[p] += w or 0.0
+        cells = "".join(f" {w:9.0f}" if w is not None else f" {'-':>9s}" for w in row)
+        ratio = f"  {row[0] / row[1]:10.2f}" if len(row) == 2 and None not in row else ""
+        print(f"{task:28s}{cells}{ratio}")
+    complete = all(f"{t}/{p}" in walls for t in tasks for p in paths)
+    label = "protocol" if complete else "so far (incomplete)"
+    print(f"{label:28s}" + "".join(f" {totals[p]:9.0f}" for p in paths)
+          + (f"  {totals[paths[0]] / totals[paths[1]]:10.2f}" if len(paths) == 2 and totals[paths[1]] else ""))
+    print("minutes: " + ", ".join(f"{p} {totals[p] / 60:.1f}" for p in paths))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--paths", nargs="+", choices=["stock", "fast"], default=["stock", "fast"],
-                    help="step paths to time, in this order")
+                    help="step paths to time, in this order, for each task")
     ap.add_argument("--tasks", nargs="*", default=SOURCE_TASKS)
     ap.add_argument("--split", default="source")
     ap.add_argument("--budget", default="source")
     ap.add_argument("--generations", type=int, default=None, help="override budget.generations")
-    ap.add_argument("--keep", default=None, help="write outputs here (kept) instead of a temporary dir")
+    ap.add_argument("--keep", default=str(Path(__file__).parent / ".protocol"),
+                    help="folder for walls.json and the runs in progress")
+    ap.add_argument("--fresh", action="store_true", help="forget the walls timed before")
     args = ap.parse_args()
-    root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="clo_bench_protocol_"))
-    walls, failed = {}, 0
-    for path in args.paths:
-        walls[path], rc = run(path, root / path, args)
-        failed = failed or rc
-    print(f"tasks={','.join(args.tasks)} split={args.split} budget={args.budget} model=synth workers=2")
-    for path, wall in walls.items():
-        print(f"  {path:5s} {wall:7.0f} s  {wall / 60:5.1f} min")
-    if len(walls) == 2:
-        print(f"  stock/fast {walls['stock'] / walls['fast']:.2f}x")
-    if not args.keep:
-        shutil.rmtree(root, ignore_errors=True)
-    sys.exit(failed)
+    root = Path(args.keep)
+    root.mkdir(parents=True, exist_ok=True)
+    record = root / "walls.json"
+    settings = {"split": args.split, "budget": args.budget, "generations": args.generations}
+    saved = json.loads(record.read_text()) if record.exists() and not args.fresh else {}
+    if saved.get("settings", settings) != settings:
+        sys.exit(f"{record} holds walls for {saved['settings']}, not {settings}: pass --fresh or another --keep")
+    walls = saved.get("walls", {})
+    for task in args.tasks:
+        for path in args.paths:
+            if f"{task}/{path}" not in walls:
+                walls[f"{task}/{path}"] = time_run(path, task, root / "run", args)
+                record.write_text(json.dumps({"settings": settings, "walls": walls}, indent=1))
+    report(walls, args.tasks, args.paths)
+    sys.exit(int(any(w["exit"] for w in walls.values())))
 
 
 if __name__ == "__main__":
