@@ -7,7 +7,7 @@ fast path. Prints each task's wall time on both paths, the protocol's totals and
 Each task is timed on the stock path and then at once on the fast path, so the two numbers of a
 pair come from the same minutes of the machine. The stock protocol takes hours on 2 cores, so the
 walls are kept in ``DIR/walls.json`` (``--keep DIR``, default ``benchmarks/.protocol``): rerun the
-same command after an interruption and the pairs already timed are not rerun (a pair cut off
+same command after an interruption and the runs already timed are not rerun (a run cut off
 midway is timed again from its start, in a fresh folder). ``--fresh`` forgets them.
 
     python benchmarks/bench_protocol.py [--paths stock fast] [--tasks open_drawer ...]
