@@ -78,11 +78,15 @@ def _ctrl_ranges(robot) -> dict:
     return cached[1]
 
 
+def _clip(values, low, high):
+    """np.clip's values without its wrappers (minimum of maximum, NaN included)."""
+    return np.minimum(np.maximum(values, low), high)
+
+
 def _writer(run, idx, low, high, ctrl):
     """A substep's ctrl write for a part without a compiled one: run_controller, clipped."""
     def write() -> None:
-        # np.clip's values without its wrappers (minimum of maximum, NaN included)
-        ctrl[idx] = np.minimum(np.maximum(run(), low), high)
+        ctrl[idx] = _clip(run(), low, high)
     return write
 
 
@@ -177,8 +181,7 @@ class FastWheeledRobot(WheeledRobot):
         if policy_step:
             ctrl = data.ctrl
             for run, idx, low, high in plan.parts:
-                # np.clip's values without its wrappers (minimum of maximum, NaN included)
-                ctrl[idx] = np.minimum(np.maximum(run(), low), high)
+                ctrl[idx] = _clip(run(), low, high)
         else:
             for write in plan.writers:
                 write()
