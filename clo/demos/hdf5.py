@@ -139,52 +139,69 @@ def record_demos(env, cases: list[Case], path: Path, builder_kw: dict | None = N
 
     ``camera_fields`` (e.g. the three ``<camera>_image`` fields): stored at every step (see the
     module docstring); a kept demo without them at every step is recorded again."""
-    builder_kw = builder_kw or {}
     camera_fields = check_camera_fields(camera_fields)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     spare = _spare_cases(cases, seed_base) if seed_base is not None else None
-    tried, max_tries = 0, TRIES_PER_DEMO * len(cases)
-    records = []
     with h5py.File(path, "a") as f:
         data = f.require_group("data")
         data.attrs["env_args"] = json.dumps({"env_name": cases[0].task if cases else "", "type": 1,
                                              "env_kwargs": {"robots": "PandaOmron", "control_freq": 20}})
-        failures = {(c["case_id"], c["seed"]): c["reason"] for c in json.loads(data.attrs.get(FAILED_ATTR, "[]"))}
+        slots = _DemoSlots(env, data, builder_kw or {}, camera_fields, spare, TRIES_PER_DEMO * len(cases))
         for i, first in enumerate(cases):
-            name, case, failed = f"demo_{i}", first, []
-            while True:
-                tried += 1
-                if (name in data and demo_is_valid(data[name], camera_fields)
-                        and _demo_seed(data[name]) == case.seed):
-                    records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"]), tuple(failed)))
-                    break
-                reason = failures.get((case.case_id, case.seed))
-                if reason is None:
-                    reason = _record(env, case, builder_kw, data, name, camera_fields)
-                    if reason is None:
-                        f.flush()
-                        records.append(DemoRecord(case, True, int(data[name].attrs["num_samples"]), tuple(failed)))
-                        break
-                    failures[(case.case_id, case.seed)] = reason
-                    data.attrs[FAILED_ATTR] = json.dumps([{"task": case.task, "split": case.split, "case_id": k[0],
-                                                           "seed": k[1], "reason": r} for k, r in failures.items()])
-                    f.flush()
-                if spare is None:
-                    raise RuntimeError(f"the scripted expert failed on {case.task} case {case.case_id} "
-                                       f"(split {case.split}); no demo can be recorded for it: {reason}")
-                failed.append((case, reason))
-                if tried >= max_tries:
-                    lost = [(c, r) for rec in records for c, r in rec.failed] + failed
-                    raise RuntimeError(
-                        f"the scripted expert failed on {len(lost)} of the {tried} {case.task} {case.split} cases "
-                        f"tried for {len(cases)} demos (at most {TRIES_PER_DEMO} per demo in all); "
-                        + "; ".join(f"case {c.case_id}: {r}" for c, r in lost))
-                case = next(spare)
+            slots.fill(f"demo_{i}", first)
             if progress:
                 progress()
-        data.attrs["total"] = sum(r.steps for r in records)
-    return records
+        data.attrs["total"] = sum(r.steps for r in slots.records)
+    return slots.records
+
+
+class _DemoSlots:
+    """``record_demos``'s slots in an open file: a kept demo is kept, a case the expert failed
+    (``data.attrs[FAILED_ATTR]``) is not simulated again, and a failed slot takes the next spare case."""
+
+    def __init__(self, env, data: h5py.Group, builder_kw: dict, camera_fields: tuple[str, ...],
+                 spare, max_tries: int):
+        self.env, self.data, self.builder_kw, self.camera_fields = env, data, builder_kw, camera_fields
+        self.spare, self.max_tries, self.tried = spare, max_tries, 0
+        self.failures = {(c["case_id"], c["seed"]): c["reason"] for c in json.loads(data.attrs.get(FAILED_ATTR, "[]"))}
+        self.records: list[DemoRecord] = []
+
+    def fill(self, name: str, case: Case) -> None:
+        failed = []
+        while True:
+            self.tried += 1
+            reason = self._demo(name, case)
+            if reason is None:
+                self.records.append(DemoRecord(case, True, int(self.data[name].attrs["num_samples"]), tuple(failed)))
+                return
+            if self.spare is None:
+                raise RuntimeError(f"the scripted expert failed on {case.task} case {case.case_id} "
+                                   f"(split {case.split}); no demo can be recorded for it: {reason}")
+            failed.append((case, reason))
+            if self.tried >= self.max_tries:
+                lost = [(c, r) for rec in self.records for c, r in rec.failed] + failed
+                raise RuntimeError(
+                    f"the scripted expert failed on {len(lost)} of the {self.tried} {case.task} {case.split} cases "
+                    f"tried for {self.max_tries // TRIES_PER_DEMO} demos (at most {TRIES_PER_DEMO} per demo in all); "
+                    + "; ".join(f"case {c.case_id}: {r}" for c, r in lost))
+            case = next(self.spare)
+
+    def _demo(self, name: str, case: Case) -> str | None:
+        """None when slot ``name`` holds ``case``'s demo (kept, or recorded now), else why the expert failed."""
+        group = self.data.get(name)
+        if group is not None and demo_is_valid(group, self.camera_fields) and _demo_seed(group) == case.seed:
+            return None
+        key = (case.case_id, case.seed)
+        if key in self.failures:
+            return self.failures[key]
+        reason = _record(self.env, case, self.builder_kw, self.data, name, self.camera_fields)
+        if reason is not None:
+            self.failures[key] = reason
+            self.data.attrs[FAILED_ATTR] = json.dumps([{"task": case.task, "split": case.split, "case_id": k[0],
+                                                        "seed": k[1], "reason": r} for k, r in self.failures.items()])
+        self.data.file.flush()
+        return reason
 
 
 def replaced_cases(records: list[DemoRecord]) -> list[dict]:

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from clo.obs.geometry import mat_to_quat_xyzw
+from clo.obs.renderer import SharedContextRenderer
 from clo.obs.schema import absent_messages, present_fields
 from clo.sim.spec import POLICY_CAMERAS
 
@@ -82,7 +83,7 @@ class ObservationBuilder:
         self.absent = absent_messages(option)
         self.history: deque = deque(maxlen=history)
         self.render_passes: Counter = Counter()
-        self._renderer: mujoco.Renderer | None = None
+        self._renderer: SharedContextRenderer | None = None
         self._cache: dict = {}
         self._setup_ids()
         # robosuite updates ~15 proprio observables at every physics substep (~10% of a control
@@ -279,9 +280,9 @@ class ObservationBuilder:
         self._cache[key] = img
         return img
 
-    def _get_renderer(self) -> mujoco.Renderer:
+    def _get_renderer(self) -> SharedContextRenderer:
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.env.sim.model._model, self.height, self.width)
+            self._renderer = SharedContextRenderer(self.env.sim.model._model, self.height, self.width)
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.shadows)
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(self.reflections)
             self._scene_option = mujoco.MjvOption()

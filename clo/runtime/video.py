@@ -110,10 +110,11 @@ class RolloutFrames:
     def _start(self, top: np.ndarray) -> None:
         import mujoco
 
+        from clo.obs.renderer import SharedContextRenderer
         from clo.sim.contact_sheet import front_camera
 
         self.camera = front_camera(self.env)  # at the episode's start: a steady view of robot and fixture
-        self.renderer = mujoco.Renderer(self.env.sim.model._model, FRONT_ROWS * top.shape[0], top.shape[1])
+        self.renderer = SharedContextRenderer(self.env.sim.model._model, FRONT_ROWS * top.shape[0], top.shape[1])
         flags = self.renderer.scene.flags  # the obs option's settings (shadows: ~4x the render time)
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(getattr(self.builder, "shadows", False))
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(getattr(self.builder, "reflections", False))
