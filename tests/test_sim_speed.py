@@ -111,3 +111,18 @@ def test_substeps_run_the_compiled_controllers():
     owners = sorted(w.__qualname__.split(".")[0] for w in writers)
     assert owners == ["FastJointPosition", "FastOSC"], owners
     assert env.robots[0]._plan().substep_origins == []
+
+
+def test_fast_reset_skips_only_the_robot_only_compile():
+    """The fast path's reset does not compile the robot on its own (robosuite never reads that
+    model); the stock path does, and robosuite's method is back in place after either reset."""
+    from robosuite.models.robots import RobotModel
+
+    original = RobotModel.set_mujoco_model
+    env = _env("OpenDrawer", fast=True)
+    assert env.robots[0].robot_model.mujoco_model is None
+    assert RobotModel.set_mujoco_model is original
+    env.fast_step = False
+    env.reset_to_case(make_case("OpenDrawer", "test", 1))
+    assert env.robots[0].robot_model.mujoco_model is not None
+    assert RobotModel.set_mujoco_model is original

@@ -27,6 +27,7 @@ from clo.sim.styling import apply_style  # noqa: E402
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import EmptyArena  # noqa: E402
+from robosuite.models.robots import RobotModel  # noqa: E402
 from robosuite.models.tasks import ManipulationTask  # noqa: E402
 
 ARM_START_QPOS = np.array([-0.01613, -1.03447, -0.02398, -2.27551, 0.03932, 1.51639, 0.69616])
@@ -177,6 +178,21 @@ class KitchenEnv(ManipulationEnv):
         apply_style(self.model, style, lay.fixture_classes, self.frame, anchor_x)
         lay.meta.setdefault("variation", {}).update(style.variation())
 
+    def _load_robots(self):
+        # robosuite 1.5.2 compiles each robot's MJCF on its own at every hard reset
+        # (Robot.load_model -> RobotModel.set_mujoco_model) and never reads that model again: the
+        # scene's compile is the simulator. The fast path skips it (0.13-0.3 s per reset); the
+        # stock path keeps it, so tests/test_sim_speed.py's stock-vs-fast rollouts check that
+        # the robot and the scene are the same without it.
+        if not self.fast_step:
+            return super()._load_robots()
+        compile_robot_alone = RobotModel.set_mujoco_model
+        RobotModel.set_mujoco_model = _no_robot_only_model
+        try:
+            super()._load_robots()
+        finally:
+            RobotModel.set_mujoco_model = compile_robot_alone
+
     def _reset_internal(self):
         robot = self.robots[0]
         noise = self._init_rng.normal(0.0, ARM_INIT_NOISE, len(ARM_START_QPOS))
@@ -320,3 +336,7 @@ class KitchenEnv(ManipulationEnv):
     def model_xml(self) -> str:
         """The MJCF source the simulator was compiled from (full precision, unlike a decompile)."""
         return self.model.get_xml()
+
+
+def _no_robot_only_model(robot_model, mujoco_model=None) -> None:
+    robot_model.mujoco_model = mujoco_model
