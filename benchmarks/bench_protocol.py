@@ -12,8 +12,10 @@ midway is timed again from its start, in a fresh folder). ``--fresh`` forgets th
 
     python benchmarks/bench_protocol.py [--paths stock fast] [--tasks open_drawer ...]
                                         [--split source] [--budget source] [--keep DIR] [--fresh]
+                                        [--report]
 
-``--split quick --budget quick --tasks open_drawer --keep /tmp/q`` is a quick check that it works.
+``--split quick --budget quick --tasks open_drawer --keep /tmp/q`` is a quick check that it works;
+``--report`` prints what ``DIR`` holds (missing runs as ``-``) and runs nothing.
 """
 
 from __future__ import annotations
@@ -59,19 +61,23 @@ def time_run(path: str, task: str, out: Path, args) -> dict:
 
 
 def report(walls: dict, tasks: list[str], paths: list[str]) -> None:
+    """Per-task walls, the protocol's totals, and the stock/fast ratio over the tasks timed on both
+    paths (an incomplete benchmark's totals cover different tasks, so they are not divided)."""
     print(f"{'task':28s}" + "".join(f" {p + ' s':>9s}" for p in paths) + ("  stock/fast" if len(paths) == 2 else ""))
-    totals = dict.fromkeys(paths, 0.0)
+    totals, paired = dict.fromkeys(paths, 0.0), dict.fromkeys(paths, 0.0)
     for task in tasks:
         row = [walls.get(f"{task}/{p}", {}).get("wall_s") for p in paths]
         for p, w in zip(paths, row):
             totals[p] += w or 0.0
+            paired[p] += w if None not in row else 0.0
         cells = "".join(f" {w:9.0f}" if w is not None else f" {'-':>9s}" for w in row)
         ratio = f"  {row[0] / row[1]:10.2f}" if len(row) == 2 and None not in row else ""
         print(f"{task:28s}{cells}{ratio}")
     complete = all(f"{t}/{p}" in walls for t in tasks for p in paths)
-    label = "protocol" if complete else "so far (incomplete)"
-    print(f"{label:28s}" + "".join(f" {totals[p]:9.0f}" for p in paths)
-          + (f"  {totals[paths[0]] / totals[paths[1]]:10.2f}" if len(paths) == 2 and totals[paths[1]] else ""))
+    print(f"{'protocol' if complete else 'timed so far (incomplete)':28s}" + "".join(f" {totals[p]:9.0f}" for p in paths))
+    if len(paths) == 2 and paired[paths[1]]:
+        print(f"{'tasks timed on both paths':28s}" + "".join(f" {paired[p]:9.0f}" for p in paths)
+              + f"  {paired[paths[0]] / paired[paths[1]]:10.2f}")
     print("minutes: " + ", ".join(f"{p} {totals[p] / 60:.1f}" for p in paths))
 
 
@@ -86,6 +92,7 @@ def main() -> None:
     ap.add_argument("--keep", default=str(Path(__file__).parent / ".protocol"),
                     help="folder for walls.json and the runs in progress")
     ap.add_argument("--fresh", action="store_true", help="forget the walls timed before")
+    ap.add_argument("--report", action="store_true", help="print the walls kept in DIR; run nothing")
     args = ap.parse_args()
     root = Path(args.keep)
     root.mkdir(parents=True, exist_ok=True)
@@ -95,7 +102,7 @@ def main() -> None:
     if saved.get("settings", settings) != settings:
         sys.exit(f"{record} holds walls for {saved['settings']}, not {settings}: pass --fresh or another --keep")
     walls = saved.get("walls", {})
-    for task in args.tasks:
+    for task in [] if args.report else args.tasks:
         for path in args.paths:
             if f"{task}/{path}" not in walls:
                 walls[f"{task}/{path}"] = time_run(path, task, root / "run", args)
