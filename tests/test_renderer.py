@@ -1,6 +1,11 @@
 """SharedContextRenderer: the same pixels as mujoco.Renderer, episode after episode on one GL context."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import textwrap
+
 import mujoco
 import numpy as np
 import pytest
@@ -71,3 +76,28 @@ def test_too_large_an_image_names_the_framebuffer_setting(env):
     model = env.sim.model._model
     with pytest.raises(ValueError, match="offwidth"):
         SharedContextRenderer(model, 64, model.vis.global_.offwidth + 1)
+
+
+def test_process_exits_cleanly_with_renderers_open(tmp_path):
+    """The shared contexts are freed before the GL backend shuts down: no 'Exception ignored'
+    tracebacks at the exit of every clo process that rendered."""
+    script = tmp_path / "render_and_exit.py"
+    script.write_text(textwrap.dedent("""
+        import mujoco
+        from clo.obs.renderer import SharedContextRenderer
+        model = mujoco.MjModel.from_xml_string(
+            "<mujoco><worldbody><light pos='0 0 2'/><geom type='sphere' size='.1'/></worldbody></mujoco>")
+        data = mujoco.MjData(model)
+        closed = SharedContextRenderer(model, 32, 32)
+        closed.update_scene(data)
+        assert closed.render().shape == (32, 32, 3)
+        closed.close()
+        left_open = SharedContextRenderer(model, 32, 32)
+        left_open.update_scene(data)
+        left_open.render()
+        print("rendered")
+    """))
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0 and "rendered" in out.stdout, out.stderr
+    assert "Exception ignored" not in out.stderr and "Traceback" not in out.stderr, out.stderr

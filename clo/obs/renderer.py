@@ -1,4 +1,4 @@
-"""``mujoco.Renderer`` on one GL context per process and image size.
+"""``mujoco.Renderer`` on one GL context per process (and thread) and image size.
 
 Each episode has its own model (its kitchen), so it needs its own ``MjrContext`` (the model's
 meshes and textures on the GL side). A fresh GL context as well, which ``mujoco.Renderer`` makes
@@ -9,19 +9,35 @@ with only its construction and ``close`` changed) on a context kept for the life
 """
 from __future__ import annotations
 
+import atexit
+import threading
+
 import mujoco
 from mujoco import gl_context
 
-_contexts: dict[tuple[int, int], object] = {}
+#: (thread, width, height) -> GL context: a context is current in one thread at a time
+_contexts: dict[tuple[int, int, int], object] = {}
 
 
 def _context(width: int, height: int):
-    """This process's GL context for ``width`` x ``height`` images, made current."""
-    ctx = _contexts.get((width, height))
+    """This thread's GL context for ``width`` x ``height`` images, made current."""
+    key = (threading.get_ident(), width, height)
+    ctx = _contexts.get(key)
     if ctx is None:
-        ctx = _contexts[(width, height)] = gl_context.GLContext(width, height)
+        ctx = gl_context.GLContext(width, height)
+        if not _contexts:
+            # registered after the GL backend's own exit handler (EGL terminates its display), so
+            # it runs first: contexts freed at interpreter shutdown would raise from __del__
+            atexit.register(_free_contexts)
+        _contexts[key] = ctx
     ctx.make_current()
     return ctx
+
+
+def _free_contexts() -> None:
+    for ctx in list(_contexts.values()):
+        ctx.free()
+    _contexts.clear()
 
 
 class SharedContextRenderer(mujoco.Renderer):
@@ -53,7 +69,7 @@ class SharedContextRenderer(mujoco.Renderer):
     def close(self) -> None:
         """Free this model's GL resources (in the shared context, which stays)."""
         if getattr(self, "_mjr_context", None) is not None:  # None too when __init__ raised
-            if self._gl_context is not None:
+            if any(ctx is self._gl_context for ctx in (_contexts or {}).values()):  # not freed at exit
                 self._gl_context.make_current()
             self._mjr_context.free()
         self._mjr_context = None
