@@ -157,7 +157,10 @@ class IterativeMethodConfig(MethodConfig):
     """method=iterative: the paper's method (generations, Validation selection, Test, archive)."""
     _target_: str = "clo.method.iterative.run_iterative"
     name: str = "iterative"
-    evaluate_all_generations_on_test: bool = True  # gives Table I's "first executable" row
+    #: Test the selected and the first executable generation only, as the paper does (they give
+    #: Table I's two rows). true also tests every other executable generation, for the run page's
+    #: per-generation Test column: on the source protocol that is up to 150 Test episodes, not 60.
+    evaluate_all_generations_on_test: bool = False
     uses_model: ClassVar[bool] = True
     reads_references: ClassVar[bool] = True
 

@@ -27,7 +27,8 @@ def test_run_directory_has_every_split_for_every_generation(tiny_run):
     df = read_results(run / "results.parquet")
     assert set(RESULT_COLUMNS) <= set(df.columns)
     counts = df.groupby(["generation", "split"]).size().to_dict()
-    assert counts == {(1, "train"): 1, (1, "val"): 1, (1, "test"): 2, (2, "train"): 1, (2, "val"): 1, (2, "test"): 2}
+    tested = {summary["first_executable_generation"], summary["selected_generation"]}  # Test: those only
+    assert counts == {**{(g, s): 1 for g in (1, 2) for s in ("train", "val")}, **{(g, "test"): 2 for g in tested}}
     info = json.loads((run / "run.json").read_text())
     assert info["status"] == "done" and info["selected_generation"] == summary["selected_generation"]
     assert df.loc[df.selected, "generation"].unique().tolist() == [summary["selected_generation"]]
@@ -168,6 +169,17 @@ class InfoRecorder:
 
     def write_run_json(self, **updates):
         self.info.update(updates)
+
+
+@pytest.mark.parametrize("every, tested", [(False, [1, 3]), (True, [1, 3, 4])])
+def test_test_evaluates_the_first_executable_and_the_selected_generation(every, tested):
+    from clo.method.candidates import Candidate
+    from clo.method.iterative import generations_to_test
+
+    cands = [Candidate(g, g != 2, g, 10, g, 10, 1) for g in (1, 2, 3, 4)]  # g2 never ran
+    first, selected = cands[0], cands[2]
+    assert [c.generation for c in generations_to_test(cands, selected, first, every)] == tested
+    assert [c.generation for c in generations_to_test(cands, first, first, False)] == [1]
 
 
 @pytest.mark.parametrize("reuse", [True, False])

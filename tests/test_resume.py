@@ -43,7 +43,9 @@ def test_sigkill_then_resume(tmp_path):
     assert (run / "generations" / "g01" / "transcript.jsonl").read_text() == transcript_before
     df = read_results(run / "results.parquet")
     counts = df.groupby(["generation", "split"]).size()
-    assert counts.to_dict() == {(g, s): 1 for g in (1, 2, 3) for s in ("train", "val", "test")}
+    tested = {info["first_executable_generation"], info["selected_generation"]}
+    assert counts.to_dict() == {**{(g, s): 1 for g in (1, 2, 3) for s in ("train", "val")},
+                                **{(g, "test"): 1 for g in tested}}
     assert df.case_id.groupby([df.generation, df.split]).nunique().eq(1).all()
 
     # A finished run is skipped; a different config in the same directory is refused.

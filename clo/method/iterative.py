@@ -62,6 +62,14 @@ def generation_dir(run_dir: Path, g: int) -> Path:
     return run_dir / "generations" / f"g{g:02d}"
 
 
+def generations_to_test(candidates: list[Candidate], selected: Candidate, first: Candidate,
+                        every_executable: bool) -> list[Candidate]:
+    """The candidates Test evaluates, in generation order: the first executable and the selected
+    one (Table I's two rows), or with ``every_executable`` every executable generation."""
+    chosen = [c for c in candidates if c.executable] if every_executable else [first, selected]
+    return sorted({c.generation: c for c in chosen}.values(), key=lambda c: c.generation)
+
+
 def run_iterative(ctx: RunContext) -> dict:
     """The method's entry point (``method=iterative``): K generations, selection, Test, export."""
     cfg, rec = ctx.cfg, ctx.recorder
@@ -77,9 +85,7 @@ def run_iterative(ctx: RunContext) -> dict:
     first = next(c for c in candidates if c.executable)
     freeze(ctx.run_dir, selected, use_val=bool(ctx.cases["val"]))
     # Test: never written into the workspace, never read by the agent.
-    to_test = [c for c in candidates if c.executable] if cfg.method.evaluate_all_generations_on_test \
-        else sorted({selected.generation: selected, first.generation: first}.values(), key=lambda c: c.generation)
-    for c in to_test:
+    for c in generations_to_test(candidates, selected, first, cfg.method.evaluate_all_generations_on_test):
         if not rec.has(c.generation, "test"):  # else already evaluated before an interruption
             run_test(ctx, c)
     rec.flush(selected=selected.generation, first_executable=first.generation)

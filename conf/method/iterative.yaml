@@ -3,5 +3,3 @@
 defaults:
   - iterative_schema
   - _self_
-
-evaluate_all_generations_on_test: true
