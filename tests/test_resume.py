@@ -55,6 +55,23 @@ def test_sigkill_then_resume(tmp_path):
     other = subprocess.run(clo(run, f"archive_root={tmp_path / 'arch'}", "replicate=7"), cwd=tmp_path,
                            env=env, capture_output=True, text=True, timeout=300)
     assert other.returncode != 0 and "different config" in other.stdout + other.stderr
+    assert "replicate: 0 -> 7" in other.stdout + other.stderr  # names what changed (run's config.json)
+
+
+def test_resume_refusal_names_the_settings_that_differ(compose, tmp_path):
+    from clo.job.records import CONFIG_FILE, config_digest, digested_config
+    from clo.job.runner import ResumeError, resume_point
+
+    old, new = compose(["method.evaluate_all_generations_on_test=true", "split.test=7"]), compose([])
+    (tmp_path / "run.json").write_text(json.dumps({"config_digest": config_digest(old), "status": "done"}))
+    with pytest.raises(ResumeError, match="predates config.json"):
+        resume_point(tmp_path, config_digest(new), True, digested_config(new))
+    (tmp_path / CONFIG_FILE).write_text(json.dumps(digested_config(old)))
+    with pytest.raises(ResumeError) as err:
+        resume_point(tmp_path, config_digest(new), True, digested_config(new))
+    changes = f"method.evaluate_all_generations_on_test: true -> false; split.test: 7 -> {new.split.test}"
+    assert changes in str(err.value) and "pass its values back as overrides" in str(err.value)
+    assert resume_point(tmp_path, config_digest(old), True, digested_config(old)) is not None  # same config: done
 
 
 SWEEP = ["-m", "task=open_drawer", "obs=full,rgb_only", "split.train=1", "split.val=1", "split.test=2",

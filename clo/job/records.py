@@ -40,13 +40,38 @@ def atomic_write_text(path: Path, text: str) -> None:
 RUNTIME_ONLY_KEYS = ("runtime", "resume")  # change how a run executes, not what it computes
 
 
-def config_digest(cfg) -> str:
-    """Digest of everything that determines a run's results (not the runtime knobs)."""
+CONFIG_FILE = "config.json"  # in the run directory: the config its digest covers
+
+
+def digested_config(cfg) -> dict:
+    """Everything that determines a run's results: the resolved config less the runtime knobs."""
     from omegaconf import OmegaConf
     data = OmegaConf.to_container(cfg, resolve=True)
     for key in RUNTIME_ONLY_KEYS:
         data.pop(key, None)
-    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return json.loads(json.dumps(data, default=str))
+
+
+def config_digest(cfg) -> str:
+    """Digest of :func:`digested_config`."""
+    return hashlib.sha256(json.dumps(digested_config(cfg), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _flat(data, prefix: str = "") -> dict:
+    if not isinstance(data, dict):
+        return {prefix: data}
+    out = {}
+    for k, v in data.items():
+        out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+    return out
+
+
+def config_changes(old: dict, new: dict) -> list[str]:
+    """``key: old -> new`` for every dotted key whose value differs (``<unset>`` where absent)."""
+    a, b = _flat(old), _flat(new)
+    unset = "<unset>"
+    return [f"{k}: {json.dumps(a.get(k, unset))} -> {json.dumps(b.get(k, unset))}"
+            for k in sorted(set(a) | set(b)) if a.get(k, unset) != b.get(k, unset)]
 
 
 def package_versions() -> dict[str, str]:

@@ -16,7 +16,8 @@ from hydra.utils import get_method
 from omegaconf import DictConfig
 
 from clo.config import CloConfig, job_config
-from clo.job.records import atomic_write_text, config_digest, read_run_json
+from clo.job.records import (CONFIG_FILE, atomic_write_text, config_changes, config_digest, digested_config,
+                              read_run_json)
 from clo.job.validate import validate
 from clo.method.setup import RunContext, make_context
 
@@ -40,13 +41,14 @@ def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
     if job.method.uses_model:
         from clo.llm import check_credentials  # fails before any simulation; never imports litellm
         check_credentials(job.model)
-    digest = config_digest(cfg)
-    finished = resume_point(run_dir, digest, job.resume)
+    digest, config = config_digest(cfg), digested_config(cfg)
+    finished = resume_point(run_dir, digest, job.resume, config)
     if finished is not None:
         return finished
     if prepare is not None:
         prepare(job)
     run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / CONFIG_FILE, json.dumps(config, indent=1, sort_keys=True))
     ctx = set_up(job, run_dir, digest, original_cwd)
     try:
         summary = get_method(job.method._target_)(ctx)
@@ -61,14 +63,14 @@ def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
     return summary
 
 
-def resume_point(run_dir: Path, digest: str, resume: bool) -> dict | None:
+def resume_point(run_dir: Path, digest: str, resume: bool, config: dict | None = None) -> dict | None:
     """The summary of a finished run of the same config (then nothing runs), else None. A run of
-    another config in ``run_dir`` is an error under ``resume=true``; ``resume=false`` clears it."""
+    another config in ``run_dir`` is an error under ``resume=true`` that names the settings that
+    differ from ``config`` (where the run kept its own); ``resume=false`` clears it."""
     previous = read_run_json(run_dir)
     if previous and resume:
         if previous.get("config_digest") != digest:
-            raise ResumeError(f"{run_dir} holds a run of a different config (digest {previous.get('config_digest')}, "
-                              f"now {digest}); choose another run directory or pass resume=false to start it over")
+            raise ResumeError(_different_config(run_dir, previous.get("config_digest"), digest, config))
         if previous.get("status") == "done":
             log.info("already done, skipped: %s", run_dir)
             return {k: previous.get(k) for k in SUMMARY_KEYS}
@@ -77,6 +79,16 @@ def resume_point(run_dir: Path, digest: str, resume: bool) -> dict | None:
             shutil.rmtree(run_dir / sub, ignore_errors=True)
         (run_dir / "results.parquet").unlink(missing_ok=True)
     return None
+
+
+def _different_config(run_dir: Path, old_digest: str | None, digest: str, config: dict | None) -> str:
+    kept = run_dir / CONFIG_FILE
+    changes = config_changes(json.loads(kept.read_text()), config) if kept.exists() and config is not None else []
+    what = (f": {'; '.join(changes[:8])}{f' (and {len(changes) - 8} more)' if len(changes) > 8 else ''}"
+            f". To resume it, pass its values back as overrides" if changes else
+            " (it predates config.json, so the settings that differ cannot be named)")
+    return (f"{run_dir} holds a run of a different config (digest {old_digest}, now {digest}){what}; "
+            f"or choose another run directory, or pass resume=false to start it over")
 
 
 def set_up(job: CloConfig, run_dir: Path, digest: str, original_cwd: Path) -> RunContext:
