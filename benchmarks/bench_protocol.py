@@ -12,7 +12,11 @@ midway is timed again from its start, in a fresh folder). ``--fresh`` forgets th
 
     python benchmarks/bench_protocol.py [--paths stock fast] [--tasks open_drawer ...]
                                         [--split source] [--budget source] [--keep DIR] [--fresh]
-                                        [--report]
+                                        [--test-every-generation] [--report]
+
+Test evaluates the first executable and the selected generation, as clo's method does by default;
+``--test-every-generation`` also tests every other generation (clo's default before e7723d2, so a
+walls.json without that setting holds walls timed that way).
 
 ``--split quick --budget quick --tasks open_drawer --keep /tmp/q`` is a quick check that it works;
 ``--report`` prints what ``DIR`` holds (missing runs as ``-``) and runs nothing.
@@ -32,15 +36,16 @@ from pathlib import Path
 SOURCE_TASKS = ["turn_off_sink_faucet", "open_drawer", "pick_place_counter_to_sink", "turn_on_microwave"]
 
 
-def command(out: Path, task: str, split: str, budget: str, generations: int | None) -> list[str]:
+def command(out: Path, task: str, args) -> list[str]:
     """One task's run, all outputs (run, archives) under ``out``."""
     cmd = [
-        sys.executable, "-m", "clo.cli", "-m", f"task={task}", f"split={split}", "split.family=dev",
-        f"budget={budget}", "obs=full", "ref=none", "model=synth", "runtime.workers=2",
+        sys.executable, "-m", "clo.cli", "-m", f"task={task}", f"split={args.split}", "split.family=dev",
+        f"budget={args.budget}", "obs=full", "ref=none", "model=synth", "runtime.workers=2",
         "runtime.progress=false", f"archive_root={out / 'archives'}", f"hydra.sweep.dir={out / 'multirun'}",
+        f"method.evaluate_all_generations_on_test={str(args.test_every_generation).lower()}",
     ]
-    if generations is not None:
-        cmd.append(f"budget.generations={generations}")
+    if args.generations is not None:
+        cmd.append(f"budget.generations={args.generations}")
     return cmd
 
 
@@ -48,7 +53,7 @@ def time_run(path: str, task: str, out: Path, args) -> dict:
     """One task on one step path, in a fresh ``out``: its wall seconds and exit status."""
     shutil.rmtree(out, ignore_errors=True)
     env = dict(os.environ, CLO_STOCK_STEP="1" if path == "stock" else "0")
-    cmd = command(out, task, args.split, args.budget, args.generations)
+    cmd = command(out, task, args)
     print(f"[{path}] " + " ".join(cmd), flush=True)
     t = time.perf_counter()
     rc = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL).returncode
@@ -89,6 +94,8 @@ def main() -> None:
     ap.add_argument("--split", default="source")
     ap.add_argument("--budget", default="source")
     ap.add_argument("--generations", type=int, default=None, help="override budget.generations")
+    ap.add_argument("--test-every-generation", action="store_true",
+                    help="Test every executable generation, not only the first executable and the selected one")
     ap.add_argument("--keep", default=str(Path(__file__).parent / ".protocol"),
                     help="folder for walls.json and the runs in progress")
     ap.add_argument("--fresh", action="store_true", help="forget the walls timed before")
@@ -97,8 +104,11 @@ def main() -> None:
     root = Path(args.keep)
     root.mkdir(parents=True, exist_ok=True)
     record = root / "walls.json"
-    settings = {"split": args.split, "budget": args.budget, "generations": args.generations}
+    settings = {"split": args.split, "budget": args.budget, "generations": args.generations,
+                "test_every_generation": args.test_every_generation}
     saved = json.loads(record.read_text()) if record.exists() and not args.fresh else {}
+    if "settings" in saved:
+        saved["settings"].setdefault("test_every_generation", True)  # timed before the setting existed
     if saved.get("settings", settings) != settings:
         sys.exit(f"{record} holds walls for {saved['settings']}, not {settings}: pass --fresh or another --keep")
     walls = saved.get("walls", {})
