@@ -52,9 +52,14 @@ def digested_config(cfg) -> dict:
     return json.loads(json.dumps(data, default=str))
 
 
+def digest_of(config: dict) -> str:
+    """Digest of a :func:`digested_config` result."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def config_digest(cfg) -> str:
     """Digest of :func:`digested_config`."""
-    return hashlib.sha256(json.dumps(digested_config(cfg), sort_keys=True).encode()).hexdigest()[:16]
+    return digest_of(digested_config(cfg))
 
 
 def _flat(data, prefix: str = "") -> dict:

@@ -16,7 +16,7 @@ from hydra.utils import get_method
 from omegaconf import DictConfig
 
 from clo.config import CloConfig, job_config
-from clo.job.records import (CONFIG_FILE, atomic_write_text, config_changes, config_digest, digested_config,
+from clo.job.records import (CONFIG_FILE, atomic_write_text, config_changes, digest_of, digested_config,
                               read_run_json)
 from clo.job.validate import validate
 from clo.method.setup import RunContext, make_context
@@ -41,7 +41,8 @@ def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
     if job.method.uses_model:
         from clo.llm import check_credentials  # fails before any simulation; never imports litellm
         check_credentials(job.model)
-    digest, config = config_digest(cfg), digested_config(cfg)
+    config = digested_config(cfg)
+    digest = digest_of(config)
     finished = resume_point(run_dir, digest, job.resume, config)
     if finished is not None:
         return finished

@@ -69,7 +69,7 @@ class SharedContextRenderer(mujoco.Renderer):
     def close(self) -> None:
         """Free this model's GL resources (in the shared context, which stays)."""
         if getattr(self, "_mjr_context", None) is not None:  # None too when __init__ raised
-            if any(ctx is self._gl_context for ctx in (_contexts or {}).values()):  # not freed at exit
+            if any(ctx is self._gl_context for ctx in _contexts.values()):  # not freed at exit
                 self._gl_context.make_current()
             self._mjr_context.free()
         self._mjr_context = None
