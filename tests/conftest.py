@@ -4,6 +4,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
 
+# the multirun_analysis tests' synthetic sweeps (source_sweep, ablation_sweep, transfer_sweep)
+from analysis_sweeps import ablation_sweep, source_sweep, transfer_sweep  # noqa: E402, F401
+
 
 @pytest.fixture(scope="session")
 def conf_dir():
