@@ -5,12 +5,17 @@
 with ``--episode``, a 750-step episode's drift: ms per step over the last 100 steps against the
 first 100, and fast/raw over each (raw from the same states, so only clo's overhead is compared).
 
-    python benchmarks/bench_env.py [--steps 300] [--tasks OpenDrawer ...] [--episode 750]
+    python benchmarks/bench_env.py [--steps 300] [--tasks OpenDrawer ...] [--episode 750] [--profile 200]
+
+``--profile N`` then profiles N fast-path steps of the first task (cProfile) and prints where the
+time goes: the functions with the most own time, each as a share of the whole.
 """
 from __future__ import annotations
 
 import argparse
 import copy
+import cProfile
+import pstats
 import time
 
 import mujoco
@@ -86,11 +91,27 @@ def drift(task: str, steps: int) -> dict:
             "last_ratio": float(np.sum(times[last]) / np.sum(raws[last]))}
 
 
+def profile(task: str, steps: int, top: int = 15) -> None:
+    """Own time per function over ``steps`` fast-path steps, largest first."""
+    env = _env(task, True)
+    env.reset_to_case(make_case(task, "test", 0))
+    a = neutral_action()
+    prof = cProfile.Profile()
+    prof.runcall(_time_steps, env, a, steps)
+    stats = pstats.Stats(prof).stats  # (file, line, name) -> (calls, primitive, own s, cumulative s, callers)
+    total = sum(v[2] for v in stats.values())
+    print(f"\nprofile: {task}, {steps} fast steps, {total / steps * 1e3:.2f} ms per step under cProfile")
+    for (file, line, name), v in sorted(stats.items(), key=lambda kv: -kv[1][2])[:top]:
+        where = f"{file.rsplit('site-packages/', 1)[-1]}:{line}" if line else file
+        print(f"{v[2] / total:6.1%} {v[0] / steps:7.1f} calls/step  {name}  ({where})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--tasks", nargs="*", default=list(TASKS))
     ap.add_argument("--episode", type=int, default=0, help="also time one episode this long (0: skip)")
+    ap.add_argument("--profile", type=int, default=0, help="then profile this many fast steps of the first task")
     args = ap.parse_args()
     print(f"{'task':28s} {'stock ms':>9s} {'fast ms':>8s} {'mj_step x25 ms':>15s} {'stock/raw':>10s} "
           f"{'fast/raw':>9s} {'reset s':>8s}"
@@ -103,6 +124,8 @@ def main() -> None:
             d = drift(task, args.episode)
             line += f" {d['first_ms']:12.2f} {d['last_ms']:11.2f} {d['first_ratio']:10.2f} {d['last_ratio']:9.2f}"
         print(line, flush=True)
+    if args.profile:
+        profile(args.tasks[0], args.profile)
 
 
 if __name__ == "__main__":

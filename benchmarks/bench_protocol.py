@@ -8,7 +8,11 @@ Each task is timed on the stock path and then at once on the fast path, so the t
 pair come from the same minutes of the machine. The stock protocol takes hours on 2 cores, so the
 walls are kept in ``DIR/walls.json`` (``--keep DIR``, default ``benchmarks/.protocol``): rerun the
 same command after an interruption and the runs already timed are not rerun (a run cut off
-midway is timed again from its start, in a fresh folder). ``--fresh`` forgets them.
+midway is timed again from its start, in a fresh folder). ``--fresh`` forgets them. Each wall keeps
+the run's outcome (selected generation, Test successes); the report prints both paths' outcomes and
+flags DIFFER where they disagree, which a change of dynamics would cause.
+``benchmarks/results/protocol_2core/walls.json`` is a committed run on a 2-core machine (its
+commit and time are in each entry); ``--keep benchmarks/results/protocol_2core --report`` prints it.
 
     python benchmarks/bench_protocol.py [--paths stock fast] [--tasks open_drawer ...]
                                         [--split source] [--budget source] [--keep DIR] [--fresh]
@@ -58,11 +62,33 @@ def time_run(path: str, task: str, out: Path, args) -> dict:
     t = time.perf_counter()
     rc = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL).returncode
     wall = time.perf_counter() - t
-    print(f"bench_protocol: {task} {path}: wall {wall:.0f} s ({wall / 60:.1f} min), exit {rc}", flush=True)
+    outcome = run_outcome(out)
+    print(f"bench_protocol: {task} {path}: wall {wall:.0f} s ({wall / 60:.1f} min), exit {rc}, {outcome}", flush=True)
     shutil.rmtree(out, ignore_errors=True)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=Path(__file__).parent).stdout.strip()
-    return {"wall_s": wall, "exit": rc, "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit or None}
+    return {"wall_s": wall, "exit": rc, "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit or None,
+            "outcome": outcome}
+
+
+def run_outcome(out: Path) -> dict | None:
+    """What the timed run did (its run.json): a wall means little without the generations it ran
+    and the episodes it scored, and the two step paths must agree on them (same dynamics)."""
+    found = sorted(out.glob("multirun/*/run.json"))
+    if len(found) != 1:
+        return None
+    run = json.loads(found[0].read_text())
+    return {k: run.get(k) for k in ("outcome", "generations", "selected_generation",
+                                    "first_executable_generation", "test_successes", "test_episodes")}
+
+
+def outcomes(walls: dict, task: str, paths: list[str]) -> str:
+    """Each path's Test successes and selected generation; DIFFER where two paths disagree."""
+    got = {p: walls[f"{task}/{p}"].get("outcome") for p in paths if f"{task}/{p}" in walls}
+    cells = [f"{p}: test {o['test_successes']}/{o['test_episodes']}, selected g{o['selected_generation']}"
+             if o else f"{p}: outcome not kept" for p, o in got.items()]
+    kept = [o for o in got.values() if o]
+    return "; ".join(cells) + ("  DIFFER" if any(o != kept[0] for o in kept) else "")
 
 
 def report(walls: dict, tasks: list[str], paths: list[str]) -> None:
@@ -76,8 +102,8 @@ def report(walls: dict, tasks: list[str], paths: list[str]) -> None:
             totals[p] += w or 0.0
             paired[p] += w if None not in row else 0.0
         cells = "".join(f" {w:9.0f}" if w is not None else f" {'-':>9s}" for w in row)
-        ratio = f"  {row[0] / row[1]:10.2f}" if len(row) == 2 and None not in row else ""
-        print(f"{task:28s}{cells}{ratio}")
+        ratio = f"  {row[0] / row[1]:10.2f}" if len(row) == 2 and None not in row else f"  {'':10s}"
+        print(f"{task:28s}{cells}{ratio}  {outcomes(walls, task, paths)}")
     complete = all(f"{t}/{p}" in walls for t in tasks for p in paths)
     print(f"{'protocol' if complete else 'timed so far (incomplete)':28s}" + "".join(f" {totals[p]:9.0f}" for p in paths))
     if len(paths) == 2 and paired[paths[1]]:
