@@ -5,9 +5,9 @@ robosuite's stock step path (``CLO_STOCK_STEP=1``, read by ``clo.sim.kitchen_env
 fast path. Prints each task's wall time on both paths, the protocol's totals and their ratio.
 
 Each task is timed on the stock path and then at once on the fast path, so the two numbers of a
-pair come from the same minutes of the machine. The stock protocol takes hours on 2 cores, so the
-walls are kept in ``DIR/walls.json`` (``--keep DIR``, default ``benchmarks/.protocol``): rerun the
-same command after an interruption and the runs already timed are not rerun (a run cut off
+pair come from the same minutes of the machine. The stock protocol is long (17 min on a 2-core
+machine at 07add26; hours with the old every-generation Test on a slower one), so the walls are
+kept in ``DIR/walls.json`` (``--keep DIR``, default ``benchmarks/.protocol``): rerun the same command after an interruption and the runs already timed are not rerun (a run cut off
 midway is timed again from its start, in a fresh folder). ``--fresh`` forgets them. Each wall keeps
 the run's outcome (selected generation, Test successes); the report prints both paths' outcomes and
 flags DIFFER where they disagree, which a change of dynamics would cause.
