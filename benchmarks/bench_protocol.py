@@ -7,10 +7,11 @@ fast path. Prints each task's wall time on both paths, the protocol's totals and
 Each task is timed on the stock path and then at once on the fast path, so the two numbers of a
 pair come from the same minutes of the machine. The stock protocol is long (17 min on a 2-core
 machine at 07add26; hours with the old every-generation Test on a slower one), so the walls are
-kept in ``DIR/walls.json`` (``--keep DIR``, default ``benchmarks/.protocol``): rerun the same command after an interruption and the runs already timed are not rerun (a run cut off
-midway is timed again from its start, in a fresh folder). ``--fresh`` forgets them. Each wall keeps
-the run's outcome (selected generation, Test successes); the report prints both paths' outcomes and
-flags DIFFER where they disagree, which a change of dynamics would cause.
+kept in ``DIR/walls.json`` (``--keep DIR``, default ``benchmarks/.protocol``): rerun the same
+command after an interruption and the runs already timed are not rerun (a run cut off midway is
+timed again from its start, in a fresh folder). ``--fresh`` forgets them. Each wall keeps the run's
+outcome (selected generation, Test successes); the report prints both paths' outcomes and flags
+DIFFER where they disagree, which a change of dynamics would cause.
 ``benchmarks/results/protocol_2core/walls.json`` is a committed run on a 2-core machine (its
 commit and time are in each entry); ``--keep benchmarks/results/protocol_2core --report`` prints it.
 
