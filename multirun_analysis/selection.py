@@ -57,14 +57,15 @@ def _unflagged_note(run_dir: str, g: pd.DataFrame, flag: str | None, n: int) -> 
 def test_episodes(df: pd.DataFrame, flag: str | None,
                   notes: list[str] | None = None) -> pd.DataFrame:
     """The Test episodes a table counts: one row per results row (``RUN_META``, ``case_id``,
-    ``success``) where ``flag`` holds (``flag=None``: every Test row).
+    ``seed`` where the results have it, ``success``) where ``flag`` holds (``flag=None``: every Test row).
 
     A run with Test rows but none flagged (no selected or no executable generation: run.json
     outcome ``no_executable_policy``, whose Test rows are all failures) contributes one failed
     episode per distinct Test case. Runs without Test rows are left out (and noted).
     """
     test = df[df["split"] == "test"]
-    columns = [*RUN_META, "case_id", "success"]
+    # a case is (case_id, seed): replicates reuse case ids and draw their own scenes by seed
+    columns = [*RUN_META, "case_id", *(["seed"] if "seed" in test.columns else []), "success"]
     parts: list[pd.DataFrame] = []
     for run_dir, g in test.groupby("run_dir", sort=False):
         chosen = g if flag is None else g[g[flag]]

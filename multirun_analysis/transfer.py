@@ -156,9 +156,11 @@ def _overall_row(b: Block, refs: list[str], part: Part) -> list[pd.DataFrame]:
 
 
 def shares_cases(episodes: pd.DataFrame) -> bool:
-    """Whether some (model, agent, task, ref) ran the same Test cases in more than one replicate."""
+    """Whether some (model, agent, task, ref) ran the same Test cases in more than one replicate.
+    A case is its id and its seed: clo's replicates reuse the ids with their own seeds."""
+    key = ["case_id", "seed"] if "seed" in episodes.columns else ["case_id"]
     for _, g in episodes.groupby(["model_label", "task", "ref"]):
-        cases = g.groupby("replicate")["case_id"].apply(frozenset)
+        cases = g.groupby("replicate")[key].apply(lambda c: frozenset(map(tuple, c.to_numpy().tolist())))
         if len(cases) > 1 and cases.duplicated().any():
             return True
     return False

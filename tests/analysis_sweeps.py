@@ -40,10 +40,11 @@ def make_run(
     role: str = "source",
     status: str = "done",
     results: bool = True,
-    case_prefix: str = "",
+    seed_base: int = 0,
 ) -> Path:
     """``successes[(split, generation)]`` = how many of the split's ``n[split]`` cases succeed
-    (cases ``{case_prefix}{split}-{i:02d}``; the first k succeed)."""
+    (cases ``{split}-{i:02d}`` with seeds ``seed_base + i``, as clo's replicates reuse case ids with
+    their own seeds; the first k succeed)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     gens = sorted({g for _, g in successes})
     run_id = f"{task}-{obs}-{ref}-{replicate}-{run_dir.name}"
@@ -63,7 +64,7 @@ def make_run(
             rows.append({
                 "run_id": run_id, "experiment": experiment, "task": task, "obs": obs,
                 "ref": ref, "model": "synth", "method": method, "replicate": replicate,
-                "generation": gen, "split": split, "case_id": f"{case_prefix}{split}-{i:02d}", "seed": i,
+                "generation": gen, "split": split, "case_id": f"{split}-{i:02d}", "seed": seed_base + i,
                 "success": i < k, "steps": 100, "horizon": 300, "error": "", "sim_s": 0.1,
                 "policy_s": 0.01, "llm_calls": 2 if method == "online" else 0,
                 "prompt_tokens": 0, "completion_tokens": 0, "cost_usd": 0.0,

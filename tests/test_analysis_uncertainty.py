@@ -30,12 +30,12 @@ def as_llm(run_dir: Path, name: str = "openai", litellm: str = GPT) -> Path:
     return run_dir
 
 
-def transfer_run(root: Path, job: int, task: str, ref: str, rep: int, k: int, prefix: str = "") -> Path:
+def transfer_run(root: Path, job: int, task: str, ref: str, rep: int, k: int, seed_base: int = 0) -> Path:
     """A Table III run: 10 Test cases, the first k succeed in the selected generation 2."""
     return make_run(root / str(job), task=task, ref=ref, replicate=rep, role="target",
                     experiment="table3_transfer", selected=2, n={"train": 5, "test": 10},
                     successes={("train", 1): 1, ("train", 2): 2, ("test", 1): 0, ("test", 2): k},
-                    case_prefix=prefix)
+                    seed_base=seed_base)
 
 
 def labels(path: Path) -> list[str]:
@@ -151,7 +151,8 @@ def test_std_is_na_unless_replicates_differ(tmp_path: Path, distinct_cases: bool
             ("CloseDrawer", "best4", 0, 9), ("CloseDrawer", "best4", 1, 5),   # differ: 90, 50
             ("OpenMicrowave", "none", 0, 4), ("OpenMicrowave", "best4", 0, 6)]  # one replicate
     for job, (task, ref, rep, k) in enumerate(plan):
-        transfer_run(t, job, task, ref, rep, k, prefix=f"r{rep}-" if distinct_cases else "")
+        # clo's replicates keep the case ids and draw their own seeds (distinct scenes)
+        transfer_run(t, job, task, ref, rep, k, seed_base=1000 * rep if distinct_cases else 0)
     out = tmp_path / "o"
     analyze([t], out, warn=None)
     csv = pd.read_csv(out / "table3_transfer.csv", keep_default_na=False, na_values=[""]).set_index("task")
