@@ -54,6 +54,12 @@ def _unflagged_note(run_dir: str, g: pd.DataFrame, flag: str | None, n: int) -> 
     return f"{run_dir}: no Test rows with {flag}; counted as 0/{n}"
 
 
+def case_key(df: pd.DataFrame) -> list[str]:
+    """The columns that identify a Test case: its id and its seed (clo's replicates reuse the ids
+    and draw their own scenes by seed); the id alone where the results have no seed."""
+    return ["case_id", "seed"] if "seed" in df.columns else ["case_id"]
+
+
 def test_episodes(df: pd.DataFrame, flag: str | None,
                   notes: list[str] | None = None) -> pd.DataFrame:
     """The Test episodes a table counts: one row per results row (``RUN_META``, ``case_id``,
@@ -64,8 +70,7 @@ def test_episodes(df: pd.DataFrame, flag: str | None,
     episode per distinct Test case. Runs without Test rows are left out (and noted).
     """
     test = df[df["split"] == "test"]
-    # a case is (case_id, seed): replicates reuse case ids and draw their own scenes by seed
-    columns = [*RUN_META, "case_id", *(["seed"] if "seed" in test.columns else []), "success"]
+    columns = [*RUN_META, *case_key(test), "success"]
     parts: list[pd.DataFrame] = []
     for run_dir, g in test.groupby("run_dir", sort=False):
         chosen = g if flag is None else g[g[flag]]

@@ -12,7 +12,7 @@ from .catalog import (
     ordered, task_order,
 )
 from .render import CellSource, Table, cell_source, fmt_count, fmt_delta, with_interval
-from .selection import counts_of, int_columns, prefer_experiment, test_episodes, without_probes
+from .selection import case_key, counts_of, int_columns, prefer_experiment, test_episodes, without_probes
 from .stats import PairedDifference, paired_bootstrap, paired_units, replicates_differ, wilson
 
 TABLE3_NOTES = [
@@ -156,11 +156,11 @@ def _overall_row(b: Block, refs: list[str], part: Part) -> list[pd.DataFrame]:
 
 
 def shares_cases(episodes: pd.DataFrame) -> bool:
-    """Whether some (model, agent, task, ref) ran the same Test cases in more than one replicate.
-    A case is its id and its seed: clo's replicates reuse the ids with their own seeds."""
-    key = ["case_id", "seed"] if "seed" in episodes.columns else ["case_id"]
+    """Whether some (model, agent, task, ref) ran the same Test cases (``case_key``) in more than
+    one replicate."""
+    key = case_key(episodes)
     for _, g in episodes.groupby(["model_label", "task", "ref"]):
-        cases = g.groupby("replicate")[key].apply(lambda c: frozenset(map(tuple, c.to_numpy().tolist())))
+        cases = g.groupby("replicate")[key].apply(lambda c: frozenset(c.itertuples(index=False, name=None)))
         if len(cases) > 1 and cases.duplicated().any():
             return True
     return False
