@@ -134,7 +134,9 @@ def test_failing_policy_fails_episodes_and_the_run_goes_on(compose, tmp_path, co
     assert all(needle in e["error"] + e["traceback"] for e in episodes)
     if kind == "exception":
         assert all("ValueError" in e["traceback"] and "policy.py" in e["traceback"] for e in episodes)
-    assert json.loads((tmp_path / "run" / "run.json").read_text())["status"] == "done"
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert info["status"] == "done"
+    assert info["generations"] is None and info["budget"] is None  # evaluating spends no generation budget
 
 
 def test_same_seed_gives_byte_identical_code(tiny_run, tmp_path):

@@ -35,6 +35,7 @@ def test_bc_run_trains_freezes_and_tests_in_the_sandbox(bc_run):
     assert info["status"] == "done" and info["model"] == "bc_transformer" and info["agent"] == "none"
     assert info["bc"]["epochs"] == 1 and info["bc"]["parameters"] > 0 and info["bc"]["train_s"] > 0
     assert info["bc"]["schedule"]["name"] == "cpu" and info["bc"]["demos"] == 2
+    assert info["generations"] is None and info["budget"] is None  # training spends no generation budget
     assert (run / "selected" / "policy" / "checkpoint.pth").is_file()
     df = read_results(run / "results.parquet")
     assert list(df["split"]) == ["test"] and bool(df["selected"].iloc[0])

@@ -118,8 +118,10 @@ def make_context(job: CloConfig, run_dir: Path, run_id: str, config_digest: str,
     sandbox = sandbox_for_run(job.runtime.sandbox, trusted_code=job.method.runs_trusted_code_only(job.model.name))
     task = get_task(job.task.name)
     cases = {s: make_cases(task.name, s, getattr(job.split, s), seed_base=job.seed_base) for s in SPLITS}
-    info = {"task_role": job.task.role, "generations": job.budget.generations, "config_digest": config_digest,
-            "split": job.split.name, "budget": job.budget.name, "cases": {s: len(c) for s, c in cases.items()},
+    spent = job.method.uses_model  # a model-free method (bc, evaluate) has no generation budget to record
+    info = {"task_role": job.task.role, "generations": job.budget.generations if spent else None,
+            "config_digest": config_digest, "split": job.split.name, "budget": job.budget.name if spent else None,
+            "cases": {s: len(c) for s, c in cases.items()},
             "case_family": job.split.family, "seed_base": job.seed_base, "sandbox": sandbox}
     recorder = RunRecorder(run_dir, identity(job, run_id), info, resume=job.resume)
     interface = interface_dict(*interface_args(job.task, job.obs))
