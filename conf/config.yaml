@@ -11,6 +11,8 @@ defaults:
   - method: iterative
   - _self_
   - experiment: null   # a preset: clo -m experiment=NAME (conf/experiment/)
+  - override hydra/help: clo         # clo --help: the groups and options of conf/
+  - override hydra/job_logging: clo  # rich console handler, and the job log clo.log
 
 experiment: default
 replicate: 0
@@ -21,6 +23,7 @@ hydra:
     archive:
       _target_: clo.archive.sweep_callback.ArchiveCallback
   job:
+    name: clo   # the job log is clo.log in the run directory
     chdir: false
   run:
     dir: outputs/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}_${task.name}_${obs.option}_${ref.name}_r${replicate}

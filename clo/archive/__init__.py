@@ -16,11 +16,13 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from clo.errors import UserError
+
 KINDS = ("initial4", "best4")
 BUILD_HINT = ("clo -m task={tasks} obs=full ref=none  (or the paper's protocol: clo -m experiment=table1_source)")
 
 
-class ArchiveMissing(RuntimeError):
+class ArchiveMissing(UserError, RuntimeError):
     pass
 
 

@@ -10,6 +10,8 @@ from typing import Any, Optional
 
 #: kinds no later session can get past: the agent re-raises them and the run fails
 FATAL_KINDS = frozenset({"auth", "credentials", "not_found", "bad_request", "replay_miss"})
+#: kinds the user fixes (a key, a model name, a replay cache): ``clo`` prints them without a traceback
+USER_KINDS = frozenset({"auth", "credentials", "not_found", "replay_miss"})
 
 _TRANSIENT_NAMES = ("RateLimitError", "ServiceUnavailableError", "InternalServerError", "Timeout",
                     "APIConnectionError", "BadGatewayError")
@@ -27,6 +29,11 @@ class SessionStopped(RuntimeError):
     def fatal(self) -> bool:
         """True when later sessions would fail the same way (the run should stop)."""
         return self.kind in FATAL_KINDS
+
+    @property
+    def by_user(self) -> bool:
+        """True when the user must fix it (see :func:`clo.errors.is_user_error`)."""
+        return self.kind in USER_KINDS
 
 
 def classify(litellm: Any, exc: Exception) -> Optional[str]:

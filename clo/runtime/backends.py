@@ -57,6 +57,8 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Optional
 
+from clo.errors import UserError
+
 if TYPE_CHECKING:
     from clo.runtime.sandbox import SandboxConfig
 
@@ -213,7 +215,7 @@ def available_backends() -> list[str]:
     return out
 
 
-class SandboxUnavailable(RuntimeError):
+class SandboxUnavailable(UserError, RuntimeError):
     """No sandbox backend can isolate the filesystem here, and the code is not trusted."""
 
 
@@ -257,11 +259,11 @@ def resolve_backend(requested: str = "auto", trusted_code: Optional[bool] = None
         _warn_none("no sandbox backend (bwrap, unshare) works on this machine")
         return "none"
     if requested == "bwrap" and not bwrap_works():
-        raise RuntimeError("sandbox backend 'bwrap' requested but bwrap "
-                           f"{_probe_errors.get('bwrap', 'does not work here')} ({INSTALL_HINT})")
+        raise SandboxUnavailable("sandbox backend 'bwrap' requested but bwrap "
+                                 f"{_probe_errors.get('bwrap', 'does not work here')} ({INSTALL_HINT})")
     if requested == "unshare" and not unshare_works():
-        raise RuntimeError("sandbox backend 'unshare' requested but it does not work here: "
-                           f"{_probe_errors.get('unshare', '')} (or use bwrap: {INSTALL_HINT})")
+        raise SandboxUnavailable("sandbox backend 'unshare' requested but it does not work here: "
+                                 f"{_probe_errors.get('unshare', '')} (or use bwrap: {INSTALL_HINT})")
     if requested not in BACKENDS:
         raise ValueError(f"unknown sandbox backend {requested!r}")
     if requested == "none":

@@ -1,3 +1,4 @@
+# mini-swe-agent: the LLM works in the workspace with bash only (needs an LLM model=).
 # mini-swe-agent (clo/agents/mini_swe; `pip install 'clo[agents]'`): its own DefaultAgent class in the
 # workspace, bash only. Every model call goes through clo's LLM client (session limits, cost cap,
 # retries, response cache, model.replay, llm/calls.jsonl); every bash command runs in the policy

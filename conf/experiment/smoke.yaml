@@ -1,4 +1,5 @@
 # @package _global_
+# Every table and the figure from tiny runs, for CI (about 10 min on 2 cores).
 # Everything tiny, for CI, and yet every table and the figure:
 #   clo -m experiment=smoke && python -m multirun_analysis outputs/multirun/smoke
 # Jobs (conf/smoke_job/): OpenDrawer under rgb_only (Table II), then CloseDrawer with

@@ -1,4 +1,5 @@
 # @package _global_
+# Table I's measured BC-Transformer row: robomimic's BC-Transformer per source task.
 # Table I's measured "BC-Transformer-10 (measured, robomimic)" row: robomimic's BC-Transformer
 # trained per source task on the same 10 Train demos as table1_source's runs (same case family and
 # replicate, so the same cases), evaluated on the same 30 Test cases. CPU schedule (conf/method/bc.yaml);

@@ -1,4 +1,5 @@
 # @package _global_
+# Table I and Fig. 3: the four source tasks under the source protocol (10/10/30, 5 generations).
 # Table I and Fig. 3: the four source tasks, 10 demos/Train, 10 Validation, 30 Test, 5 generations,
 # Full observations, no reference. Its model=synth runs export initial4/ and best4/ for Table III;
 # its model=replay runs are Table I's probe row (open-loop replay of the nearest demo).

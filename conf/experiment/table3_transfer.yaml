@@ -1,4 +1,5 @@
 # @package _global_
+# Table III: nine target tasks x {none, initial4, best4} x 3 replicates (transfer protocol).
 # Table III: nine target tasks x {none, initial4, best4} x 3 replicates; 5 demos and Train
 # rollouts, no Validation, 10 Test cases shared by the conditions of a replicate; initial + 1 improvement + error repair.
 # Reads the archives that `clo -m experiment=table1_source` writes (built first if missing).

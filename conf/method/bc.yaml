@@ -1,3 +1,4 @@
+# A learned baseline: robomimic's BC-Transformer trained on the Train demos, evaluated on Test.
 # robomimic's BC-Transformer trained on the Train demos (three RGB views + proprioception, RoboCasa's
 # recipe), then its last checkpoint evaluated on Test in the policy sandbox: Table I's measured
 # "BC-Transformer-10" row. Needs the extra: pip install 'clo[bc]'.

@@ -1,3 +1,4 @@
+# method=bc with RoboCasa's own BC-Transformer training schedule (for a GPU).
 # RoboCasa's BC-Transformer schedule (robomimic's bc_transformer template as RoboCasa's config
 # generator sets it), for a GPU: clo method=bc_robocasa task=open_drawer split=source
 # Where robomimic 0.3.0 lacks RoboCasa's part (ResNet18ConvFiLM, seq_length 10 with

@@ -1,3 +1,4 @@
+# Any OpenAI-compatible server (vLLM, llama.cpp, LM Studio, a gateway): set model.api_base.
 # Any OpenAI-compatible chat-completions server: vLLM (`vllm serve MODEL`), llama.cpp
 # (`llama-server -m MODEL.gguf --jinja`), LM Studio, a gateway... Point api_base at its /v1 and
 # name the served model after `openai/`. No key by default (api_key_env: null); for a server

@@ -1,4 +1,4 @@
-# Observation condition 'full' (see clo/obs/schema.py ABLATIONS for the groups it removes).
+# Full observations: every group (RGB, robot state, contact, metric 3-D, ground-truth geometry).
 option: full
 height: 128
 width: 128

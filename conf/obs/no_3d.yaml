@@ -1,4 +1,4 @@
-# Observation condition 'no_3d' (see clo/obs/schema.py ABLATIONS for the groups it removes).
+# Full less the metric 3-D group (depth and point map; clo/obs/schema.py ABLATIONS).
 option: no_3d
 height: 128
 width: 128

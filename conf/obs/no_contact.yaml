@@ -1,4 +1,4 @@
-# Observation condition 'no_contact' (see clo/obs/schema.py ABLATIONS for the groups it removes).
+# Full less the contact group (binary contacts; clo/obs/schema.py ABLATIONS).
 option: no_contact
 height: 128
 width: 128

@@ -1,4 +1,4 @@
-# Observation condition 'no_geom' (see clo/obs/schema.py ABLATIONS for the groups it removes).
+# Full less the ground-truth geometry group (geom ids; clo/obs/schema.py ABLATIONS).
 option: no_geom
 height: 128
 width: 128

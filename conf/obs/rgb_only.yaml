@@ -1,4 +1,4 @@
-# Observation condition 'rgb_only' (see clo/obs/schema.py ABLATIONS for the groups it removes).
+# RGB and robot state only: no metric 3-D, geometry or contact (clo/obs/schema.py ABLATIONS).
 option: rgb_only
 height: 128
 width: 128

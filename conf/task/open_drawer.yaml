@@ -1,4 +1,5 @@
-# OpenDrawer (source): "Open the {left,right} drawer."; success: open fraction >= 0.95.
+# OpenDrawer (source): "Open the {left,right} drawer."
+# Success: open fraction >= 0.95.
 _target_: clo.sim.tasks.open_drawer.OpenDrawer
 name: OpenDrawer
 role: source
