@@ -46,7 +46,7 @@ def run(cfg) -> dict:
         if not is_user_error(exc) or full_error():
             raise
         if hc.mode == RunMode.RUN:
-            show_user_error(exc)
+            show(user_error_text(exc), logging.ERROR, stderr=True)
             raise SystemExit(USER_ERROR_STATUS) from None
         log.error("%s", exc)
         raise
@@ -92,8 +92,8 @@ def show(text: str, level: int = logging.INFO, stderr: bool = False) -> None:
     log.log(level, "%s", text, extra={SHOWN: True})
 
 
-def show_user_error(exc: BaseException) -> None:
-    show(f"clo: error: {exc}", logging.ERROR, stderr=True)
+def user_error_text(exc: BaseException) -> str:
+    return f"clo: error: {exc}"
 
 
 def exit_on_user_error(func):
@@ -104,7 +104,7 @@ def exit_on_user_error(func):
     except Exception as exc:
         if not is_user_error(exc) or full_error():
             raise
-        show_user_error(exc)
+        sys.stderr.write(user_error_text(exc) + "\n")  # no job log here: Hydra's own logging is set up
         raise SystemExit(USER_ERROR_STATUS) from None
 
 

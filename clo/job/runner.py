@@ -16,6 +16,7 @@ from hydra.utils import get_method
 from omegaconf import DictConfig
 
 from clo.config import CloConfig, job_config
+from clo.errors import UserError, is_user_error
 from clo.job.records import (CONFIG_FILE, atomic_write_text, config_changes, digest_of, digested_config,
                               read_run_json)
 from clo.job.validate import validate
@@ -28,8 +29,8 @@ SUMMARY_KEYS = ("outcome", "selected_generation", "first_executable_generation",
 STARTED_OVER = ("generations", "workspace", "selected", "test", "scratch", "episodes")
 
 
-class ResumeError(RuntimeError):
-    pass
+class ResumeError(UserError, RuntimeError):
+    """A run directory holds a run of another config, and ``resume=true`` would mix them."""
 
 
 def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
@@ -54,14 +55,20 @@ def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
     try:
         summary = get_method(job.method._target_)(ctx)
     except BaseException as exc:
-        ctx.recorder.finish("failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+        ctx.recorder.finish("failed", **failure(exc))
         raise
     finally:
         ctx.evaluator.close()
     ctx.recorder.finish("done", **summary)
-    log.info("run directory: %s", run_dir)
-    log.info("summary: %s", summary)
     return summary
+
+
+def failure(exc: BaseException) -> dict:
+    """run.json's record of a failed run: a user error's message as the person saw it, else the
+    exception and its traceback."""
+    if is_user_error(exc):
+        return {"error": str(exc)}
+    return {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
 
 
 def resume_point(run_dir: Path, digest: str, resume: bool, config: dict | None = None) -> dict | None:
@@ -97,9 +104,10 @@ def set_up(job: CloConfig, run_dir: Path, digest: str, original_cwd: Path) -> Ru
     try:
         return make_context(job, run_dir, run_dir.name, digest, original_cwd)
     except BaseException as exc:
-        log.error("run set-up failed: %s: %s", type(exc).__name__, exc)
+        if not is_user_error(exc):  # a user's is shown by whoever called (the CLI: alone)
+            log.error("run set-up failed: %s: %s", type(exc).__name__, exc)
         if (run_dir / "run.json").exists():
             info = read_run_json(run_dir)
-            info.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+            info.update(status="failed", **failure(exc))
             atomic_write_text(run_dir / "run.json", json.dumps(info, indent=1, default=str))
         raise
