@@ -54,6 +54,7 @@ def test_a_missing_archive(tmp_path):
     assert_user_error(done, "Build them first with: clo -m task=")
 
 
+@pytest.mark.slow  # another process start; is_user_error's SessionStopped kinds are checked below
 def test_a_missing_key(tmp_path):
     assert_user_error(clo(tmp_path, "model=openai", f"hydra.run.dir={tmp_path / 'run'}"), "export OPENAI_API_KEY=")
 
