@@ -112,7 +112,7 @@ class ClientConfig:
     retry_max_s: float = 60.0    # backoff cap (a longer Retry-After is capped too)
     input_cost_per_token: Optional[float] = None   # USD; None: litellm's cost map
     output_cost_per_token: Optional[float] = None  # USD; None: litellm's cost map
-    max_input_tokens: Optional[int] = None         # context window of a model litellm does not know
+    context_window: Optional[int] = None  # prompt + answer tokens the model takes; None: litellm's max_input_tokens
 
 
 @dataclass

@@ -13,6 +13,11 @@ a callable ``f(body) -> entry``  decided from the request body
 
 When the script is exhausted the server answers 500 ``script exhausted`` (so a test that makes more
 calls than it scripted fails loudly instead of hanging).
+
+``FakeLLMServer(script, context_window=N)`` enforces a context window as OpenAI-compatible servers
+do: a request whose prompt (``prompt_tokens``: about 4 characters a token) plus its ``max_tokens``
+exceeds N tokens is answered HTTP 400 ``context_length_exceeded`` without using a script entry,
+and recorded with ``"rejected": True``.
 """
 from __future__ import annotations
 
@@ -51,6 +56,33 @@ def hang(seconds: float) -> dict:
     return {"kind": "hang", "seconds": seconds}
 
 
+def _text(content: Any) -> str:
+    if isinstance(content, list):
+        return "".join(p.get("text", "") if p.get("type") == "text" else "x" * 340 for p in content)  # ~85 a picture
+    return content or ""
+
+
+def prompt_tokens(body: dict) -> int:
+    """The prompt's size as this server counts it: ~4 characters a token, 4 more per message."""
+    chars = len(json.dumps(body.get("tools") or []))
+    for m in body.get("messages", []):
+        chars += len(_text(m.get("content"))) + 16
+        chars += sum(len(tc["function"]["name"]) + len(tc["function"].get("arguments") or "")
+                     for tc in m.get("tool_calls") or [])
+    return chars // 4
+
+
+def _too_long(body: dict, window: int) -> dict | None:
+    """The 400 entry for a request over ``window`` tokens (prompt + max_tokens), or None."""
+    prompt, answer = prompt_tokens(body), int(body.get("max_tokens") or body.get("max_completion_tokens") or 0)
+    if prompt + answer <= window:
+        return None
+    return error(400, f"This model's maximum context length is {window} tokens. However, you requested "
+                      f"{prompt + answer} tokens ({prompt} in the messages, {answer} in the completion). "
+                      "Please reduce the length of the messages or completion.",
+                 code="context_length_exceeded", type_="invalid_request_error")
+
+
 def _completion(body: dict, entry: dict) -> dict:
     prompt_tokens, completion_tokens = entry["usage"] or (
         max(1, len(json.dumps(body.get("messages", []))) // 4),
@@ -67,8 +99,9 @@ def _completion(body: dict, entry: dict) -> dict:
 
 
 class FakeLLMServer:
-    def __init__(self, script: list[Entry] | None = None):
+    def __init__(self, script: list[Entry] | None = None, context_window: int | None = None):
         self.script: list[Entry] = list(script or [])
+        self.context_window = context_window
         self.requests: list[dict] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -100,10 +133,12 @@ class FakeLLMServer:
                     body = json.loads(raw or b"{}")
                 except ValueError:
                     body = {"_raw": raw.decode("utf-8", "replace")}
+                rejected = _too_long(body, server.context_window) if server.context_window else None
                 with server._lock:
                     server.requests.append({"path": self.path, "headers": dict(self.headers.items()),
-                                            "body": body, "raw": raw.decode("utf-8", "replace")})
-                    entry = server.script.pop(0) if server.script else error(500, "script exhausted")
+                                            "body": body, "raw": raw.decode("utf-8", "replace"),
+                                            "rejected": rejected is not None})
+                    entry = rejected or (server.script.pop(0) if server.script else error(500, "script exhausted"))
                 if callable(entry):
                     entry = entry(body)
                 if not self.path.rstrip("/").endswith("/chat/completions"):

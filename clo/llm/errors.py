@@ -2,7 +2,10 @@
 
 Kinds: ``transient`` (429, 5xx, timeouts, connection errors: retried), ``auth``, ``not_found``,
 ``bad_request``, ``context_window``; the client adds ``wall_clock``, ``api_calls``, ``cost_cap``,
-``provider_error`` (transient errors that persisted), ``credentials`` and ``replay_miss``.
+``provider_error`` (transient errors that persisted), ``credentials`` and ``replay_miss``; the
+agents add ``loop`` (the same action failed the same way again after the model was told,
+``clo/agents/tools/loops.py``). A ``context_window`` rejection is condensed and sent again by the
+agents (``clo/agents/tools/window.py``); it ends a session only when nothing is left to condense.
 """
 from __future__ import annotations
 
@@ -74,8 +77,8 @@ def explain(kind: str, message: str, model: str, api_key_env: Optional[str]) -> 
         return (f"{model}: authentication failed ({message}). Check the key in ${api_key_env}" if api_key_env
                 else f"{model}: authentication failed ({message}). Set model.api_key_env")
     if kind == "context_window":
-        return (f"{model}: the prompt no longer fits the model's context window ({message}); "
-                "ending this agent session")
+        return (f"{model}: the prompt does not fit the model's context window ({message}); with "
+                "model.client.context_window set to the window, sessions are condensed before each request")
     if kind == "not_found":
         return f"{model}: model or endpoint not found ({message}). Check model.model and model.api_base"
     return f"{model}: the request was rejected ({message}). Check model.params"

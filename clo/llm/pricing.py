@@ -1,7 +1,7 @@
 """Prices of a model: the cost of an answer and an upper bound for the next request.
 
 Prices come from ``model.client.input_cost_per_token`` / ``output_cost_per_token`` when given
-(then also registered with litellm, with ``max_input_tokens``), else from litellm's cost map.
+(then also registered with litellm, with ``context_window`` as ``max_input_tokens``), else from litellm's cost map.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ class Pricing:
         self.params = params
         self.in_price: Optional[float] = client.input_cost_per_token
         self.out_price: Optional[float] = client.output_cost_per_token
-        self.max_input_tokens: Optional[int] = client.max_input_tokens
+        self.context_window: Optional[int] = client.context_window
         self._registered = False
 
     @property
@@ -37,8 +37,8 @@ class Pricing:
         provider = self.model.split("/", 1)[0] if "/" in self.model else "openai"
         entry = {"input_cost_per_token": self.in_price, "output_cost_per_token": self.out_price,
                  "litellm_provider": provider, "mode": "chat"}
-        if self.max_input_tokens:
-            entry["max_input_tokens"] = int(self.max_input_tokens)
+        if self.context_window:
+            entry["max_input_tokens"] = int(self.context_window)
         lg = logging.getLogger("LiteLLM")
         level = lg.level
         lg.setLevel(logging.ERROR)  # register_model warns about cache-token prices we do not use

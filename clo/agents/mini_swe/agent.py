@@ -7,8 +7,10 @@ instance message (``prompts/``, the same facts the tool loop gets). Its model is
 :class:`~clo.agents.mini_swe.model.ClientModel` (every request through clo's ``LLMClient``) and its
 environment :class:`~clo.agents.mini_swe.environment.SandboxEnvironment` (every bash command in the
 policy sandbox). The session ends when the agent submits a policy that loads, at ``max_steps``,
-after repeated format errors, or when the client stops it (limits, provider errors; fatal stops
-are re-raised so the run fails with that message); whatever ``policy/`` then holds is the candidate.
+after repeated format errors, when a command fails the same way a fourth time (a loop), or when
+the client stops it (limits, provider errors; fatal stops are re-raised so the run fails with that
+message); whatever ``policy/`` then holds is the candidate. A history that would overflow the
+model's context window is condensed before the request, as in the tool loop.
 
 Files: mini-swe-agent's trajectory, saved after every step to
 ``<run_dir>/llm/mini_swe_agent/<session>.traj.json`` and kept in the generation's directory
@@ -23,6 +25,7 @@ from typing import Any, Optional
 
 from clo.agents.tools import context
 from clo.agents.tools.agent import MAX_PROMPT_FRAMES, _DefaultBudget
+from clo.agents.tools.loops import LoopWatch
 from clo.agents.config import MiniSweAgentConfig
 from clo.llm import LLMClient, SessionStopped
 from clo.protocols import AgentTurn, Usage, Workspace
@@ -130,16 +133,22 @@ class MiniSweAgent:
         self.sessions += 1
         session = f"{self.sessions:02d}-{kind}"
         client = self._client(ws, session)
+        turn = AgentTurn()
+        ev = turn.transcript.append
+
+        def log(record: dict) -> None:
+            ev(record)
+            client.log_event(record)
+
         templates = mini_templates(self.tool_calling)
         model = ClientModel(client, tool_calling=self.tool_calling, observation_template=templates["observation"],
-                            format_error_template=templates["format_error"], multimodal=self.train_images)
+                            format_error_template=templates["format_error"], multimodal=self.train_images,
+                            policy_file=ws.policy_dir / "policy.py", log=log)
         env = SandboxEnvironment(ws, backend=self.sandbox, timeout_s=self.command_timeout_s,
-                                 max_output_chars=self.max_output_chars)
+                                 max_output_chars=self.max_output_chars, watch=LoopWatch(log))
         traj = Path(ws.root).resolve().parent / "llm" / "mini_swe_agent" / f"{session}.traj.json"
         agent = DefaultAgent(model, env, system_template=templates["system"], instance_template="{{task}}",
                              step_limit=self.max_steps, cost_limit=0.0, output_path=traj)
-        turn = AgentTurn()
-        ev = turn.transcript.append
         ev({"event": "session_start", "session": session, "kind": kind, "agent": self.name, "model": client.model,
             "tool_calling": self.tool_calling, "trajectory": traj.name, "calls_file": str(client.transcript_path)})
         client.log_event({"event": "session_start", "kind": kind, "model": client.model, "replay": client.replay,

@@ -7,10 +7,13 @@ budget (``LLMClient``). Every model turn either calls tools (``list_files``, ``r
 calling (or that answer in text anyway), holds the complete ``policy.py`` in a fenced python
 block, which is written to policy/policy.py and checked like ``submit``. The session ends at a
 successful submit, at ``max_turns``, or when the client stops it (limits, provider errors);
-whatever policy/ then holds is the candidate. With ``train_images`` (on by default), an
-improve/repair session whose Train feedback has key frames (``feedback/gNN/frames/``) sends its
-first user message as text plus captioned PNG images (OpenAI-style content parts; failed
-episodes first, at most ``MAX_PROMPT_FRAMES``); off for text-only models. Fatal stops (bad key,
+whatever policy/ then holds is the candidate. A history that would overflow the model's context
+window is condensed before the request (``window.py``); an action that fails the same way a third
+time is pointed out to the model, and a fourth time ends the session (``loops.py``). With
+``train_images`` (on by default), an improve/repair session whose Train feedback has key
+frames (``feedback/gNN/frames/``) sends its first user message as text plus captioned PNG images
+(OpenAI-style content parts; failed episodes first, at most ``MAX_PROMPT_FRAMES``); off for
+text-only models. Fatal stops (bad key,
 unknown model, replay miss) are re-raised so the run fails with that message.
 
 Files: ``<run_dir>/llm/calls.jsonl`` (every request, appended as it returns) and
@@ -25,6 +28,8 @@ from pathlib import Path
 from typing import Any, Optional
 
 from clo.agents.tools import context
+from clo.agents.tools.loops import LoopWatch
+from clo.agents.tools.window import Window
 from clo.agents.tools.workspace_tools import SPECS, WorkspaceTools, extract_policy
 from clo.agents.config import ToolLoopAgentConfig
 from clo.llm import LLMClient, SessionStopped
@@ -38,6 +43,11 @@ NUDGE_TEXT = "Answer with the complete policy/policy.py in one ```python fenced 
 MAX_PROMPT_FRAMES = 24
 NUDGE_CUT = ("Your answer was cut off (length limit). Write the policy in smaller pieces or more "
              "compactly, and finish it.")
+#: what a model that repeats a failing action is told (clo/agents/tools/loops.py)
+TOOL_HINT = ("Read the error above and change the call (other arguments or another tool), or write "
+             "policy/policy.py with write_file and call submit().")
+NO_CODE_HINT = ("An answer counts only when it holds the complete policy/policy.py, with class Policy, in one "
+                "```python fenced block (or, with tools, a write_file call).")
 
 
 def load_prompt(name: str) -> str:
@@ -174,18 +184,20 @@ class ToolLoopAgent:
 
     def _converse(self, client: LLMClient, tools: WorkspaceTools, messages: list[dict], ev) -> None:
         """Model turns until a successful submit or ``max_turns``; a limit raises SessionStopped."""
+        def log(record: dict) -> None:
+            ev(record)
+            client.log_event(record)
+
+        window = Window(client, tools.policy / "policy.py", SPECS if self.tool_calling else None)
+        watch = LoopWatch(log)
         for _ in range(self.max_turns):
-            comp = client.complete(messages, tools=SPECS if self.tool_calling else None)
+            comp = window.send(messages, lambda sent: client.complete(sent, tools=window.tools), log)
             messages.append({k: v for k, v in comp.message.items() if k in ("role", "content", "tool_calls")})
             ev({"event": "assistant", "content": comp.content, "tool_calls": comp.tool_calls,
                 "finish_reason": comp.finish_reason, "prompt_tokens": comp.prompt_tokens,
                 "completion_tokens": comp.completion_tokens, "cost_usd": comp.cost_usd, "cached": comp.cached})
             if comp.tool_calls:
-                for tc in comp.tool_calls:
-                    name, args = tc["function"]["name"], tc["function"].get("arguments")
-                    result = tools.call(name, args)
-                    messages.append({"role": "tool", "tool_call_id": tc["id"], "content": result})
-                    ev({"event": "tool", "name": name, "arguments": _short(args, 4000), "result": _short(result, 4000)})
+                self._call_tools(comp.tool_calls, tools, messages, ev, watch)
                 if tools.submitted:
                     return
                 continue
@@ -195,10 +207,36 @@ class ToolLoopAgent:
                 ev({"event": "text_submission", "result": result})
                 if tools.submitted:
                     return
-                messages.append({"role": "user", "content": result + "\nFix it and answer again."})
+                note = watch.failed(code, result, "submitting this code", "Read the error and change the code.")
+                messages.append({"role": "user", "content": result + "\nFix it and answer again." + note})
                 continue
             nudge = NUDGE_CUT if comp.finish_reason == "length" else (NUDGE_TOOLS if self.tool_calling else NUDGE_TEXT)
-            messages.append({"role": "user", "content": nudge})
+            messages.append({"role": "user", "content": nudge + watch.failed(comp.content, nudge, "the same answer",
+                                                                             NO_CODE_HINT)})
+
+    @staticmethod
+    def _call_tools(calls: list[dict], tools: WorkspaceTools, messages: list[dict], ev, watch: LoopWatch) -> None:
+        """Run the answer's tool calls; the same call failing the same way again is a loop."""
+        for tc in calls:
+            name, args = tc["function"]["name"], tc["function"].get("arguments")
+            result = tools.call(name, args)
+            ev({"event": "tool", "name": name, "arguments": _short(args, 4000), "result": _short(result, 4000)})
+            if _failed(name, result):
+                result += watch.failed(f"{name}({_canonical(args)})", result, f"the call {name}(...)", TOOL_HINT)
+            messages.append({"role": "tool", "tool_call_id": tc["id"], "content": result})
+
+
+def _failed(tool: str, result: str) -> bool:
+    """Whether a tool's result reports a failure (run_python: a nonzero exit or a timeout)."""
+    return result.startswith(("error:", "refused:", "not submitted:")) or \
+        (tool == "run_python" and not result.startswith("[exit status 0"))
+
+
+def _canonical(arguments: Any) -> str:
+    try:
+        return json.dumps(arguments if isinstance(arguments, dict) else json.loads(arguments or "{}"), sort_keys=True)
+    except (TypeError, ValueError):
+        return str(arguments)
 
 
 def _short(value: Any, n: int) -> Any:
