@@ -89,15 +89,24 @@ def test_a_repair_session_fits_an_enforced_8k_window_and_submits(tmp_path, key):
     assert "characters elided to fit the context window" in json.dumps(last)
 
 
-def test_the_servers_rejection_condenses_a_window_the_client_does_not_know(tmp_path, key):
+def test_the_servers_rejection_condenses_a_window_the_client_does_not_know_and_replays(tmp_path, key):
     ws = repair_ws(tmp_path / "run" / "ws")
+    agent = dict(budget=budget(api_calls=40), max_tool_output_chars=PAGE)
     with FakeLLMServer(reading_script(), context_window=WINDOW) as server:
-        turn = ToolLoopAgent(model_cfg(server), budget=budget(api_calls=40), max_tool_output_chars=PAGE).repair(ws)
+        turn = ToolLoopAgent(model_cfg(server), **agent).repair(ws)
         reqs = server.chat_requests
     rejected = [r for r in reqs if r["rejected"]]
     assert rejected and len(reqs) - len(rejected) == PAGES + 2    # each rejected turn was sent again
     assert turn.transcript[-1]["submitted"] is True
     assert [s["cause"] for s in condensed(turn.transcript)][0] == "provider_rejected"
+
+    again = repair_ws(tmp_path / "replayed" / "ws")    # the rejections were never cached: replay condenses alike
+    with FakeLLMServer() as silent:
+        replayed = ToolLoopAgent(model_cfg(silent), cache_dir=tmp_path / "run" / "llm" / "cache", replay=True,
+                                 **agent).repair(again)
+        assert silent.requests == []
+    assert replayed.transcript[-1]["submitted"] is True and (again.policy_dir / "policy.py").read_text() == POLICY
+    assert [s["cause"] for s in condensed(replayed.transcript)][0] == "replay_miss"
 
 
 def test_a_task_message_larger_than_the_window_stops_before_any_request(tmp_path, server, key):

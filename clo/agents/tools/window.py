@@ -10,7 +10,8 @@ feedback) and the latest turn are always sent; the task message then ends with a
 current ``policy/policy.py``. A condensation frees half the room the history may take, so the
 prefix stays the same for a while (a server's prompt cache keeps working). A request the provider
 still rejects as too long (its tokenizer counts more; the client has logged that rejection) is
-condensed to 3/4 of what was sent and sent again. Each condensation is a ``context_condensed``
+condensed to 3/4 of what was sent and sent again; a replay that misses the cache does the same,
+so it finds the answer the recorded run got after its rejection. Each condensation is a ``context_condensed``
 record: why, what was elided, tokens before and after.
 """
 from __future__ import annotations
@@ -32,6 +33,9 @@ CHARS_PER_TOKEN = 3   # the estimate when litellm cannot count (on the safe side
 IMAGE_TOKENS = 1500   # the estimate of one image when litellm cannot count
 NOTE_POLICY_CHARS = 8000  # a longer policy/policy.py is named in the note, not shown
 REJECTIONS = 2        # provider rejections of one request condensed and sent again
+#: the stops a request is condensed and sent again after (the record's cause): a replay misses
+#: where the recorded run was rejected, and condensing the same way finds the recorded answer
+RESENT = {"context_window": "provider_rejected", "replay_miss": "replay_miss"}
 MARK = "characters elided to fit the context window]"
 _FENCE = re.compile(r"```[^\n`]*\n.*?```", re.DOTALL)
 
@@ -122,7 +126,12 @@ class Window:
             try:
                 return call(messages)
             except SessionStopped as exc:
-                record = self.rejected(messages) if exc.kind == "context_window" and attempt < REJECTIONS else None
+                if exc.kind not in RESENT or attempt == REJECTIONS:
+                    raise
+                try:
+                    record = self.rejected(messages, RESENT[exc.kind])
+                except SessionStopped:
+                    record = None
                 if record is None:
                     raise
                 log(record)
@@ -135,13 +144,13 @@ class Window:
         before = self.count(messages)
         return self._condense(messages, before, "window") if before > self.budget else None
 
-    def rejected(self, messages: list[dict]) -> Optional[dict]:
+    def rejected(self, messages: list[dict], cause: str = "provider_rejected") -> Optional[dict]:
         """The provider refused ``messages``: condense them to 3/4 of their size (None: nothing left to condense)."""
         n = self.count(messages)
         self.budget = min(self.budget or n, n * 3 // 4)
         if len(messages) <= 2:
             return None
-        record = self._condense(messages, n, "provider_rejected")
+        record = self._condense(messages, n, cause)
         return record if record["tokens_after"] < n else None
 
     # ------------------------------------------------------------------ condensing
