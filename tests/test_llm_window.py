@@ -89,6 +89,29 @@ def test_a_repair_session_fits_an_enforced_8k_window_and_submits(tmp_path, key):
     assert "characters elided to fit the context window" in json.dumps(last)
 
 
+def test_text_protocol_repairs_elide_superseded_versions_and_submit(tmp_path, key):
+    ws = repair_ws(tmp_path / "run" / "ws")
+    table = "\n".join(f"    # gain[{i}] = {0.013 * i:.4f}, offset[{i}] = {0.7 - 0.002 * i:.4f}" for i in range(60))
+
+    def attempt(k: int) -> str:   # a full, long policy.py that fails the check its own way
+        code = POLICY.replace("        self.dim = ", f"{table}\n        raise ValueError('attempt {k}')\n        self.dim = ")
+        return f"Version {k}:\n```python\n{code}```"
+    script = [reply(attempt(k)) for k in range(PAGES)] + [reply(f"Fixed.\n```python\n{POLICY}```")]
+    with FakeLLMServer(script, context_window=WINDOW) as server:
+        turn = ToolLoopAgent(model_cfg(server, context_window=WINDOW), budget=budget(api_calls=40),
+                             tool_calling=False).repair(ws)
+        reqs = server.chat_requests
+    assert len(reqs) == PAGES + 1 and not any(r["rejected"] for r in reqs)
+    assert turn.transcript[-1]["submitted"] is True and (ws.policy_dir / "policy.py").read_text() == POLICY
+    assert condensed(turn.transcript)
+    last = reqs[-1]["body"]["messages"]
+    assert f"attempt {PAGES - 1}" in last[-1]["content"]                        # the latest feedback
+    assert f"raise ValueError('attempt {PAGES - 1}')" in last[-2]["content"]    # the current version, whole
+    assert "policy/policy.py holds the version of the latest turn" in last[1]["content"]
+    assert json.dumps(last).count("gain[30]") == 1                            # no superseded version whole
+    assert any("answer" in e for s in condensed(turn.transcript) for e in s["elided"])
+
+
 def test_the_servers_rejection_condenses_a_window_the_client_does_not_know_and_replays(tmp_path, key):
     ws = repair_ws(tmp_path / "run" / "ws")
     agent = dict(budget=budget(api_calls=40), max_tool_output_chars=PAGE)

@@ -161,11 +161,11 @@ class Window:
         elided: list[str] = []
         old = [[self._elide(m, self.left_out + i + 1, elided) for m in g] for i, g in enumerate(groups[:-1])]
         latest = groups[-1] if groups else []
-        head = [messages[0], self._task]
-        target = self.budget - (self.budget - self.count(head)) // 2
+        task = self._noted(self.left_out, latest)
+        target = self.budget - (self.budget - self.count([messages[0], task])) // 2  # half the room is freed
         dropped = 0
         while True:
-            task = self._noted(self.left_out + dropped)
+            task = self._noted(self.left_out + dropped, latest)
             candidate = [messages[0], task, *[m for g in old for m in g], *latest]
             after = self.count(candidate)
             if after <= target or not old:
@@ -209,14 +209,17 @@ class Window:
             elided.append(f"turn {turn}: {what} ({n} characters)")
         return m
 
-    def _noted(self, left_out: int) -> dict:
-        """The task message with the note on what was condensed and the current policy/policy.py."""
+    def _noted(self, left_out: int, latest: list[dict]) -> dict:
+        """The task message with the note on what was condensed and the current policy/policy.py
+        (named only, when the latest turn shows it whole)."""
         try:
             code = self.policy_file.read_text()
         except (OSError, UnicodeDecodeError):
             code = None
         if code is None:
             policy = "policy/policy.py does not exist yet."
+        elif code.strip() and any(code.strip() in t for m in latest for t in _texts(m)):
+            policy = "policy/policy.py holds the version of the latest turn, below."
         elif len(code) > NOTE_POLICY_CHARS:
             policy = f"policy/policy.py now holds {len(code)} characters (read the file to see them)."
         else:
@@ -230,6 +233,19 @@ class Window:
         task["content"] = [*content, {"type": "text", "text": note}] if isinstance(content, list) \
             else f"{content}\n\n{note}"
         return task
+
+
+def _texts(message: dict) -> list[str]:
+    """The texts of a message: its content and the string arguments of its tool calls."""
+    content = message.get("content")
+    out = [p.get("text", "") for p in content if isinstance(p, dict)] if isinstance(content, list) else [content or ""]
+    for tc in message.get("tool_calls") or []:
+        try:
+            args = json.loads(tc["function"].get("arguments") or "{}")
+        except (TypeError, ValueError):
+            continue
+        out += [v for v in args.values() if isinstance(v, str)] if isinstance(args, dict) else []
+    return out
 
 
 def _groups(messages: list[dict]) -> list[list[dict]]:
