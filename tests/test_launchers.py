@@ -1,5 +1,5 @@
 """Sweeps run through the joblib launcher, submitit's local executor and (extra .[ray]) Ray: one run
-directory per job."""
+directory per job. A real Slurm and a running Ray cluster: tests/test_launchers_engines.py."""
 import json
 import subprocess
 import sys
@@ -24,19 +24,17 @@ class Policy:
 '''
 
 
-@pytest.mark.parametrize("launcher", [["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
-                                      ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
-                                      pytest.param(["hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2"],
-                                                   marks=pytest.mark.skipif(not HAS_RAY, reason="extra .[ray] not installed"))])
-def test_two_job_sweep(tmp_path, launcher):
+def two_job_sweep(tmp_path, launcher, python=sys.executable, env=None):
+    """`clo -m <launcher> method=evaluate replicate=0,1` with a tiny policy (one Validation case, 5
+    steps), run by ``python``; checks that both runs end done and are counted, each with its own case."""
     policy = tmp_path / "policy"
     policy.mkdir()
     (policy / "policy.py").write_text(POLICY)
     sweep = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "clo", "-m", *launcher, "method=evaluate", f"policy={policy}", "split_name=val",
+    cmd = [python, "-m", "clo", "-m", *launcher, "method=evaluate", f"policy={policy}", "split_name=val",
            "split.val=1", "task.horizon=5", "runtime.progress=false", "replicate=0,1",
            f"hydra.sweep.dir={sweep}"]
-    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     runs = sorted(p.parent for p in sweep.glob("*/run.json"))
     assert len(runs) == 2
@@ -47,6 +45,14 @@ def test_two_job_sweep(tmp_path, launcher):
         assert len(df) == 1 and df.split.iloc[0] == "val"
         seeds.add(int(df.seed.iloc[0]))
     assert len(seeds) == 2  # replicates draw their own cases
+
+
+@pytest.mark.parametrize("launcher", [["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
+                                      ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
+                                      pytest.param(["hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2"],
+                                                   marks=pytest.mark.skipif(not HAS_RAY, reason="extra .[ray] not installed"))])
+def test_two_job_sweep(tmp_path, launcher):
+    two_job_sweep(tmp_path, launcher)
 
 
 def test_slurm_template_composes(conf_dir):
