@@ -123,5 +123,7 @@ def stop_ray(head: subprocess.Popen, temp: Path) -> None:
 
 def test_ray_sweep(tmp_path, ray_cluster):
     python, address = ray_cluster
-    two_job_sweep(tmp_path, ["hydra/launcher=ray", f"hydra.launcher.ray.init.address={address}"], python=str(python),
-                  env=engine_env())
+    # hydra-ray-launcher 1.2.2 always sets init.object_store_memory, which ray.init refuses when
+    # it joins a running cluster: a null keeps it unset
+    two_job_sweep(tmp_path, ["hydra/launcher=ray", f"hydra.launcher.ray.init.address={address}",
+                             "+hydra.launcher.ray.init.object_store_memory=null"], python=str(python), env=engine_env())
