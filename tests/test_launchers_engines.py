@@ -5,6 +5,7 @@ cluster started with `ray start --head`. Each engine is stopped afterwards, also
 .ci/slow installs what these need (Debian's slurm-wlm and munge; a second venv .venv-ray with the
 ray extra, which pins cloudpickle 2); elsewhere they skip, saying what is missing."""
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -73,20 +74,22 @@ def ray_python() -> Path | None:
 
 def wait_ray(ray: Path, address: str, head: subprocess.Popen, env: dict) -> None:
     """Wait (at most 120 s) until the cluster at ``address`` answers `ray status`."""
-    deadline = time.monotonic() + 120
+    deadline, said = time.monotonic() + 120, ""
     while time.monotonic() < deadline:
         assert head.poll() is None, f"ray start --head exited with status {head.returncode}"
-        if subprocess.run([str(ray), "status", f"--address={address}"], env=env, capture_output=True,
-                          timeout=60).returncode == 0:
+        status = subprocess.run([str(ray), "status", f"--address={address}"], env=env, capture_output=True,
+                                text=True, timeout=60)
+        if status.returncode == 0:
             return
+        said = status.stderr[-1500:]
         time.sleep(1)
-    pytest.fail(f"the Ray cluster at {address} did not answer `ray status` within 120 s")
+    pytest.fail(f"the Ray cluster at {address} did not answer `ray status` within 120 s:\n{said}")
 
 
 @pytest.fixture
 def ray_cluster():
     """`ray start --head --num-cpus=2 --block` in its own session and temporary directory; yields
-    (python, address). Teardown ends the head (which stops what it started) and checks no Ray
+    (python, address, the clients' environment: its token). Teardown ends the head (which stops what it started) and checks no Ray
     process of this cluster is left. Not `ray stop`: that would end every Ray on the machine."""
     python = ray_python()
     if python is None:
@@ -95,13 +98,14 @@ def ray_cluster():
     ray = python.parent / "ray"
     temp = Path(tempfile.mkdtemp(prefix="clo-ray-"))  # short: Ray's socket paths live under it
     address = f"127.0.0.1:{free_port()}"
-    env = engine_env(RAY_USAGE_STATS_ENABLED="0")
+    # its own token, so neither ~/.ray/auth_token nor its absence changes how clients authenticate
+    env = engine_env(RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=secrets.token_hex(32))
     cmd = [str(ray), "start", "--head", "--block", "--num-cpus=2", "--include-dashboard=false",
            f"--port={address.rsplit(':', 1)[1]}", f"--temp-dir={temp}", "--disable-usage-stats"]
     head = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, start_new_session=True)
     try:
         wait_ray(ray, address, head, env)
-        yield python, address
+        yield python, address, env
     finally:
         stop_ray(head, temp)
 
@@ -122,8 +126,8 @@ def stop_ray(head: subprocess.Popen, temp: Path) -> None:
 
 
 def test_ray_sweep(tmp_path, ray_cluster):
-    python, address = ray_cluster
+    python, address, env = ray_cluster
     # hydra-ray-launcher 1.2.2 always sets init.object_store_memory, which ray.init refuses when
     # it joins a running cluster: a null keeps it unset
     two_job_sweep(tmp_path, ["hydra/launcher=ray", f"hydra.launcher.ray.init.address={address}",
-                             "+hydra.launcher.ray.init.object_store_memory=null"], python=str(python), env=engine_env())
+                             "+hydra.launcher.ray.init.object_store_memory=null"], python=str(python), env=env)
