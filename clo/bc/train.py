@@ -17,6 +17,10 @@ Checkpoints: ``out_dir/checkpoints/epoch_NNN.pth`` written by robomimic's
 state, the epoch and the training time added, written to a temporary file and renamed. A new call
 resumes after the newest complete checkpoint. ``train_state.json`` beside them repeats the
 epoch count and the training time.
+
+TensorBoard: ``out_dir/tensorboard/`` gets one scalar per epoch for each number robomimic's
+``run_epoch`` reports (``train/Loss``, the log-likelihood, the data-loading and batch times), as
+robomimic's own trainer logs them; a resumed run appends from the epoch it resumes at.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
+from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 import robomimic.utils.file_utils as FileUtils
@@ -220,6 +225,7 @@ def train_bc(
     parameters = sum(p.numel() for p in model.nets.parameters() if p.requires_grad)
     resumed, train_s = _resume(model, ckpt_dir)
     loader = _loader(dataset, config, cameras, size) if resumed < epochs else None
+    board = SummaryWriter(str(out_dir / "tensorboard"), purge_step=resumed + 1) if resumed < epochs else None
     for epoch in tqdm(
         range(resumed + 1, epochs + 1), desc="bc epochs", initial=resumed, total=epochs, disable=not progress
     ):
@@ -236,9 +242,12 @@ def train_bc(
             60 * step_log["Time_Data_Loading"],
             60 * step_log["Time_Train_Batch"],
         )
+        _log_scalars(board, step_log, epoch)
         _save(model, config, env_meta, shape_meta, ckpt_dir / f"epoch_{epoch:03d}.pth", epoch, train_s)
         _atomic_json(ckpt_dir / STATE_FILE, {"epochs": epoch, "train_s": train_s, "parameters": parameters})
         _prune(ckpt_dir, keep_checkpoints)
+    if board is not None:
+        board.close()
     last_epoch, last = latest_checkpoint(ckpt_dir)
     return {
         "checkpoint": str(last),
@@ -248,6 +257,14 @@ def train_bc(
         "resumed_from_epoch": resumed,
         "schedule": dict(schedule),
     }
+
+
+def _log_scalars(board, step_log: dict, epoch: int) -> None:
+    """Every number of an epoch's ``run_epoch`` log as ``train/<name>`` at step ``epoch``."""
+    for name, value in step_log.items():
+        if isinstance(value, (int, float, np.floating, np.integer)):
+            board.add_scalar(f"train/{name}", float(value), epoch)
+    board.flush()
 
 
 def _prune(ckpt_dir: Path, keep: int | None) -> None:
