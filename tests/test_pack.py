@@ -8,11 +8,14 @@ import os
 import tarfile
 from pathlib import Path
 
+import pytest
 from analysis_sweeps import SOURCE_N, make_run, source_gens
 from llm_helpers import POLICY, budget, make_ws, model_cfg, tool_script
-from llm_server import FakeLLMServer
+from llm_server import KEY_ENV, FakeLLMServer
 
 from clo.agents.tools.agent import ToolLoopAgent
+from clo.job.records import read_results
+from clo.job.runner import run_job
 from multirun_analysis import analyze
 from multirun_analysis.pack import main
 
@@ -103,3 +106,41 @@ def test_the_archive_is_reproducible(tmp_path):
     assert main([str(tmp_path / "sweep"), str(tmp_path / "a.tar.gz")]) == 0
     assert main([str(tmp_path / "sweep"), str(tmp_path / "b.tar.gz")]) == 0
     assert (tmp_path / "a.tar.gz").read_bytes() == (tmp_path / "b.tar.gz").read_bytes()
+
+
+def tools_run(server, root: Path, *extra: str) -> list[str]:
+    """A real iterative run of the tools agent against the local server, tiny and short."""
+    return ["task=open_drawer", "model=openai_compatible", "agent=tools", f"model.api_base={server.base_url}",
+            "model.model=openai/clo-fake-model", f"model.api_key_env={KEY_ENV}", "model.client.max_retries=0",
+            "model.params.max_tokens=256", "split.train=1", "split.val=1", "split.test=2", "budget.generations=1",
+            "budget.error_repairs=0", "task.horizon=40", "runtime.progress=false",
+            f"archive_root={root / 'archives'}", *extra]
+
+
+ROW = ["generation", "split", "case_id", "seed", "success", "steps", "llm_calls"]
+
+
+@pytest.mark.slow
+def test_a_packed_real_run_replays_with_zero_requests(tmp_path, server, key, compose, monkeypatch):
+    """A real run recorded against the server, packed and unpacked elsewhere: the same tables, and
+    ``model.replay=true`` with the unpacked cache reruns it with no request and the same rows."""
+    sweep = tmp_path / "here" / "sweep"
+    server.add(*tool_script())
+    run_job(compose(tools_run(server, sweep)), sweep / "0_run", tmp_path / "here")
+    assert (sweep / "0_run" / "episodes").is_dir() and len(server.chat_requests) == 4
+    before = tables(tmp_path / "here", monkeypatch)
+    assert main([str(sweep), str(tmp_path / "share.tar.gz")]) == 0
+    with tarfile.open(tmp_path / "share.tar.gz") as tar:
+        assert not [n for n in tar.getnames() if "episodes" in Path(n).parts]
+        tar.extractall(tmp_path / "elsewhere", filter="data")
+    assert tables(tmp_path / "elsewhere", monkeypatch) == before
+
+    unpacked = tmp_path / "elsewhere" / "sweep"
+    with FakeLLMServer() as silent:
+        cfg = compose(tools_run(silent, tmp_path / "replay", "model.replay=true",
+                                f"model.cache_dir={unpacked / '0_run' / 'llm' / 'cache'}"))
+        run_job(cfg, tmp_path / "replay" / "run", tmp_path / "replay")
+        assert silent.requests == []
+    recorded = read_results(unpacked / "0_run" / "results.parquet")[ROW]
+    replayed = read_results(tmp_path / "replay" / "run" / "results.parquet")[ROW]
+    assert replayed.equals(recorded)
