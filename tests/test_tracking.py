@@ -198,6 +198,26 @@ def test_tracking_options_log_a_clo_job(job):
     assert len(list(run_dir.glob("mlruns/*/*/meta.yaml"))) == 1
 
 
+def test_tracking_options_add_their_callbacks_and_are_off_by_default():
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.utils import get_class
+
+    from clo.config import CONF_DIR, register_configs
+    from clo.tracking.mlflow_callback import MlflowCallback
+    from clo.tracking.wandb_callback import WandbCallback
+
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        default = compose(config_name="config", return_hydra_config=True).hydra.callbacks
+        both = compose(config_name="config", overrides=["experiment=smoke", "+tracking=[wandb,mlflow]"],
+                       return_hydra_config=True).hydra.callbacks
+    assert set(default) == {"archive"}
+    assert get_class(both.wandb._target_) is WandbCallback and both.wandb.mode == "offline"
+    assert get_class(both.mlflow._target_) is MlflowCallback and both.mlflow.tracking_uri is None
+
+
 def test_a_missing_tracking_library_names_the_extra(monkeypatch):
     from clo.tracking.mlflow_callback import MlflowCallback
     from clo.tracking.wandb_callback import WandbCallback
