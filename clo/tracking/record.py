@@ -57,7 +57,7 @@ def _test_summary(df: pd.DataFrame) -> dict[str, float]:
     test = df[df["split"] == "test"]
     out: dict[str, float] = {}
     for flag, prefix in (("selected", "test"), ("first_executable", "test_first_executable")):
-        rows = test[test[flag].astype(bool)] if flag in test else test.iloc[0:0]
+        rows = test[test[flag].fillna(False).astype(bool)] if flag in test else test.iloc[0:0]
         if flag == "selected" and rows.empty:
             rows = test  # method=bc, method=evaluate, no executable policy: the Test rows are the run's
         if not rows.empty:
