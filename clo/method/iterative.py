@@ -2,6 +2,10 @@
 eligible candidate; select by Validation (ties: Train, then the earlier generation); freeze;
 evaluate on Test; export the first executable and the selected implementation to the archive.
 
+A generation whose policy is still clo's scaffold, byte for byte (``clo.protocols.SCAFFOLD``: the
+agent wrote no policy), is not run: its Train episodes fail with ``error_kind: no_policy_written``,
+so it is never executable, never selected and never exported.
+
 A run in which no generation became executable within its budget is a result, not a failure:
 run.json ``outcome: no_executable_policy`` and every Test case recorded as a failed episode
 (``error_kind: no_executable_policy``), so the tables count it as 0/N. Where the cause lies outside
@@ -22,7 +26,7 @@ from clo.method import feedback
 from clo.method.candidates import Candidate, best_candidate, improvement_parent
 from clo.job.records import NO_EXECUTABLE, POLICY_SELECTED
 from clo.method.setup import RunContext
-from clo.protocols import AgentTurn, CodingAgent, Usage, Workspace
+from clo.protocols import SCAFFOLD, AgentTurn, CodingAgent, Usage, Workspace
 from clo.runtime.episode import EpisodeResult
 from clo.runtime.keyframes import train_frame_cameras
 
@@ -31,6 +35,7 @@ MEMORY = "workspace_memory"  # per generation: the agent's own workspace files w
 NO_EXECUTABLE_GENERATION = 0                 # the generation column of its Test rows (no generation)
 SANDBOX_START_FAILED = "could not start the policy process"  # clo.runtime.policy_process
 LLM_INFRASTRUCTURE_STOPS = {"provider_error"}  # agent sessions ended by the provider, not the model
+NO_POLICY_WRITTEN = "no_policy_written"      # the error_kind of a scaffold's Train episodes
 
 
 def completed_generations(run_dir: Path, K: int) -> list[Candidate]:
@@ -155,7 +160,8 @@ def train_until_executable(ctx: RunContext, agent: CodingAgent, g: int, usage: U
         snapshot = gen_dir / "policy"
         shutil.rmtree(snapshot, ignore_errors=True)
         shutil.copytree(ws.policy_dir, snapshot, ignore=shutil.ignore_patterns("__pycache__"))
-        train = ctx.evaluate(snapshot, "train", f"g{g} train", gen_dir / "videos", frame_cameras=frames)
+        train = unwritten_episodes(ctx) if no_policy_written(snapshot) else \
+            ctx.evaluate(snapshot, "train", f"g{g} train", gen_dir / "videos", frame_cameras=frames)
         executable = any(r.executed for r in train)
         raised = any(r.error_kind == "exception" for r in train)
         feedback.write_train(ws, g, train)
@@ -171,6 +177,20 @@ def train_until_executable(ctx: RunContext, agent: CodingAgent, g: int, usage: U
         turn = agent.repair(ws)
         write_transcript(gen_dir / "transcript.jsonl", turn)
         usage = usage + turn.usage
+
+
+def no_policy_written(policy_dir: Path) -> bool:
+    """The package's policy.py is still the scaffold clo put into the workspace, byte for byte."""
+    p = policy_dir / "policy.py"
+    return p.is_file() and p.read_bytes() == SCAFFOLD.encode()
+
+
+def unwritten_episodes(ctx: RunContext) -> list[EpisodeResult]:
+    """Train episodes of a generation that wrote no policy: failed before a step (not executable)."""
+    why = (f"[{NO_POLICY_WRITTEN}] no policy written: policy/policy.py is still clo's scaffold, unchanged; "
+           "write your policy into policy/policy.py")
+    return [EpisodeResult(case=case, success=False, steps=0, horizon=int(ctx.cfg.task.horizon), error=why,
+                          error_kind=NO_POLICY_WRITTEN) for case in ctx.cases["train"]]
 
 
 def freeze(run_dir: Path, selected: Candidate, use_val: bool) -> None:
