@@ -1,4 +1,13 @@
-"""The response cache, keyed by a hash of the request, and its replay (responses from it only)."""
+"""The response cache, keyed by a hash of the request, and its replay (responses from it only).
+
+A request that recurs within a run (a later session asking exactly what an earlier one asked) gets
+its 1st, 2nd, ... recorded answer: each answer is stored with its *occurrence*, how many times the
+run had already been answered that request, and the run's name (its directory's, which a sweep's
+replay elsewhere keeps). The run's counter (:class:`Occurrences`, ``llm/occurrences.json``) spans
+all its sessions, recording and replaying alike; the method puts it back to the last completed
+generation's on resume, as it does the agent's memory, so a redone generation asks again as the
+first attempt did.
+"""
 from __future__ import annotations
 
 import hashlib
@@ -7,6 +16,8 @@ import os
 from pathlib import Path
 from typing import Any, Callable, Optional
 
+OCCURRENCES = "occurrences.json"  # the run's counter, beside its calls.jsonl
+
 
 def request_key(model: str, messages: list, tools: Optional[list], params: dict, seed: Any) -> str:
     blob = json.dumps({"model": model, "messages": messages, "tools": tools, "params": params,
@@ -14,8 +25,33 @@ def request_key(model: str, messages: list, tools: Optional[list], params: dict,
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def _write_json(path: Path, data: Any, redact: Callable[[str], str] = str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(redact(json.dumps(data, indent=1, default=str)))
+    os.replace(tmp, path)
+
+
+class Occurrences:
+    """How many times this run has been answered each request (key -> n), kept in ``path``
+    (None: in memory only); ``run`` names the run in the cache entries it records."""
+
+    def __init__(self, path: Optional[Path], run: str = ""):
+        self.path, self.run = (Path(path) if path else None), run
+        self.counts: dict[str, int] = json.loads(self.path.read_text()) if self.path and self.path.exists() else {}
+
+    def of(self, key: str) -> int:
+        return self.counts.get(key, 0)
+
+    def advance(self, key: str) -> None:
+        self.counts[key] = self.of(key) + 1
+        if self.path is not None:
+            _write_json(self.path, self.counts)
+
+
 class ResponseCache:
-    """``root/ab/<sha256>.json`` = {"key", "model", "responses": [...]} (one entry per occurrence)."""
+    """``root/ab/<sha256>.json`` = {"key", "model", "responses": [...]} (one entry per answer, with
+    its ``occurrence`` and ``run``)."""
 
     def __init__(self, root: Path, redact: Callable[[str], str]):
         self.root = Path(root)
@@ -24,34 +60,37 @@ class ResponseCache:
     def _path(self, key: str) -> Path:
         return self.root / key[:2] / f"{key}.json"
 
-    def get(self, key: str, occurrence: int) -> Optional[dict]:
-        """The response to the ``occurrence``-th identical request (the last one past the end)."""
+    def get(self, key: str, occurrence: int, run: str = "") -> Optional[dict]:
+        """The answer to the ``occurrence``-th identical request of run ``run`` (of any run where
+        ``run`` recorded none; the latest such answer, a redone generation's); entries without an
+        occurrence by position; the last answer past the end."""
         p = self._path(key)
         if not p.exists():
             return None
         responses = json.loads(p.read_text())["responses"]
-        return responses[min(occurrence, len(responses) - 1)] if responses else None
+        if not responses:
+            return None
+        same = [r for r in responses if r.get("occurrence") == occurrence]
+        hit = [r for r in same if r.get("run") == run] or same
+        if hit:
+            return hit[-1]
+        return responses[min(occurrence, len(responses) - 1)]
 
-    def put(self, key: str, model: str, response: dict) -> None:
+    def put(self, key: str, model: str, response: dict, occurrence: int = 0, run: str = "") -> None:
         p = self._path(key)
-        p.parent.mkdir(parents=True, exist_ok=True)
         data = json.loads(p.read_text()) if p.exists() else {"key": key, "model": model, "responses": []}
-        data["responses"].append(response)
-        tmp = p.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(self.redact(json.dumps(data, indent=1, default=str)))
-        os.replace(tmp, p)
+        data["responses"].append({**response, "occurrence": occurrence, "run": run})
+        _write_json(p, data, self.redact)
 
 
 class Replay:
-    """Serves a session's responses from a cache in the order they were recorded."""
+    """Serves a run's responses from a cache in the order they were recorded."""
 
-    def __init__(self, cache: ResponseCache):
-        self.cache = cache
-        self._served: dict[str, int] = {}
+    def __init__(self, cache: ResponseCache, occurrences: Occurrences):
+        self.cache, self.occurrences = cache, occurrences
 
     def next(self, key: str) -> Optional[dict]:
-        n = self._served.get(key, 0)
-        hit = self.cache.get(key, n)
+        hit = self.cache.get(key, self.occurrences.of(key), self.occurrences.run)
         if hit is not None:
-            self._served[key] = n + 1
+            self.occurrences.advance(key)
         return hit

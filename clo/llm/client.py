@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 from clo.llm.backend import LiteLLMBackend, load_litellm
-from clo.llm.cache import Replay, ResponseCache, request_key
+from clo.llm.cache import OCCURRENCES, Occurrences, Replay, ResponseCache, request_key
 from clo.llm.completion import Completion
 from clo.llm.errors import SessionStopped, classify, explain
 from clo.llm.limits import SessionLimits, Usage
@@ -56,6 +56,9 @@ class LLMClient:
         self.backend = LiteLLMBackend(self.model, getattr(model_cfg, "api_base", None), api_key, self.pricing)
         cache_dir = cache_dir or getattr(model_cfg, "cache_dir", None)
         self.cache = ResponseCache(Path(cache_dir), self.redact) if cache_dir else None
+        # the run's counter of identical requests (cache.py), beside <run_dir>/llm/calls.jsonl
+        llm_dir = Path(transcript_path).parent if transcript_path else None
+        self.occurrences = Occurrences(llm_dir / OCCURRENCES if llm_dir else None, llm_dir.parent.name if llm_dir else "")
         self._replay = self._open_replay()
         self._sent_messages: list = []
 
@@ -67,7 +70,7 @@ class LLMClient:
         if not self.cache.root.is_dir():
             raise SessionStopped(f"replay=true but the cache directory {self.cache.root} does not exist",
                                  "replay_miss")
-        return Replay(self.cache)
+        return Replay(self.cache, self.occurrences)
 
     # ------------------------------------------------------------------ session state
     @property
@@ -154,7 +157,8 @@ class LLMClient:
             raise self._stop(explain(kind, msg, self.model, self.api_key_env), kind) from None
         self.usage.add(comp.prompt_tokens, comp.completion_tokens, comp.cost_usd)
         if self.cache is not None:
-            self.cache.put(key, self.model, comp.cache_entry())
+            self.cache.put(key, self.model, comp.cache_entry(), self.occurrences.of(key), self.occurrences.run)
+        self.occurrences.advance(key)
         self._log_answer(record, comp)
         return comp
 

@@ -25,6 +25,7 @@ from clo.agents import build_agent
 from clo.method import feedback
 from clo.method.candidates import Candidate, best_candidate, improvement_parent
 from clo.job.records import NO_EXECUTABLE, POLICY_SELECTED
+from clo.llm.cache import OCCURRENCES
 from clo.method.setup import RunContext
 from clo.protocols import SCAFFOLD, AgentTurn, CodingAgent, Usage, Workspace
 from clo.runtime.episode import EpisodeResult
@@ -32,6 +33,7 @@ from clo.runtime.keyframes import train_frame_cameras
 
 log = logging.getLogger(__name__)
 MEMORY = "workspace_memory"  # per generation: the agent's own workspace files when it completed
+LLM_OCCURRENCES = "llm_occurrences.json"  # per generation: the run's llm/occurrences.json when it completed
 NO_EXECUTABLE_GENERATION = 0                 # the generation column of its Test rows (no generation)
 SANDBOX_START_FAILED = "could not start the policy process"  # clo.runtime.policy_process
 LLM_INFRASTRUCTURE_STOPS = {"provider_error"}  # agent sessions ended by the provider, not the model
@@ -111,8 +113,19 @@ def resume_generations(ctx: RunContext) -> list[Candidate]:
         log.info("resuming after generation %d", candidates[-1].generation)
     last = generation_dir(ctx.run_dir, candidates[-1].generation) if candidates else None
     ctx.workspace.restore_memory(last / MEMORY if last else None)  # forget what an interrupted attempt wrote
+    # and what it asked: a redone generation's requests get the answers they got the first time
+    copy_or_remove(last / LLM_OCCURRENCES if last else None, ctx.run_dir / "llm" / OCCURRENCES)
     write_history(ctx.workspace, candidates)
     return candidates
+
+
+def copy_or_remove(src: Path | None, dst: Path) -> None:
+    """``dst`` becomes a copy of the file ``src``; it is removed where ``src`` is None or missing."""
+    if src is not None and src.is_file():
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+    else:
+        dst.unlink(missing_ok=True)
 
 
 def run_generation(ctx: RunContext, agent: CodingAgent, g: int, candidates: list[Candidate]) -> Candidate:
@@ -143,6 +156,7 @@ def run_generation(ctx: RunContext, agent: CodingAgent, g: int, candidates: list
     cand = Candidate(g, executable, sum(r.success for r in train), len(train),
                      val_summary["successes"], val_summary["episodes"], attempts)
     ws.save_memory(gen_dir / MEMORY)
+    copy_or_remove(ctx.run_dir / "llm" / OCCURRENCES, gen_dir / LLM_OCCURRENCES)
     (gen_dir / "candidate.json").write_text(json.dumps(asdict(cand), indent=1))  # marks g complete
     log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,
              cand.val_successes, cand.val_episodes)

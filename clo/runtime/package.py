@@ -1,13 +1,15 @@
 """A policy package as a controller of the episode loop: one sandboxed process per episode."""
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Optional
+from typing import Iterator, Optional
 
 import numpy as np
 
 from clo.protocols import StepObservation
 from clo.runtime.episode import EpisodeResult, run_episode
+from clo.runtime.policy_error import PolicyError, python_places
 from clo.runtime.policy_process import PolicyProcess
 from clo.runtime.sandbox import SandboxConfig
 from clo.sim.cases import Case
@@ -21,17 +23,30 @@ class PackageController:
         self.scratch_dir, self.sandbox = Path(scratch_dir), sandbox
         self.process: Optional[PolicyProcess] = None
 
+    @contextmanager
+    def _relative_paths(self) -> Iterator[None]:
+        """The policy's errors name its files as ``policy/...`` and no host directory: they reach
+        the agent's prompts (Train feedback), which must not depend on where the run lives."""
+        try:
+            yield
+        except PolicyError as err:
+            raise err.hide_host_paths({str(self.policy_dir): "policy", str(self.scratch_dir): "scratch",
+                                       **python_places()})
+
     def start(self, instruction: str) -> None:
         self.scratch_dir.mkdir(parents=True, exist_ok=True)
         self.process = PolicyProcess(self.policy_dir, dict(self.interface, instruction=instruction),
                                      self.scratch_dir, self.sandbox)
-        self.process.start()
+        with self._relative_paths():
+            self.process.start()
 
     def reset(self, obs: StepObservation) -> None:
-        self.process.reset(obs.eager, obs.lazy, obs.absent, obs.fetch)
+        with self._relative_paths():
+            self.process.reset(obs.eager, obs.lazy, obs.absent, obs.fetch)
 
     def act(self, obs: StepObservation) -> np.ndarray:
-        return self.process.act(obs.eager, obs.lazy, obs.absent, obs.fetch)
+        with self._relative_paths():
+            return self.process.act(obs.eager, obs.lazy, obs.absent, obs.fetch)
 
     def close(self) -> None:
         if self.process is not None:

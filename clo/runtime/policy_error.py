@@ -1,7 +1,10 @@
 """How a policy fails: :class:`PolicyError`, the episode-ending error of a policy package."""
 from __future__ import annotations
 
-from typing import Optional
+import os
+import re
+import sys
+from typing import Mapping, Optional
 
 import numpy as np
 
@@ -33,11 +36,41 @@ class PolicyError(ControllerError):
         self.exc_type = exc_type
         self.stderr_tail = stderr_tail
 
+    def hide_host_paths(self, places: Mapping[str, str]) -> PolicyError:
+        """The same error with ``places``' absolute paths named by their labels (``host_paths_hidden``)."""
+        self.message = host_paths_hidden(self.message, places)
+        self.traceback = host_paths_hidden(self.traceback, places)
+        self.stderr_tail = host_paths_hidden(self.stderr_tail, places)
+        self.details = host_paths_hidden(self.details, places)
+        return self
+
     def to_dict(self) -> dict:
         """JSON-able record for episode files / feedback."""
         return {"kind": self.kind, "message": self.message, "where": self.where,
                 "exc_type": self.exc_type, "traceback": self.traceback,
                 "stderr_tail": self.stderr_tail}
+
+
+def python_places() -> dict[str, str]:
+    """The Python installation's directories (stdlib, site-packages) named ``<python>``."""
+    return {d: "<python>" for d in {sys.prefix, sys.base_prefix, sys.exec_prefix}}
+
+
+def host_paths_hidden(text: str, places: Mapping[str, str]) -> str:
+    """``text`` (a traceback, a message, a command's output) with each absolute path of ``places``
+    (its real path too) replaced by its label, longest first, so that what reaches a prompt names
+    files as the agent knows them and no host directory (prompts stay replayable elsewhere). The
+    label ``.`` names a working directory: ``<dir>/policy/policy.py`` becomes ``policy/policy.py``."""
+    table = {}
+    for path, label in places.items():
+        for p in {os.path.abspath(path), os.path.realpath(path)}:
+            if p != os.sep:
+                table[p] = label
+    for path in sorted(table, key=len, reverse=True):
+        label = table[path]
+        text = re.sub(re.escape(path) + r"(/|(?![\w.-]))",
+                      lambda m, lb=label: ("" if lb == "." else lb + m.group(1)) if m.group(1) else lb, text)
+    return text
 
 
 def exception_error(header: dict, where: str, memory_mb: int, stderr_tail: str) -> PolicyError:

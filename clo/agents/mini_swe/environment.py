@@ -67,7 +67,7 @@ class SandboxEnvironment:
         shutil.rmtree(self.home, ignore_errors=True)
 
     def get_template_vars(self, **kwargs: Any) -> dict[str, Any]:
-        return {"cwd": str(self.ws.root), "timeout_s": self.timeout_s}
+        return {"cwd": ".", "timeout_s": self.timeout_s}  # the workspace; no host path in a prompt
 
     def serialize(self) -> dict:
         return {"info": {"config": {"environment": dict(self.config, uid=self.uid),

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
+from clo.runtime.policy_error import host_paths_hidden, python_places
 from clo.runtime.sandbox import CHILD_SCRIPT, SandboxConfig, _pick_uid, build_command
 
 RUNNER = Path(__file__).resolve().parent / "_pyrunner.py"
@@ -97,7 +98,8 @@ def _run(mode: list[str], text: str, bound: Path, workspace: Path, cfg: SandboxC
     """Spawn ``_pyrunner.py`` in the sandbox (``bound``: build_command's read-only policy dir) with
     ``text`` on stdin, working in ``workspace``; kill its process group at the end."""
     scratch = Path(tempfile.mkdtemp(prefix="clo-agent-cmd-"))
-    cmd = build_command(["--run-command"], bound, home or scratch / "home", cfg)
+    home = home or scratch / "home"
+    cmd = build_command(["--run-command"], bound, home, cfg)
     try:
         i = cmd.argv.index(str(CHILD_SCRIPT))
         argv = cmd.argv[:i] + [str(RUNNER), *mode, "--workspace", str(workspace),
@@ -119,6 +121,9 @@ def _run(mode: list[str], text: str, bound: Path, workspace: Path, cfg: SandboxC
                 proc.wait()
             out.seek(0)
             output = out.read(4 * 1024 * 1024).decode("utf-8", "replace")
+        # the output goes into the next prompt: paths as the agent knows them, no host directory
+        output = host_paths_hidden(output, {str(workspace): ".", str(home): "~", str(scratch): "<tmp>",
+                                            str(RUNNER.parent): "<clo>", **python_places()})
         return PyResult(proc.returncode, output, timed_out, cmd.backend)
     finally:
         cmd.run_cleanup()
