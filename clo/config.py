@@ -148,6 +148,9 @@ class MethodConfig:
 
     def check(self, job: CloConfig) -> None:
         """Cross-field requirements of this method on the rest of the job's config."""
+        if job.case_ids is not None:
+            raise ConfigError(f"case_ids= picks the cases method=evaluate scores; method={self.name} runs its "
+                              "splits whole (drop case_ids, or use method=evaluate policy=DIR)")
         if self.uses_model and job.split.train < 1:
             raise ConfigError("split.train must be >= 1: the Train cases are also the demonstrations")
 
@@ -213,6 +216,20 @@ class EvaluateMethodConfig(MethodConfig):
             raise ConfigError(f"policy={job.policy}: no policy.py in that folder")
         if job.split_name not in ("train", "val", "test"):
             raise ConfigError(f"split_name={job.split_name!r}; choose train, val or test")
+        if job.case_ids is not None:
+            check_case_ids(list(job.case_ids), job.split_name, getattr(job.split, job.split_name))
+
+
+def check_case_ids(ids: list[int], split: str, n: int) -> None:
+    """``case_ids`` must name cases of the split as this job draws them (``split.<split>=n``)."""
+    from clo.sim.cases import SPLIT_OFFSET
+
+    first = SPLIT_OFFSET[split]
+    outside = [i for i in ids if not first <= i < first + n]
+    if not ids or outside:
+        have = f"case ids {first}-{first + n - 1}" if n else "no cases"
+        raise ConfigError(f"case_ids={ids}: {outside or 'empty'} not in split_name={split} (split.{split}={n} gives "
+                          f"{have}); choose ids from those, or raise split.{split}")
 
 
 @dataclass
@@ -310,6 +327,7 @@ class CloConfig:
     seed: int = 0                          # agent seed (synth is deterministic given it)
     policy: Optional[str] = None           # method=evaluate: the policy package to score
     split_name: str = "test"               # method=evaluate: which split to score
+    case_ids: Optional[list[int]] = None   # method=evaluate: score only these cases of split_name
     archive_root: str = "outputs/archives" # where source runs export initial4/ and best4/
     #: the archive version of this writer (model and agent, ``archive_writer``) and replicate: source
     #: replicate r exports to it, transfer replicate r reads it (ref=initial4|best4 point into it), so
