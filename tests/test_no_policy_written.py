@@ -28,7 +28,7 @@ AGENTS = {
               lambda body: reply("I would open the drawer by pulling its handle.")),
     # bash commands that look around and write nothing, until the step limit
     "mini_swe_agent": (["agent=mini_swe_agent", "agent.max_steps=2"],
-                       lambda body: reply("THOUGHT: look.", [tool_call("bash", command="ls policy")])),
+                       lambda body: reply("THOUGHT: look.", [tool_call("bash", command="pwd; echo $HOME; ls policy")])),
 }
 
 
@@ -42,9 +42,15 @@ def test_a_session_that_writes_nothing_has_no_policy(agent, compose, tmp_path, m
         cfg = compose([*SMALL, *overrides, f"model.api_base={server.base_url}",
                        f"archive_root={tmp_path / 'archives'}"])
         summary = run_job(cfg, tmp_path / "run", tmp_path)
-        calls = len(server.chat_requests)
+        requests = list(server.chat_requests)
     run = tmp_path / "run"
-    assert calls == 4                             # two sessions (initial, then the retry), two calls each
+    assert len(requests) == 4                     # two sessions (initial, then the retry), two calls each
+    for r in requests:                            # prompts and command output name no host directory
+        assert str(tmp_path) not in r["raw"] and os.path.realpath(tmp_path) not in r["raw"]
+    if agent == "mini_swe_agent":
+        seen = [m["content"] for m in requests[1]["body"]["messages"] if m["role"] == "tool"][-1]
+        out = json.loads(seen[0]["text"] if isinstance(seen, list) else seen)["output"]
+        assert out == ".\n~\npolicy.py\n"              # pwd, $HOME: the workspace and the session's home
     assert summary["outcome"] == "no_executable_policy"
     info = json.loads((run / "run.json").read_text())
     assert info["outcome"] == "no_executable_policy"

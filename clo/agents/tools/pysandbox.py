@@ -122,7 +122,8 @@ def _run(mode: list[str], text: str, bound: Path, workspace: Path, cfg: SandboxC
             out.seek(0)
             output = out.read(4 * 1024 * 1024).decode("utf-8", "replace")
         # the output goes into the next prompt: paths as the agent knows them, no host directory
-        output = host_paths_hidden(output, {str(workspace): ".", str(home): "~", str(scratch): "<tmp>",
+        output = host_paths_hidden(output, {str(workspace): ".", str(workspace / "archive"): "archive",
+                                            str(home): "~", str(scratch): "<tmp>",
                                             str(RUNNER.parent): "<clo>", **python_places()})
         return PyResult(proc.returncode, output, timed_out, cmd.backend)
     finally:
