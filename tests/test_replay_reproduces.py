@@ -85,14 +85,28 @@ def test_the_recorded_run_asks_the_same_twice_and_repairs_a_traceback(recorded):
 def test_replay_elsewhere_makes_no_request_and_gives_the_same_rows(recorded, compose, tmp_path, monkeypatch):
     root, summary, _ = recorded
     monkeypatch.setenv(KEY_ENV, SECRET)
-    cache = root / "sweep" / "job" / "llm" / "cache"
+    recorded_run, run = root / "sweep" / "job", tmp_path / "elsewhere" / "replayed"
     with FakeLLMServer() as stopped:                       # answers nothing: any request would fail
-        again = run_job(compose(overrides(stopped, tmp_path, "model.replay=true", f"model.cache_dir={cache}")),
-                        tmp_path / "elsewhere" / "replayed", tmp_path)
+        cfg = compose(overrides(stopped, tmp_path, "model.replay=true",
+                                f"model.cache_dir={recorded_run / 'llm' / 'cache'}"))
+        again = run_job(cfg, run, tmp_path)
         assert stopped.requests == []
-    assert {k: again[k] for k in ("outcome", "selected_generation", "test_successes")} == \
-        {k: summary[k] for k in ("outcome", "selected_generation", "test_successes")}
-    pd.testing.assert_frame_equal(rows(tmp_path / "elsewhere" / "replayed"), rows(root / "sweep" / "job"))
+        assert {k: again[k] for k in ("outcome", "selected_generation", "test_successes")} == \
+            {k: summary[k] for k in ("outcome", "selected_generation", "test_successes")}
+        pd.testing.assert_frame_equal(rows(run), rows(recorded_run))
+
+        # interrupted during generation 2, then resumed: the run's counter goes back to generation 1's,
+        # so the redone generation's first request gets its 2nd recorded answer again, not a 3rd
+        assert sorted(json.loads((run / "generations" / "g01" / "llm_occurrences.json").read_text()).values()) == [1]
+        assert sorted(json.loads((run / "llm" / "occurrences.json").read_text()).values()) == [1, 2]
+        (run / "generations" / "g02" / "candidate.json").unlink()
+        info = json.loads((run / "run.json").read_text())
+        (run / "run.json").write_text(json.dumps({**info, "status": "failed"}))
+        resumed = run_job(cfg, run, tmp_path)
+        assert stopped.requests == [] and resumed["selected_generation"] == 2
+    order = ["generation", "split", "case_id"]
+    pd.testing.assert_frame_equal(rows(run).sort_values(order, ignore_index=True),
+                                  rows(recorded_run).sort_values(order, ignore_index=True))
 
 
 def test_a_recurring_request_gets_its_answers_in_order_across_sessions_and_restarts(tmp_path, server, key):

@@ -62,19 +62,16 @@ class ResponseCache:
 
     def get(self, key: str, occurrence: int, run: str = "") -> Optional[dict]:
         """The answer to the ``occurrence``-th identical request of run ``run`` (of any run where
-        ``run`` recorded none; the latest such answer, a redone generation's); entries without an
-        occurrence by position; the last answer past the end."""
+        ``run`` recorded none; the latest such answer, a redone generation's); None past the
+        recorded occurrences (the replay differs from the recording). Entries recorded without an
+        occurrence are served by position, the last one past the end."""
         p = self._path(key)
-        if not p.exists():
-            return None
-        responses = json.loads(p.read_text())["responses"]
-        if not responses:
-            return None
+        responses = json.loads(p.read_text())["responses"] if p.exists() else []
+        if responses and "occurrence" not in responses[0]:
+            return responses[min(occurrence, len(responses) - 1)]
         same = [r for r in responses if r.get("occurrence") == occurrence]
         hit = [r for r in same if r.get("run") == run] or same
-        if hit:
-            return hit[-1]
-        return responses[min(occurrence, len(responses) - 1)]
+        return hit[-1] if hit else None
 
     def put(self, key: str, model: str, response: dict, occurrence: int = 0, run: str = "") -> None:
         p = self._path(key)

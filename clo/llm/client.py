@@ -166,8 +166,9 @@ class LLMClient:
         hit = self._replay.next(key)
         if hit is None:
             self.usage.calls -= 1  # nothing was served
-            raise self._stop(f"replay: request {key[:12]} (call {record['call']} of this session) is not in "
-                             f"the cache {self.cache.root}; the session differs from the recorded one "
+            raise self._stop(f"replay: request {key[:12]} (call {record['call']} of this session; asked "
+                             f"{self.occurrences.of(key)} time(s) before in this run) is not in the cache "
+                             f"{self.cache.root} that often; the session differs from the recorded one "
                              "(prompts, model, params or seed changed)", "replay_miss")
         comp = Completion.from_cache(hit)
         self.usage.add(comp.prompt_tokens, comp.completion_tokens, comp.cost_usd)
