@@ -4,15 +4,16 @@ A request that recurs within a run (a later session asking exactly what an earli
 its 1st, 2nd, ... recorded answer: each answer is stored with its *occurrence*, how many times the
 run had already been answered that request, and the run's name (its directory's, which a sweep's
 replay elsewhere keeps). The run's counter (:class:`Occurrences`, ``llm/occurrences.json``) spans
-all its sessions, recording and replaying alike; the method puts it back to the last completed
-generation's on resume, as it does the agent's memory, so a redone generation asks again as the
-first attempt did.
+all its sessions, recording and replaying alike; on resume the method puts it back to the last
+completed generation's (method=online: the last finished episode's), as it does the agent's
+memory, so a redone generation asks again as its first attempt did.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any, Callable, Optional
 
@@ -47,6 +48,24 @@ class Occurrences:
         self.counts[key] = self.of(key) + 1
         if self.path is not None:
             _write_json(self.path, self.counts)
+
+
+def snapshot_occurrences(llm_dir: Path, to: Path) -> None:
+    """Keep the run's counter as it is now (a completed generation's, a finished episode's) in ``to``."""
+    _copy_or_remove(Path(llm_dir) / OCCURRENCES, Path(to))
+
+
+def restore_occurrences(llm_dir: Path, snapshot: Optional[Path]) -> None:
+    """Put the run's counter back to ``snapshot`` (None or missing: nothing asked yet), on resume."""
+    _copy_or_remove(Path(snapshot) if snapshot else None, Path(llm_dir) / OCCURRENCES)
+
+
+def _copy_or_remove(src: Optional[Path], dst: Path) -> None:
+    if src is not None and src.is_file():
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+    else:
+        dst.unlink(missing_ok=True)
 
 
 class ResponseCache:

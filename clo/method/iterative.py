@@ -25,7 +25,7 @@ from clo.agents import build_agent
 from clo.method import feedback
 from clo.method.candidates import Candidate, best_candidate, improvement_parent
 from clo.job.records import NO_EXECUTABLE, POLICY_SELECTED
-from clo.llm.cache import OCCURRENCES
+from clo.llm.cache import restore_occurrences, snapshot_occurrences
 from clo.method.setup import RunContext
 from clo.protocols import SCAFFOLD, AgentTurn, CodingAgent, Usage, Workspace
 from clo.runtime.episode import EpisodeResult
@@ -114,18 +114,9 @@ def resume_generations(ctx: RunContext) -> list[Candidate]:
     last = generation_dir(ctx.run_dir, candidates[-1].generation) if candidates else None
     ctx.workspace.restore_memory(last / MEMORY if last else None)  # forget what an interrupted attempt wrote
     # and what it asked: a redone generation's requests get the answers they got the first time
-    copy_or_remove(last / LLM_OCCURRENCES if last else None, ctx.run_dir / "llm" / OCCURRENCES)
+    restore_occurrences(ctx.run_dir / "llm", last / LLM_OCCURRENCES if last else None)
     write_history(ctx.workspace, candidates)
     return candidates
-
-
-def copy_or_remove(src: Path | None, dst: Path) -> None:
-    """``dst`` becomes a copy of the file ``src``; it is removed where ``src`` is None or missing."""
-    if src is not None and src.is_file():
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, dst)
-    else:
-        dst.unlink(missing_ok=True)
 
 
 def run_generation(ctx: RunContext, agent: CodingAgent, g: int, candidates: list[Candidate]) -> Candidate:
@@ -156,7 +147,7 @@ def run_generation(ctx: RunContext, agent: CodingAgent, g: int, candidates: list
     cand = Candidate(g, executable, sum(r.success for r in train), len(train),
                      val_summary["successes"], val_summary["episodes"], attempts)
     ws.save_memory(gen_dir / MEMORY)
-    copy_or_remove(ctx.run_dir / "llm" / OCCURRENCES, gen_dir / LLM_OCCURRENCES)
+    snapshot_occurrences(ctx.run_dir / "llm", gen_dir / LLM_OCCURRENCES)
     (gen_dir / "candidate.json").write_text(json.dumps(asdict(cand), indent=1))  # marks g complete
     log.info("generation %d: train %d/%d, val %d/%d", g, cand.train_successes, cand.train_episodes,
              cand.val_successes, cand.val_episodes)

@@ -27,6 +27,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from clo.llm import LLMClient
+from clo.llm.cache import restore_occurrences, snapshot_occurrences
 from clo.method.online.controller import OnlineController
 from clo.method.online.prompt import system_prompt
 from clo.method.setup import RunContext
@@ -61,6 +62,8 @@ def run_online(ctx: RunContext) -> dict:
     base_system = system_prompt(ctx.workspace, cfg.task, cfg.obs, cfg.method.max_actions_per_call)
     llm_dir = ctx.run_dir / "llm"
     cache_dir = Path(cfg.model.cache_dir) if cfg.model.cache_dir else llm_dir / "cache"
+    counter = ctx.run_dir / SPLIT / "llm_occurrences.json"  # the run's request counter after the last finished episode
+    restore_occurrences(llm_dir, counter if done else None)  # an interrupted episode asks again as it did
     for case in cases:
         if case.case_id in done:
             continue
@@ -77,6 +80,7 @@ def run_online(ctx: RunContext) -> dict:
         with records_path.open("a") as f:
             f.write(json.dumps(episode_record(result, usage, env.instruction()), default=str) + "\n")
         ctx.recorder.add(GENERATION, SPLIT, [result], usage, attempt=1, executable=result.executed)
+        snapshot_occurrences(llm_dir, counter)
         log.info("online %s: %s in %d steps, %d calls", case.case_id, "success" if result.success else "failure",
                  result.steps, usage.llm_calls)
     ctx.recorder.flush(selected=GENERATION, first_executable=GENERATION)
