@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 import re
-import sys
+import sysconfig
 from typing import Mapping, Optional
 
 import numpy as np
@@ -52,8 +52,10 @@ class PolicyError(ControllerError):
 
 
 def python_places() -> dict[str, str]:
-    """The Python installation's directories (stdlib, site-packages) named ``<python>``."""
-    return {d: "<python>" for d in {sys.prefix, sys.base_prefix, sys.exec_prefix}}
+    """The Python installation's library directories, named ``<stdlib>`` and ``<site-packages>``."""
+    paths = sysconfig.get_paths()
+    return {**{paths[k]: "<stdlib>" for k in ("stdlib", "platstdlib")},
+            **{paths[k]: "<site-packages>" for k in ("purelib", "platlib")}}
 
 
 def host_paths_hidden(text: str, places: Mapping[str, str]) -> str:
