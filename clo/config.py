@@ -81,6 +81,10 @@ class BudgetConfig:
     wall_clock_s: float = 1800.0 # per agent session (the paper: 30 minutes)
     api_calls: int = 80          # per agent session (the paper: 80)
     cost_usd: float = 20.0       # per agent session
+    #: USD a whole sweep may spend (all its jobs, ledger ``sweep_ledger``): no new agent session starts
+    #: once it is spent (None: no sweep cap). Neither key enters a run's config digest.
+    sweep_cost_usd: Optional[float] = None
+    sweep_ledger: Optional[str] = None  # conf/config.yaml: <sweep dir>/llm_spend.jsonl (<run dir>/ for one run)
 
     def __post_init__(self) -> None:
         if _given(self.generations) and self.generations < 1:
@@ -314,10 +318,11 @@ class CloConfig:
     #: the archive version of this writer (model and agent, ``archive_writer``) and replicate: source
     #: replicate r exports to it, transfer replicate r reads it (ref=initial4|best4 point into it), so
     #: replicates never share a source run and two models' implementations never mix
-    archive_dir: str = "${archive_root}/${clo.archive_writer:${model.name},${model.model},${agent._target_}}/r${replicate}"
+    archive_dir: str = "${archive_root}/${clo.writer:}/r${replicate}"
     export_archive: bool = True            # source runs with ref=none and obs=full export to archive_root
     archive_autobuild: bool = True         # ref=initial4|best4 with no archive: run the source tasks first
     resume: bool = True
+    dry_run: bool = False                  # print the plan (runs, sessions, calls, USD bound) and exit
 
     @property
     def seed_base(self) -> int:
@@ -337,9 +342,32 @@ def archive_writer(model_name: str, model_string: Optional[str], agent_target: s
     return re.sub(r"[^A-Za-z0-9._-]+", "-", "_".join(parts))
 
 
+def config_writer(*, _root_: DictConfig) -> str:
+    """``${clo.writer:}``: :func:`archive_writer` of the config's model and agent (archive versions,
+    run and sweep job folders)."""
+    return archive_writer(_root_.model.name, _root_.model.get("model"), _root_.agent._target_)
+
+
+def sweep_ledger() -> Optional[str]:
+    """``${clo.sweep_ledger:}``: where a sweep's jobs record what they spend (``budget.sweep_cost_usd``):
+    ``<sweep dir>/llm_spend.jsonl`` in a ``-m`` sweep, ``<run dir>/llm_spend.jsonl`` in a single run
+    of the ``clo`` app, None outside a Hydra app (then ``budget.sweep_ledger`` must be given)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    if not HydraConfig.initialized():
+        return None
+    hc = HydraConfig.get()
+    if hc.mode == RunMode.MULTIRUN:
+        return str(Path(hc.sweep.dir) / "llm_spend.jsonl")
+    out = OmegaConf.select(hc, "runtime.output_dir", default=None, throw_on_missing=False)
+    return str(Path(out) / "llm_spend.jsonl") if out else None
+
+
 def register_configs() -> None:
-    if not OmegaConf.has_resolver("clo.archive_writer"):
-        OmegaConf.register_new_resolver("clo.archive_writer", archive_writer)
+    for name, resolver in (("clo.writer", config_writer), ("clo.sweep_ledger", sweep_ledger)):
+        if not OmegaConf.has_resolver(name):
+            OmegaConf.register_new_resolver(name, resolver)
     cs = ConfigStore.instance()
     cs.store(name="clo_schema", node=CloConfig)
     cs.store(group="agent", name="synth_schema", node=SynthAgentConfig)

@@ -15,15 +15,21 @@ defaults:
 experiment: default
 replicate: 0
 seed: 0
+dry_run: false   # true: print the plan (runs, agent sessions, most API calls and USD) and exit
+budget:
+  sweep_ledger: ${clo.sweep_ledger:}   # what the sweep's jobs spent (budget.sweep_cost_usd)
 
 hydra:
   callbacks:
+    plan:       # prints the plan before any job starts; dry_run=true exits there
+      _target_: clo.job.plan.PlanCallback
     archive:
       _target_: clo.archive.sweep_callback.ArchiveCallback
   job:
     chdir: false
   run:
-    dir: outputs/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}_${task.name}_${obs.option}_${ref.name}_r${replicate}
+    dir: outputs/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}_${clo.writer:}_${task.name}_${obs.option}_${ref.name}_r${replicate}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d}_${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${task.name}_${obs.option}_${ref.name}_r${replicate}
+    # the writer (model and agent, as archive versions): another model's runs get their own folders
+    subdir: ${hydra.job.num}_${clo.writer:}_${task.name}_${obs.option}_${ref.name}_r${replicate}

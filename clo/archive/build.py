@@ -20,6 +20,7 @@ from clo.config import CONF_DIR, CloConfig, register_configs
 from clo.job import absolute
 from clo.job.records import NO_EXECUTABLE
 from clo.job.runner import run_job
+from clo.llm.limits import SWEEP_BUDGET_EXHAUSTED, SweepBudgetExhausted
 from clo.sim.registry import config_name, source_tasks
 
 log = logging.getLogger(__name__)
@@ -52,11 +53,13 @@ def compose_root(overrides: list[str]) -> DictConfig:
 def source_config(cfg: DictConfig, task: str) -> DictConfig:
     """The config of one archive-building source run: the root config composed with the source
     conditions (task, obs=full, ref=none, method=iterative), every other key taken from ``cfg``."""
+    ledger = cfg.budget.sweep_ledger  # resolved here: compose_root replaces the Hydra config it names
     src = compose_root([f"task={config_name(task)}", "obs=full", "ref=none", "method=iterative"])
     for key in cfg:
         if key not in (*SOURCE_CONDITIONS, "hydra"):  # a sweep callback's config carries Hydra's node
             src[key] = cfg[key]
-    src.merge_with({"experiment": "archive_build", "export_archive": True})  # cfg's replicate: its archive
+    src.merge_with({"experiment": "archive_build", "export_archive": True,  # cfg's replicate: its archive
+                    "budget": {"sweep_ledger": ledger}})
     return src
 
 
@@ -76,6 +79,8 @@ def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
         run_dir = root / "builds" / f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{task}"
         log.info("archive %s lacks %s: building it first in %s", root, task, run_dir)
         summary = run_job(source_config(cfg, task), run_dir, original_cwd)
+        if (summary or {}).get("outcome") == SWEEP_BUDGET_EXHAUSTED:
+            raise SweepBudgetExhausted(summary["outcome_reason"])
         if (summary or {}).get("outcome") == NO_EXECUTABLE:
             raise archive.ArchiveMissing(
                 f"the archive-building source run of {task} in {run_dir} produced no executable policy, "

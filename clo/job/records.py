@@ -5,6 +5,7 @@ import hashlib
 import json
 import os
 import platform
+import re
 import socket
 import subprocess
 import time
@@ -28,7 +29,8 @@ NO_EXECUTABLE = "no_executable_policy"
 RESULT_COLUMNS = ["run_id", "experiment", "task", "obs", "ref", "model", "agent", "method", "replicate",
                   "generation", "split", "case_id", "seed", "success", "steps", "horizon", "error", "sim_s", "policy_s",
                   "llm_calls", "prompt_tokens", "completion_tokens", "cost_usd"]
-PACKAGES = ["clo", "robosuite", "mujoco", "numpy", "hydra-core", "omegaconf", "pandas", "pyarrow", "h5py"]
+#: recorded besides clo's own requirements (pyproject.toml, extras included): what those bring in and run
+RUNTIME_PACKAGES = ["openai", "httpx", "tiktoken", "joblib", "submitit", "robocasa"]
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -37,7 +39,9 @@ def atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-RUNTIME_ONLY_KEYS = ("runtime", "resume")  # change how a run executes, not what it computes
+RUNTIME_ONLY_KEYS = ("runtime", "resume", "dry_run")  # change how a run executes, not what it computes
+#: budget keys of the whole sweep: raising the sweep cap and rerunning resumes the runs it stopped
+SWEEP_BUDGET_KEYS = ("sweep_cost_usd", "sweep_ledger")
 
 
 CONFIG_FILE = "config.json"  # in the run directory: the config its digest covers
@@ -49,6 +53,8 @@ def digested_config(cfg) -> dict:
     data = OmegaConf.to_container(cfg, resolve=True)
     for key in RUNTIME_ONLY_KEYS:
         data.pop(key, None)
+    for key in SWEEP_BUDGET_KEYS:
+        (data.get("budget") or {}).pop(key, None)
     return json.loads(json.dumps(data, default=str))
 
 
@@ -79,9 +85,20 @@ def config_changes(old: dict, new: dict) -> list[str]:
             for k in sorted(set(a) | set(b)) if a.get(k, unset) != b.get(k, unset)]
 
 
+def recorded_packages() -> list[str]:
+    """clo, every distribution its metadata requires (any extra) and RUNTIME_PACKAGES, by name."""
+    try:
+        required = metadata.requires("clo") or []
+    except metadata.PackageNotFoundError:
+        required = []
+    names = [re.split(r"[\s\[<>=!~;]", r, maxsplit=1)[0] for r in required]
+    return list(dict.fromkeys(["clo", *(n for n in names if n and n != "clo"), *RUNTIME_PACKAGES]))
+
+
 def package_versions() -> dict[str, str]:
+    """Each recorded package's installed version (``importlib.metadata``: nothing is imported)."""
     out = {}
-    for p in PACKAGES:
+    for p in recorded_packages():
         try:
             out[p] = metadata.version(p)
         except metadata.PackageNotFoundError:

@@ -16,10 +16,11 @@ from hydra.utils import get_method
 from omegaconf import DictConfig
 
 from clo.config import CloConfig, job_config
-from clo.job.records import (CONFIG_FILE, atomic_write_text, config_changes, digest_of, digested_config,
-                              read_run_json)
+from clo.job.records import (CONFIG_FILE, RunRecorder, atomic_write_text, config_changes, digest_of,
+                              digested_config, read_run_json)
 from clo.job.validate import validate
-from clo.method.setup import RunContext, make_context
+from clo.llm.limits import SWEEP_BUDGET_EXHAUSTED, SweepBudgetExhausted, SweepLedger
+from clo.method.setup import RunContext, identity, make_context
 
 log = logging.getLogger("clo")
 #: what a finished run returns when it is run again (from its run.json)
@@ -46,13 +47,21 @@ def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
     finished = resume_point(run_dir, digest, job.resume, config)
     if finished is not None:
         return finished
-    if prepare is not None:
-        prepare(job)
     run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        if spends_on_llm(job):
+            SweepLedger.of(job.budget).check()  # a job of a sweep that has spent its cap starts nothing
+        if prepare is not None:
+            prepare(job)
+    except SweepBudgetExhausted as exc:
+        return stopped_by_sweep_budget(RunRecorder(run_dir, identity(job, run_dir.name),
+                                                   {"config_digest": digest}, resume=job.resume), exc)
     atomic_write_text(run_dir / CONFIG_FILE, json.dumps(config, indent=1, sort_keys=True))
     ctx = set_up(job, run_dir, digest, original_cwd)
     try:
         summary = get_method(job.method._target_)(ctx)
+    except SweepBudgetExhausted as exc:
+        return stopped_by_sweep_budget(ctx.recorder, exc)
     except BaseException as exc:
         ctx.recorder.finish("failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
         raise
@@ -61,6 +70,20 @@ def run_job(cfg: DictConfig, run_dir: Path, original_cwd: Path,
     ctx.recorder.finish("done", **summary)
     log.info("run directory: %s", run_dir)
     log.info("summary: %s", summary)
+    return summary
+
+
+def spends_on_llm(job: CloConfig) -> bool:
+    """Whether this job's agent sessions send requests to an LLM (and so charge the sweep's ledger)."""
+    return job.method.uses_model and job.model.backend == "litellm" and not job.model.replay
+
+
+def stopped_by_sweep_budget(recorder: RunRecorder, exc: SweepBudgetExhausted) -> dict:
+    """End a run that ``budget.sweep_cost_usd`` stopped: run.json ``status: stopped``, ``outcome:
+    sweep_budget_exhausted`` (the analysis lists it; rerunning with a higher cap resumes it)."""
+    log.warning("stopped: %s", exc.reason)
+    summary = {"outcome": SWEEP_BUDGET_EXHAUSTED, "outcome_reason": exc.reason}
+    recorder.finish("stopped", **summary)
     return summary
 
 

@@ -7,7 +7,7 @@ import os
 import time
 from typing import Any, Optional
 
-from clo.llm.completion import Completion, message_dict, token_usage
+from clo.llm.completion import Completion, message_dict, provenance, token_usage
 from clo.llm.pricing import Pricing
 
 _LITELLM = None
@@ -50,4 +50,4 @@ class LiteLLMBackend:
         prompt_tokens, completion_tokens = token_usage(raw)
         cost, known = self.pricing.cost(litellm, raw, prompt_tokens, completion_tokens)
         return Completion(message_dict(choice.message), getattr(choice, "finish_reason", None), prompt_tokens,
-                          completion_tokens, cost, latency, cached=False, cost_known=known)
+                          completion_tokens, cost, latency, cached=False, cost_known=known, provenance=provenance(raw))

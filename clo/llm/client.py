@@ -11,7 +11,9 @@ authentication, permission, unknown-model, bad-request and context-window errors
 
 Every request is appended to ``transcript_path`` (``transcript.py``) the moment it returns or fails:
 the messages added since the previous call, tool names, params, the response, usage, cost,
-latency. Successful responses are stored in ``cache_dir`` (``cache.py``) under a hash of the request
+latency, and the provider's resolved model (``response_model``) and ``system_fingerprint`` where it
+sends them. Each answer's cost is also charged to the sweep's ledger (``limits.SweepLedger``), and a
+new client (a new session) is refused once the sweep has spent ``budget.sweep_cost_usd``. Successful responses are stored in ``cache_dir`` (``cache.py``) under a hash of the request
 (model, messages, tools, params, seed); with ``replay=True`` they come from that cache only and a
 request not in it stops the session. The API key is read from the environment variable named by
 ``model.api_key_env`` and every file write is scrubbed of it.
@@ -27,7 +29,7 @@ from clo.llm.backend import LiteLLMBackend, load_litellm
 from clo.llm.cache import Replay, ResponseCache, request_key
 from clo.llm.completion import Completion
 from clo.llm.errors import SessionStopped, classify, explain
-from clo.llm.limits import SessionLimits, Usage
+from clo.llm.limits import SessionLimits, SweepBudgetExhausted, SweepLedger, Usage
 from clo.llm.options import check_credentials, provider_params
 from clo.llm.pricing import Pricing
 from clo.llm.retry import TransientError, with_retries
@@ -58,6 +60,17 @@ class LLMClient:
         self.cache = ResponseCache(Path(cache_dir), self.redact) if cache_dir else None
         self._replay = self._open_replay()
         self._sent_messages: list = []
+        self.ledger = SweepLedger.of(budget)
+        if not self.replay:  # a replayed session spends nothing
+            self._check_sweep_budget()
+
+    def _check_sweep_budget(self) -> None:
+        """No new session once the sweep has spent ``budget.sweep_cost_usd`` (recorded, then raised)."""
+        try:
+            self.ledger.check()
+        except SweepBudgetExhausted as exc:
+            self.log_event({"event": "session_stopped", "kind": exc.kind, "reason": exc.reason, "totals": self.totals()})
+            raise
 
     def _open_replay(self) -> Optional[Replay]:
         if not self.replay:
@@ -153,6 +166,7 @@ class LLMClient:
                 raise TransientError(exc) from None
             raise self._stop(explain(kind, msg, self.model, self.api_key_env), kind) from None
         self.usage.add(comp.prompt_tokens, comp.completion_tokens, comp.cost_usd)
+        self.ledger.charge(comp.cost_usd, session=self.session, calls=str(self.transcript_path), model=self.model)
         if self.cache is not None:
             self.cache.put(key, self.model, comp.cache_entry())
         self._log_answer(record, comp)
@@ -172,7 +186,8 @@ class LLMClient:
 
     def _log_answer(self, record: dict, comp: Completion) -> None:
         known = {} if comp.cached else {"cost_known": comp.cost_known}
-        self.log_event({**record, "response": comp.message, "finish_reason": comp.finish_reason,
+        served = {("response_model" if k == "model" else k): v for k, v in comp.provenance.items()}
+        self.log_event({**record, **served, "response": comp.message, "finish_reason": comp.finish_reason,
                         "usage": {"prompt_tokens": comp.prompt_tokens, "completion_tokens": comp.completion_tokens},
                         "cost_usd": comp.cost_usd, **known, "latency_s": round(comp.latency_s, 3),
                         "cached": comp.cached, "totals": self.totals()})

@@ -1,7 +1,7 @@
 """One assistant answer as a plain OpenAI-style message dict, with its usage and cost."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Optional
 
 
@@ -15,6 +15,8 @@ class Completion:
     latency_s: float = 0.0
     cached: bool = False
     cost_known: bool = True      # False: no price known, cost_usd is 0
+    #: what the provider says answered: its resolved ``model`` and ``system_fingerprint`` (where sent)
+    provenance: dict = field(default_factory=dict)
 
     @property
     def content(self) -> str:
@@ -49,6 +51,12 @@ def message_dict(msg: Any) -> dict:
     if reasoning:
         out["reasoning_content"] = reasoning
     return out
+
+
+def provenance(raw: Any) -> dict:
+    """The provider's resolved model name and ``system_fingerprint``, those it sent."""
+    found = {"model": getattr(raw, "model", None), "system_fingerprint": getattr(raw, "system_fingerprint", None)}
+    return {k: str(v) for k, v in found.items() if v}
 
 
 def token_usage(raw: Any) -> tuple[int, int]:

@@ -1,11 +1,19 @@
 """Per-session limits, checked before every request: wall clock, API calls, cost (with the next
-call's upper bound). One :class:`SessionLimits` = one agent session."""
+call's upper bound). One :class:`SessionLimits` = one agent session. Across a sweep:
+:class:`SweepLedger` (``budget.sweep_cost_usd``), checked before each new session."""
 from __future__ import annotations
 
+import fcntl
+import json
 import logging
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Optional
+
+from clo.errors import ConfigError
+from clo.llm.errors import SessionStopped
 
 log = logging.getLogger(__name__)
 
@@ -74,3 +82,72 @@ class SessionLimits:
 def _number(cfg: Any, name: str, default: float) -> float:
     value = getattr(cfg, name, None)
     return default if value is None else value
+
+
+#: a run's outcome (run.json) when ``budget.sweep_cost_usd`` stopped it before it finished
+SWEEP_BUDGET_EXHAUSTED = "sweep_budget_exhausted"
+
+
+class SweepBudgetExhausted(SessionStopped):
+    """The sweep has spent ``budget.sweep_cost_usd``: no new agent session starts, in any of its jobs."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason, "sweep_budget")
+
+    @property
+    def fatal(self) -> bool:
+        return True
+
+
+class SweepLedger:
+    """What all jobs of a sweep spent: ``path`` is an append-only JSON-lines file, one line per
+    answered LLM call, written and read under an ``fcntl`` lock (safe for parallel jobs on one
+    filesystem: joblib, submitit). ``cap`` (USD, None: none) is ``budget.sweep_cost_usd``."""
+
+    def __init__(self, path: Optional[str], cap: Optional[float]):
+        self.path = Path(path) if path else None
+        self.cap = None if cap is None else float(cap)
+        if self.cap is not None and self.path is None:
+            raise ConfigError("budget.sweep_cost_usd needs budget.sweep_ledger (a file shared by the sweep's "
+                              "jobs); outside the clo app, set it yourself")
+
+    @classmethod
+    def of(cls, budget: Any) -> "SweepLedger":
+        return cls(getattr(budget, "sweep_ledger", None), getattr(budget, "sweep_cost_usd", None))
+
+    @contextmanager
+    def _open(self, mode: str, lock: int):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open(mode) as f:
+            fcntl.flock(f, lock)
+            try:
+                yield f
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
+
+    def spent(self) -> float:
+        """USD charged so far by every job of the sweep."""
+        if self.path is None or not self.path.exists():
+            return 0.0
+        with self._open("r", fcntl.LOCK_SH) as f:
+            return sum(float(json.loads(line).get("cost_usd", 0.0)) for line in f if line.strip())
+
+    def charge(self, cost_usd: float, **where: Any) -> None:
+        """Append one answered call's cost (nothing without a cap: no ledger is kept then)."""
+        if self.cap is None:
+            return
+        line = json.dumps({"time": time.time(), "cost_usd": float(cost_usd), **where}, default=str)
+        with self._open("a", fcntl.LOCK_EX) as f:
+            f.write(line + "\n")
+            f.flush()
+
+    def check(self) -> None:
+        """Raise :class:`SweepBudgetExhausted` when the sweep has spent its cap."""
+        if self.cap is None:
+            return
+        spent = self.spent()
+        if spent >= self.cap:
+            raise SweepBudgetExhausted(
+                f"the sweep has spent ${spent:.4f} of budget.sweep_cost_usd=${self.cap:.4f} ({self.path}): "
+                "no new agent session starts. Raise budget.sweep_cost_usd and rerun the same command to resume "
+                "the stopped runs")
