@@ -236,7 +236,7 @@ def _load_one(run_dir: Path) -> pd.DataFrame | SkippedRun:
     ident = _identity(meta)
     if status != "done":
         detail = (failed_detail(meta) if status == "failed" else running_detail(meta) if status == "running"
-                  else f"status {status}")
+                  else f"status {status}: {meta['outcome_reason']}" if meta.get("outcome_reason") else f"status {status}")
         return SkippedRun(run_dir, f"status {status}", status=str(status), detail=detail, **ident)
 
     def skip(reason: str) -> SkippedRun:

@@ -1,10 +1,14 @@
-"""LLM usage per method, model, agent and task: calls, tokens and cost (written only when any run used an LLM).
+"""LLM usage per table, method, model, agent and task: calls, tokens and cost, per run and in sum
+(written only when any run used an LLM); names the model the provider served where it differs.
 
 Rows of ``method=iterative`` carry their generation's agent-session totals on each Train and
 Validation row (results.parquet), so a run's usage is the sum over generations of one such row;
 ``method=online`` rows carry each episode's own usage, so a run's usage is their sum.
 """
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import pandas as pd
 
@@ -41,22 +45,77 @@ def per_run_usage(df: pd.DataFrame) -> pd.DataFrame:
     return runs
 
 
+#: the groups of the usage table: the table (experiment), method, model (and agent) and task
+GROUP = ["experiment", "method", "model_label", "model", "agent", "task"]
+#: the per-model totals (llm_usage_models.csv and the table's "all tasks" rows)
+TOTAL = ["experiment", "method", "model_label", "model", "agent"]
+
+
+def served_models(run_dir: str) -> set[str]:
+    """The model names the provider said answered a run's calls (calls.jsonl ``response_model``)."""
+    found: set[str] = set()
+    try:
+        with open(Path(run_dir) / "llm" / "calls.jsonl", encoding="utf-8") as f:
+            for line in f:
+                if '"response_model"' in line:
+                    found.add(str(json.loads(line)["response_model"]))
+    except (OSError, ValueError, KeyError):
+        pass
+    return found
+
+
+def resolved_differently(model_id: str, served: set[str]) -> list[str]:
+    """The served names that are not the requested model (litellm's provider prefix aside)."""
+    asked = {str(model_id), str(model_id).split("/", 1)[-1]}
+    return sorted(served - asked)
+
+
+def _sums(runs: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    g = runs.groupby(keys, as_index=False, dropna=False).agg(
+        runs=("run_dir", "size"), episodes=("episodes", "sum"), **{c: (c, "sum") for c in USAGE},
+        served_as=("served_as", lambda v: ", ".join(sorted({m for ms in v for m in ms}))))
+    g["tokens"] = g["prompt_tokens"] + g["completion_tokens"]
+    g["calls_per_run"] = g["llm_calls"] / g["runs"]
+    g["tokens_per_run"] = g["tokens"] / g["runs"]
+    g["cost_usd_per_run"] = g["cost_usd"] / g["runs"]
+    g["calls_per_episode"] = g["llm_calls"].where(g["episodes"] > 0) / g["episodes"].where(g["episodes"] > 0)
+    return g
+
+
+def _row(r, task: str) -> list[str]:
+    return [r.experiment, r.method, r.model_label + (f" (served as {r.served_as})" if r.served_as else ""), task,
+            str(r.runs), f"{r.llm_calls:.0f}", f"{r.tokens:.0f}", f"{r.cost_usd:.4f}", f"{r.tokens_per_run:.0f}",
+            f"{r.cost_usd_per_run:.4f}", f"{r.calls_per_run:.1f}",
+            "" if pd.isna(r.calls_per_episode) else f"{r.calls_per_episode:.1f}"]
+
+
 def usage_table(df: pd.DataFrame) -> Table | None:
+    """Calls, tokens and USD per table, method, model (and agent) and task, with each model's total
+    over the tasks of a table (an "all tasks" row where it ran several; ``llm_usage_models.csv``)
+    and each run's (``llm_usage_runs.csv``)."""
     runs = per_run_usage(df)
     if runs.empty or not (runs["llm_calls"] > 0).any():
         return None
-    g = runs.groupby(["method", "model", "agent", "task"], as_index=False).agg(
-        runs=("run_dir", "size"), episodes=("episodes", "sum"), **{c: (c, "sum") for c in USAGE})
-    g["tokens"] = g["prompt_tokens"] + g["completion_tokens"]
-    g["calls_per_run"] = g["llm_calls"] / g["runs"]
-    g["cost_usd_per_run"] = g["cost_usd"] / g["runs"]
-    g["calls_per_episode"] = g["llm_calls"].where(g["episodes"] > 0) / g["episodes"].where(g["episodes"] > 0)
-    rows = [[r.method, r.model, r.agent, r.task, str(r.runs), f"{r.llm_calls:.0f}", f"{r.tokens:.0f}", f"{r.cost_usd:.4f}",
-             f"{r.calls_per_run:.1f}", "" if pd.isna(r.calls_per_episode) else f"{r.calls_per_episode:.1f}"]
-            for r in g.itertuples()]
-    return Table(name="llm_usage", caption="LLM usage (all runs; sums, and means per run or episode).",
-                 header=["Method", "Model", "Agent", "Task", "Runs", "Calls", "Tokens", "Cost (USD)", "Calls/run",
-                         "Calls/episode"],
-                 rows=rows, data=g, align="llll" + "r" * 6,
-                 notes=["iterative: agent sessions of every generation (repairs included); "
-                        "online: the calls made during the Test episodes."])
+    meta = df.groupby("run_dir", as_index=False).agg(experiment=("experiment", "first"),
+                                                     model_id=("model_id", "first"), model_label=("model_label", "first"))
+    runs = runs.merge(meta, on="run_dir", how="left")
+    runs["served_as"] = [resolved_differently(m, served_models(d)) for m, d in zip(runs["model_id"], runs["run_dir"])]
+    g, totals = _sums(runs, GROUP), _sums(runs, TOTAL)
+    rows, rules = [], set()
+    for key, part in g.groupby(TOTAL, sort=True, dropna=False):
+        if rows:
+            rules.add(len(rows))
+        rows += [_row(r, r.task) for r in part.itertuples()]
+        if len(part) > 1:
+            rows += [_row(r, "all tasks") for r in totals.set_index(TOTAL).loc[[key]].reset_index().itertuples()]
+    notes = ["iterative: agent sessions of every generation (repairs included); "
+             "online: the calls made during the Test episodes."]
+    if any(runs["served_as"].map(bool)):
+        notes.append("served as: the model name the provider returned (calls.jsonl response_model) where it "
+                     "differs from the requested one.")
+    return Table(name="llm_usage", caption="LLM usage per table, model and task (sums; means per run or episode).",
+                 header=["Table", "Method", "Model", "Task", "Runs", "Calls", "Tokens", "Cost (USD)", "Tokens/run",
+                         "USD/run", "Calls/run", "Calls/episode"],
+                 rows=rows, data=g, align="llll" + "r" * 8, rules_before=rules, notes=notes,
+                 extra_csv={"llm_usage_models": totals, "llm_usage_runs": runs.drop(columns=["served_as"]).assign(
+                     served_as=runs["served_as"].map(", ".join))})

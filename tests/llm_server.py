@@ -11,7 +11,8 @@ error. A script entry is one of:
 ``hang(seconds)``           accept the request and answer nothing for that long (client timeout)
 a callable ``f(body) -> entry``  decided from the request body
 
-When the script is exhausted the server answers 500 ``script exhausted`` (so a test that makes more
+Every answer names a ``model`` (``served_model``, else the requested one) and carries
+``system_fingerprint`` FINGERPRINT. When the script is exhausted the server answers 500 ``script exhausted`` (so a test that makes more
 calls than it scripted fails loudly instead of hanging).
 """
 from __future__ import annotations
@@ -51,7 +52,11 @@ def hang(seconds: float) -> dict:
     return {"kind": "hang", "seconds": seconds}
 
 
-def _completion(body: dict, entry: dict) -> dict:
+#: the ``system_fingerprint`` every answer carries (as OpenAI's API sends one)
+FINGERPRINT = "fp_clo_test"
+
+
+def _completion(body: dict, entry: dict, served_model: str | None = None) -> dict:
     prompt_tokens, completion_tokens = entry["usage"] or (
         max(1, len(json.dumps(body.get("messages", []))) // 4),
         max(1, len(json.dumps([entry["content"], entry["tool_calls"]])) // 4))
@@ -60,15 +65,17 @@ def _completion(body: dict, entry: dict) -> dict:
         message["tool_calls"] = entry["tool_calls"]
     finish = entry["finish_reason"] or ("tool_calls" if entry["tool_calls"] else "stop")
     return {"id": "chatcmpl-" + uuid.uuid4().hex[:16], "object": "chat.completion",
-            "created": int(time.time()), "model": body.get("model", "fake"),
+            "created": int(time.time()), "model": served_model or body.get("model", "fake"),
+            "system_fingerprint": FINGERPRINT,
             "choices": [{"index": 0, "message": message, "finish_reason": finish}],
             "usage": {"prompt_tokens": prompt_tokens, "completion_tokens": completion_tokens,
                       "total_tokens": prompt_tokens + completion_tokens}}
 
 
 class FakeLLMServer:
-    def __init__(self, script: list[Entry] | None = None):
+    def __init__(self, script: list[Entry] | None = None, served_model: str | None = None):
         self.script: list[Entry] = list(script or [])
+        self.served_model = served_model  # the answers' "model" (a resolved snapshot); None: the one asked
         self.requests: list[dict] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -121,7 +128,7 @@ class FakeLLMServer:
                                                            "code": entry["code"], "param": None}},
                                entry.get("retry_after"))
                     return
-                self._send(200, _completion(body, entry))
+                self._send(200, _completion(body, entry, server.served_model))
 
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.httpd.daemon_threads = True

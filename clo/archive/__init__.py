@@ -17,7 +17,9 @@ from contextlib import contextmanager
 from pathlib import Path
 
 KINDS = ("initial4", "best4")
-BUILD_HINT = ("clo -m task={tasks} obs=full ref=none  (or the paper's protocol: clo -m experiment=table1_source)")
+#: the command that builds an archive version: the source tasks, run by its writer for its replicate
+BUILD_HINT = ("clo -m experiment=table1_source {writer}replicate={replicate}  (or only the missing tasks: "
+              "clo -m task={tasks} obs=full ref=none {writer}replicate={replicate})")
 
 
 class ArchiveMissing(RuntimeError):
@@ -108,5 +110,6 @@ def require(archive: Path, ref_name: str, source_tasks: list[str]) -> dict:
     if not manifest["tasks"]:
         raise ArchiveMissing(
             f"ref={ref_name} reads the archive {archive}, which has no implementations yet. Build it first "
-            f"by running the source tasks: " + BUILD_HINT.format(tasks=",".join(source_tasks)))
+            f"by running the source tasks with the model, agent and replicate that wrote it: "
+            + BUILD_HINT.format(tasks=",".join(source_tasks), writer="model=... agent=... ", replicate="R"))
     return manifest

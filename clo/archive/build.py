@@ -63,6 +63,18 @@ def source_config(cfg: DictConfig, task: str) -> DictConfig:
     return src
 
 
+def writer_overrides(cfg: DictConfig) -> str:
+    """The command-line overrides that choose ``cfg``'s model and agent (its archive version's writer),
+    each followed by a space: ``model=openai model.model=openai/gpt-4.1 agent=tools ``."""
+    from clo.agents.config import agent_option
+
+    parts = [f"model={cfg.model.name}"] + ([f"model.model={cfg.model.model}"] if cfg.model.get("model") else [])
+    agent = agent_option(cfg.agent._target_)
+    if agent and agent != cfg.model.name:
+        parts.append(f"agent={agent}")
+    return "".join(f"{p} " for p in parts)
+
+
 def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
     """Run the source tasks that this replicate's archive version (``archive_dir``) lacks, on this
     replicate's cases (or say how, without autobuild)."""
@@ -70,7 +82,8 @@ def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
     todo = missing_tasks(root)
     if not todo:
         return
-    hint = archive.BUILD_HINT.format(tasks=",".join(config_name(t) for t in todo))
+    hint = archive.BUILD_HINT.format(tasks=",".join(config_name(t) for t in todo), writer=writer_overrides(cfg),
+                                     replicate=cfg.replicate)
     if not cfg.archive_autobuild:
         raise archive.ArchiveMissing(
             f"ref={cfg.ref.name} reads {root}/{{initial4,best4}}, which lack {', '.join(todo)}. "

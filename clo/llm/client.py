@@ -166,7 +166,7 @@ class LLMClient:
                 raise TransientError(exc) from None
             raise self._stop(explain(kind, msg, self.model, self.api_key_env), kind) from None
         self.usage.add(comp.prompt_tokens, comp.completion_tokens, comp.cost_usd)
-        self.ledger.charge(comp.cost_usd, session=self.session, calls=str(self.transcript_path), model=self.model)
+        self.ledger.charge(comp.cost_usd, session=self.transcript.session, calls=str(self.transcript_path), model=self.model)
         if self.cache is not None:
             self.cache.put(key, self.model, comp.cache_entry())
         self._log_answer(record, comp)

@@ -3,6 +3,8 @@
 # Full observations, no reference. Its model=synth runs export initial4/ and best4/ for Table III;
 # its model=replay runs are Table I's probe row (open-loop replay of the nearest demo).
 #   clo -m experiment=table1_source        (rerun the same command to resume)
+#   clo -m experiment=table1_source model=openai model.model=openai/gpt-4.1   (an LLM instead of synth,replay:
+#     its own job folders <n>_<writer>_..., its own archive versions <archive_root>/<writer>/r<replicate>)
 defaults:
   - override /split: source
   - override /budget: source

@@ -1,6 +1,6 @@
 # @package _global_
 # Table II: the four source tasks x five observation conditions; 5/5/10 cases, 3 generations.
-#   clo -m experiment=table2_ablation
+#   clo -m experiment=table2_ablation      (add model=... [agent=...]: that writer's own job folders)
 defaults:
   - override /split: ablation
   - override /budget: ablation

@@ -2,7 +2,8 @@
 # Table III: nine target tasks x {none, initial4, best4} x 3 replicates; 5 demos and Train
 # rollouts, no Validation, 10 Test cases shared by the conditions of a replicate; initial + 1 improvement + error repair.
 # Reads the archives that `clo -m experiment=table1_source` writes (built first if missing).
-#   clo -m experiment=table3_transfer
+#   clo -m experiment=table3_transfer      (add model=... [agent=...]: replicate r reads that writer's
+#     archive version r, <archive_root>/<writer>/r<r>, which its table1_source run wrote)
 defaults:
   - override /split: transfer
   - override /budget: transfer
