@@ -133,3 +133,19 @@ def test_a_run_in_a_folder_named_before_the_writer_gets_a_notice(tmp_path):
             f"To resume it there rather than start over: mv {old} {new}") in done.stdout
     other = clo(tmp_path, sweep, "dry_run=true", "model=openai_compatible")  # not that run's model: no notice
     assert "notice:" not in other.stdout
+
+
+def test_a_spent_sweep_starts_no_archive_build_and_records_each_job(tmp_path):
+    """A transfer job whose archive is missing would first run the source tasks: once the sweep has
+    spent its cap, neither they nor the job start, and the job says why in its run.json."""
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "llm_spend.jsonl").write_text(json.dumps({"cost_usd": 1.0}) + "\n")  # spent by earlier jobs
+    done = clo(tmp_path, sweep, "task=close_drawer", "ref=best4", "model=openai_compatible",
+               "model.api_base=http://127.0.0.1:9/v1", "budget.sweep_cost_usd=0.5")
+    assert "archive building stopped" in done.stderr + done.stdout
+    job = sweep / "0_openai-Qwen-Qwen2.5-Coder-32B-Instruct_tools_CloseDrawer_full_best4_r0"  # the preset's model
+    info = json.loads((job / "run.json").read_text())
+    assert info["status"] == "stopped" and info["outcome"] == "sweep_budget_exhausted"
+    builds = list((tmp_path / "archives").rglob("run.json"))
+    assert builds and all(json.loads(b.read_text())["status"] == "stopped" for b in builds)

@@ -1,6 +1,7 @@
 """Hydra callback: build missing archives once, before a sweep's jobs start."""
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -8,6 +9,8 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from clo import archive
+
+log = logging.getLogger(__name__)
 
 
 def swept_values(config: DictConfig, key: str) -> set[str]:
@@ -39,7 +42,13 @@ class ArchiveCallback(Callback):
         if not job.method.reads_references:
             return
         validate(job)
+        from clo.llm.limits import SweepBudgetExhausted
+
         for replicate in sorted(int(r) for r in swept_values(config, "replicate") or {config.replicate}):
             cfg = config.copy()
             cfg.replicate = replicate  # archive_dir and the cases follow the replicate
-            ensure_archive(cfg, Path(config.hydra.runtime.cwd))
+            try:
+                ensure_archive(cfg, Path(config.hydra.runtime.cwd))
+            except SweepBudgetExhausted as exc:  # the jobs that need the archive each record the stop
+                log.warning("archive building stopped: %s", exc.reason)
+                return
