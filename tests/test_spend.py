@@ -106,3 +106,18 @@ def test_a_missing_archive_names_the_source_command_of_its_model_and_replicate(c
     assert f"{tmp_path}/openai-gpt-4.1_tools/r2/" in str(e.value)
     assert ("clo -m experiment=table1_source model=openai_compatible model.model=openai/gpt-4.1 agent=tools "
             "replicate=2  (or only") in str(e.value)
+
+
+def test_the_plan_bounds_sessions_calls_and_usd(compose, tmp_path):
+    from clo.job.plan import job_plan
+
+    priced = ["model=openai_compatible", "budget=source", "model.client.input_cost_per_token=1e-6",
+              "model.client.output_cost_per_token=4e-6", "model.client.max_input_tokens=10000",
+              "model.params.max_tokens=1000"]
+    plan = job_plan(compose(priced), tmp_path, set())
+    # 5 generations x (3 attempts + 1 repair); a call costs at most 10000 x 1e-6 + 1000 x 4e-6 = $0.014
+    assert (plan.sessions, plan.calls) == (20, 20 * 80) and plan.usd == pytest.approx(20 * min(20.0, 80 * 0.014))
+    assert job_plan(compose(priced[:2]), tmp_path, set()).usd == 0.0  # the server's prices: 0
+    unpriced = job_plan(compose(["model=openai", "budget=source"]), tmp_path, set())
+    assert unpriced.usd == 20 * 20.0  # litellm's map: the session cap bounds it
+    assert job_plan(compose([]), tmp_path, set()).sessions == 0  # synth sends nothing

@@ -1,6 +1,6 @@
-"""Whole sweeps with an LLM (the local OpenAI-compatible server, prices set) beside synth runs:
-each writer (model and agent) runs in its own job folders, neither touches the other's runs, and
-one analysis gives a row for each; the plan is printed first (``dry_run=true``: only the plan);
+"""Whole sweeps with an LLM (the local OpenAI-compatible server, prices set) under agent=tools and
+agent=mini_swe_agent, beside synth runs: each writer (model and agent) runs in its own job folders,
+none touches another's runs, and one analysis gives a row for each; the plan is printed first (``dry_run=true``: only the plan);
 ``budget.sweep_cost_usd`` stops the sweep's later jobs, which end ``sweep_budget_exhausted`` and are
 listed by the analysis. ``clo -m`` runs as a subprocess, as a user runs it; nothing is mocked."""
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from llm_helpers import POLICY
-from llm_server import FakeLLMServer, reply
+from llm_server import FakeLLMServer, reply, tool_call
 from multirun_analysis import analyze
 
 pytestmark = pytest.mark.slow
@@ -27,10 +27,21 @@ SERVED = "clo-fake-model-2026-12-01"   # the snapshot the server says answered
 WRITER = "openai-clo-fake-model_tools"
 
 
-def llm(server: FakeLLMServer) -> list[str]:
+WRITE_POLICY = f"cat > policy/policy.py <<'EOF'\n{POLICY}EOF\necho written"
+
+
+def llm(server: FakeLLMServer, *agent: str) -> list[str]:
+    """The server's model with prices set, under ``agent`` (default: clo's tools, text protocol)."""
     return ["model=openai_compatible", f"model.api_base={server.base_url}", "model.model=openai/clo-fake-model",
-            "model.client.max_retries=0", "model.params.max_tokens=256", "agent.tool_calling=false",
-            "agent.max_turns=2", "model.client.input_cost_per_token=1e-6", "model.client.output_cost_per_token=2e-6"]
+            "model.client.max_retries=0", "model.params.max_tokens=256", "model.client.input_cost_per_token=1e-6",
+            "model.client.output_cost_per_token=2e-6", *(agent or ("agent.tool_calling=false", "agent.max_turns=2"))]
+
+
+def bash_session(body: dict) -> dict:
+    """mini-swe-agent's turns: write the policy with a heredoc, then submit."""
+    written = any(m["role"] == "tool" and "written" in str(m.get("content")) for m in body["messages"])
+    command = "echo COMPLETE_TASK_AND_SUBMIT_FINAL_OUTPUT" if written else WRITE_POLICY
+    return reply("THOUGHT: next step.", [tool_call("bash", command=command)])
 
 
 def clo(root: Path, sweep: Path, *overrides: str) -> subprocess.CompletedProcess:
@@ -60,6 +71,8 @@ def sweeps(tmp_path_factory):
         out["dry"] = clo(root, root / "dry", *llm(server), "replicate=0,1,2", "dry_run=true")
         out["dry_requests"] = len(server.chat_requests) - out["requests"]
         out["capped_run"] = clo(root, capped, *llm(server), "replicate=0,1", "budget.sweep_cost_usd=0.000001")
+    with FakeLLMServer([bash_session] * 40, served_model=SERVED) as server:
+        out["mini"] = clo(root, shared, *llm(server, "agent=mini_swe_agent"))
     out["synth_again"] = clo(root, shared)
     out["synth_untouched"] = snapshot(synth_run) == before
     return out
@@ -68,12 +81,13 @@ def sweeps(tmp_path_factory):
 def test_a_model_given_on_the_command_line_runs_in_its_own_folders(sweeps):
     shared = sweeps["shared"]
     runs = sorted(p.parent.name for p in shared.glob("*/run.json"))
-    assert runs == ["0_openai-clo-fake-model_tools_OpenDrawer_full_none_r0", "0_synth_OpenDrawer_full_none_r0"]
-    assert sweeps["synth_untouched"]  # neither the LLM sweep nor the synth rerun touched the synth run
+    assert runs == ["0_openai-clo-fake-model_mini_swe_agent_OpenDrawer_full_none_r0",
+                    "0_openai-clo-fake-model_tools_OpenDrawer_full_none_r0", "0_synth_OpenDrawer_full_none_r0"]
+    assert sweeps["synth_untouched"]  # neither LLM sweep nor the synth rerun touched the synth run
     assert "already done, skipped" in sweeps["synth_again"].stdout + sweeps["synth_again"].stderr
     for name in runs:
         assert json.loads((shared / name / "run.json").read_text())["status"] == "done"
-    calls = [json.loads(line) for line in (shared / runs[0] / "llm" / "calls.jsonl").read_text().splitlines()]
+    calls = [json.loads(line) for line in (shared / runs[1] / "llm" / "calls.jsonl").read_text().splitlines()]
     answered = [c for c in calls if c.get("event") == "llm_call" and "response" in c]
     assert answered and {c["response_model"] for c in answered} == {SERVED}
 
@@ -81,14 +95,16 @@ def test_a_model_given_on_the_command_line_runs_in_its_own_folders(sweeps):
     analyze([shared], out, warn=None, reported=False)
     labels = [r.split("|")[1].strip() for r in (out / "table1_source.md").read_text().splitlines()
               if r.startswith("| Iterative")]
-    assert labels == ["Iterative (openai/clo-fake-model; tools)", "Iterative (synth)"]
+    assert sorted(labels) == ["Iterative (openai/clo-fake-model; mini-swe-agent)",
+                              "Iterative (openai/clo-fake-model; tools)", "Iterative (synth)"]
     usage = (out / "llm_usage.md").read_text()
     assert f"| default | iterative | openai/clo-fake-model; tools (served as {SERVED}) | OpenDrawer | 1 |" in usage
-    per_run = pd.read_csv(out / "llm_usage_runs.csv").set_index("model")
-    assert per_run.loc["openai_compatible", "cost_usd"] > 0 and per_run.loc["openai_compatible", "prompt_tokens"] > 0
+    per_run = pd.read_csv(out / "llm_usage_runs.csv").set_index("agent")
+    for agent in ("tools", "mini_swe_agent"):
+        assert per_run.loc[agent, "cost_usd"] > 0 and per_run.loc[agent, "prompt_tokens"] > 0
     assert per_run.loc["synth", "llm_calls"] == 0
-    per_model = pd.read_csv(out / "llm_usage_models.csv").set_index("model")
-    assert per_model.loc["openai_compatible", "cost_usd"] == pytest.approx(per_run.loc["openai_compatible", "cost_usd"])
+    per_model = pd.read_csv(out / "llm_usage_models.csv").set_index("agent")
+    assert per_model.loc["tools", "cost_usd"] == pytest.approx(per_run.loc["tools", "cost_usd"])
 
 
 def test_the_plan_comes_first_and_dry_run_only_prints_it(sweeps):

@@ -11,7 +11,6 @@ opens one session per Test episode. A job that reads a missing archive first run
 from __future__ import annotations
 
 import sys
-from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -93,16 +92,13 @@ def sweep_overrides(config: DictConfig) -> list[list[str]]:
 
 def summarise(plans: list[JobPlan], sweep_cap: Optional[float]) -> dict:
     """The plan as printed: totals and one entry per writer."""
-    by_writer: dict[str, JobPlan] = defaultdict(lambda: JobPlan("", 0))
+    by_writer: dict[str, JobPlan] = {}
     for p in plans:
-        w = by_writer[p.writer]
-        w.writer, w.runs, w.sessions, w.calls, w.usd = p.writer, w.runs + p.runs, w.sessions + p.sessions, \
-            w.calls + p.calls, w.usd + p.usd
-    usd = sum(p.usd for p in plans)
+        w = by_writer.setdefault(p.writer, JobPlan(p.writer, runs=0))
+        w.runs, w.sessions, w.calls, w.usd = w.runs + p.runs, w.sessions + p.sessions, w.calls + p.calls, w.usd + p.usd
     return {"jobs": len(plans), "runs": sum(p.runs for p in plans), "sessions": sum(p.sessions for p in plans),
-            "calls": sum(p.calls for p in plans), "usd": usd,
-            "usd_with_sweep_cap": usd if sweep_cap is None else min(usd, float(sweep_cap)),
-            "sweep_cost_usd": sweep_cap, "writers": [vars(w) for w in by_writer.values()]}
+            "calls": sum(p.calls for p in plans), "usd": sum(p.usd for p in plans), "sweep_cost_usd": sweep_cap,
+            "writers": [vars(w) for w in by_writer.values()]}
 
 
 def plan_lines(plan: dict) -> list[str]:
