@@ -41,7 +41,8 @@ GENERATION = 1          # one "generation": the online controller itself
 def episode_budget(cfg) -> SimpleNamespace:
     """Limits of one online episode's session."""
     return SimpleNamespace(api_calls=int(cfg.method.calls_per_episode), wall_clock_s=float(cfg.budget.wall_clock_s),
-                           cost_usd=float(cfg.budget.cost_usd))
+                           cost_usd=float(cfg.budget.cost_usd), sweep_cost_usd=cfg.budget.sweep_cost_usd,
+                           sweep_ledger=cfg.budget.sweep_ledger)  # each episode is a new session of the sweep
 
 
 def episode_record(r: EpisodeResult, usage: Usage, instruction: str) -> dict:
