@@ -20,6 +20,7 @@ from clo.config import CONF_DIR, CloConfig, register_configs
 from clo.job import absolute
 from clo.job.records import NO_EXECUTABLE
 from clo.job.runner import run_job
+from clo.llm.limits import SWEEP_BUDGET_EXHAUSTED, SweepBudgetExhausted
 from clo.sim.registry import config_name, source_tasks
 
 log = logging.getLogger(__name__)
@@ -52,12 +53,26 @@ def compose_root(overrides: list[str]) -> DictConfig:
 def source_config(cfg: DictConfig, task: str) -> DictConfig:
     """The config of one archive-building source run: the root config composed with the source
     conditions (task, obs=full, ref=none, method=iterative), every other key taken from ``cfg``."""
+    ledger = cfg.budget.sweep_ledger  # resolved here: compose_root replaces the Hydra config it names
     src = compose_root([f"task={config_name(task)}", "obs=full", "ref=none", "method=iterative"])
     for key in cfg:
         if key not in (*SOURCE_CONDITIONS, "hydra"):  # a sweep callback's config carries Hydra's node
             src[key] = cfg[key]
-    src.merge_with({"experiment": "archive_build", "export_archive": True})  # cfg's replicate: its archive
+    src.merge_with({"experiment": "archive_build", "export_archive": True,  # cfg's replicate: its archive
+                    "budget": {"sweep_ledger": ledger}})
     return src
+
+
+def writer_overrides(cfg: DictConfig) -> str:
+    """The command-line overrides that choose ``cfg``'s model and agent (its archive version's writer),
+    each followed by a space: ``model=openai model.model=openai/gpt-4.1 agent=tools ``."""
+    from clo.agents.config import agent_option
+
+    parts = [f"model={cfg.model.name}"] + ([f"model.model={cfg.model.model}"] if cfg.model.get("model") else [])
+    agent = agent_option(cfg.agent._target_)
+    if agent and agent != cfg.model.name:
+        parts.append(f"agent={agent}")
+    return "".join(f"{p} " for p in parts)
 
 
 def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
@@ -67,7 +82,8 @@ def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
     todo = missing_tasks(root)
     if not todo:
         return
-    hint = archive.BUILD_HINT.format(tasks=",".join(config_name(t) for t in todo))
+    hint = archive.BUILD_HINT.format(tasks=",".join(config_name(t) for t in todo), writer=writer_overrides(cfg),
+                                     replicate=cfg.replicate)
     if not cfg.archive_autobuild:
         raise archive.ArchiveMissing(
             f"ref={cfg.ref.name} reads {root}/{{initial4,best4}}, which lack {', '.join(todo)}. "
@@ -76,6 +92,8 @@ def ensure_archive(cfg: DictConfig, original_cwd: Path) -> None:
         run_dir = root / "builds" / f"{time.strftime('%Y-%m-%d_%H-%M-%S')}_{task}"
         log.info("archive %s lacks %s: building it first in %s", root, task, run_dir)
         summary = run_job(source_config(cfg, task), run_dir, original_cwd)
+        if (summary or {}).get("outcome") == SWEEP_BUDGET_EXHAUSTED:
+            raise SweepBudgetExhausted(summary["outcome_reason"])
         if (summary or {}).get("outcome") == NO_EXECUTABLE:
             raise archive.ArchiveMissing(
                 f"the archive-building source run of {task} in {run_dir} produced no executable policy, "
