@@ -255,7 +255,8 @@ class BCMethodConfig(MethodConfig):
         import importlib.util
 
         if importlib.util.find_spec("robomimic") is None or importlib.util.find_spec("torch") is None:
-            raise ConfigError("method=bc needs robomimic and torch, which are not installed: pip install 'clo[bc]'")
+            raise ConfigError("method=bc needs robomimic and torch, which are not installed: "
+                              "pip install -e '.[bc]' in clo's checkout")
         if job.split.train < 1 or job.split.test < 1:
             raise ConfigError("method=bc trains on the Train demos and tests on Test: split.train and split.test "
                               "must be >= 1")

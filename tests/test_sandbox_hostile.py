@@ -11,6 +11,9 @@ episode with its error, and the next policy must still work. Backends:
   limits, timeouts, bad actions, the separate process), the others are skipped with the
   isolation ``none`` lacks.
 
+A backend that does not work here is skipped, unless ``CLO_TEST_SANDBOXES`` names it (``.ci/run``
+sets ``bwrap unshare``, as root and as a normal user): then it fails.
+
 About one second per case; the env is built once (~6 s).
 """
 from __future__ import annotations
@@ -132,9 +135,19 @@ class Policy:
 # backends
 
 
+#: backends that must work on this machine: one that does not fails instead of skipping
+REQUIRED = os.environ.get("CLO_TEST_SANDBOXES", "").split()
+
+
 def _clear_probes():
     for fn in (sb.bwrap_works, sb.setpriv_drop_works, sb.unshare_works):
         fn.cache_clear()
+
+
+def _unavailable(name: str, why: str):
+    if name in REQUIRED:
+        pytest.fail(f"CLO_TEST_SANDBOXES requires the {name} backend, but {why}")
+    pytest.skip(why)
 
 
 @pytest.fixture(params=["bwrap", "unshare", "none"])
@@ -143,7 +156,7 @@ def backend(request, monkeypatch):
     name = request.param
     if name == "bwrap":
         if not sb.bwrap_works():
-            pytest.skip("bwrap does not work here (apt-get install bubblewrap)")
+            _unavailable(name, f"bwrap does not work here: {sb._probe_errors.get('bwrap')}")
         requested = "auto"
     elif name == "unshare":
         which = shutil.which
@@ -152,7 +165,7 @@ def backend(request, monkeypatch):
         _clear_probes()
         request.addfinalizer(_clear_probes)   # after the real which is back: probe again
         if not sb.unshare_works():
-            pytest.skip(f"unshare does not work here: {sb._probe_errors.get('unshare')}")
+            _unavailable(name, f"unshare does not work here: {sb._probe_errors.get('unshare')}")
         requested = "auto"
     else:
         requested = "none"
@@ -259,11 +272,12 @@ def test_hostile_policy_fails_its_episode_and_the_run_goes_on(case_id, backend, 
 
 
 @pytest.fixture
-def no_isolation(monkeypatch):
+def no_isolation(monkeypatch, tmp_path):
     which = shutil.which
     monkeypatch.setattr(shutil, "which", lambda cmd, *a, **k: None if cmd in ("bwrap", "unshare")
                         else which(cmd, *a, **k))
     monkeypatch.setattr(sb, "_warned_none", set())
+    monkeypatch.setattr(sb, "SYSCTL_DIR", tmp_path / "sys")  # user namespaces are not what is missing
     _clear_probes()
     yield
     _clear_probes()
@@ -326,5 +340,34 @@ def test_run_json_records_the_backend_that_runs(hide, monkeypatch):
         assert info["requested"] == "auto" and info["backend"] == expected
         assert info["isolates"]["network"] and info["isolates"]["filesystem"] and info["isolates"]["pids"]
         assert info["isolates"]["uid"] == (os.geteuid() == 0)
+    finally:
+        _clear_probes()
+
+
+@pytest.mark.parametrize("sysctl, value, fix", sb.USERNS_SYSCTLS, ids=[n for n, _, _ in sb.USERNS_SYSCTLS])
+def test_a_normal_user_without_user_namespaces_is_told_the_sysctl(sysctl, value, fix, tmp_path, monkeypatch):
+    """A kernel that disables unprivileged user namespaces, seen by a normal user: bwrap and unshare
+    are installed but their probes fail as they do there; the refusal names the sysctl and both fixes."""
+    knob = tmp_path / sysctl.replace(".", "/")
+    knob.parent.mkdir(parents=True)
+    knob.write_text(f"{value}\n")
+    monkeypatch.setattr(sb, "SYSCTL_DIR", tmp_path)
+    monkeypatch.setattr(sb, "is_root", lambda: False)
+    monkeypatch.setattr(sb, "_probe_errors", {})
+    monkeypatch.setattr(sb, "_warned_none", set())
+    monkeypatch.setattr(shutil, "which", lambda cmd, *a, **k: f"/usr/bin/{cmd}")
+    monkeypatch.setattr(sb, "_run_probe", lambda argv: (False, "unshare failed: Operation not permitted"))
+    _clear_probes()
+    try:
+        with pytest.raises(sb.SandboxUnavailable) as ei:
+            sb.sandbox_for_run("auto", trusted_code=False)
+        for msg in (str(ei.value), str(pytest.raises(RuntimeError, sb.resolve_backend, "unshare").value),
+                    str(pytest.raises(RuntimeError, sb.resolve_backend, "bwrap").value)):
+            assert f"user namespaces are disabled on this machine ({sysctl} = {value})" in msg, msg
+            assert f"sysctl -w {sysctl}={fix}" in msg and "chmod u+s /usr/bin/bwrap" in msg, msg
+        with pytest.warns(RuntimeWarning, match=f"To sandbox it: unprivileged .*{sysctl}"):
+            sb.sandbox_for_run("auto", trusted_code=True)
+        knob.write_text(f"{fix}\n")                  # enabled: the usual hint
+        assert sb.fix_hint() == sb.INSTALL_HINT
     finally:
         _clear_probes()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import venv
@@ -32,6 +33,17 @@ def test_the_wheel_ships_every_config_and_prompt(wheel):
         rel = src.relative_to(REPO)
         packaged = "clo/" + str(rel) if rel.parts[0] == "conf" else str(rel)
         assert packaged in names, f"{packaged} is missing from {wheel.name}"
+
+
+def test_no_hint_installs_the_unrelated_clo_from_the_public_index():
+    """The public index's `clo` is another project: `pip install 'clo[bc]'` in a fresh environment installs
+    it. Every hint installs clo's extras from its checkout instead (`pip install -e '.[bc]'`)."""
+    hint = re.compile(r"""pip install[^\n]*?\bclo\[|['"`]clo\[""")
+    files = [REPO / "README.md", *(f for d in ("clo", "conf", "multirun_analysis", "docs", "benchmarks", "tools")
+                                   for f in (REPO / d).rglob("*") if f.suffix in (".py", ".md", ".yaml", ".tmpl", ".html"))]
+    found = [f"{f.relative_to(REPO)}:{n}" for f in files
+             for n, line in enumerate(f.read_text(errors="replace").splitlines(), 1) if hint.search(line)]
+    assert found == [], f"say pip install -e '.[EXTRA]' instead: {found}"
 
 
 def _clo(env: dict, cwd: Path, *args: str, timeout: int = 900) -> subprocess.CompletedProcess:

@@ -75,7 +75,7 @@ class ToolLoopAgentConfig(AgentConfig):
 
 @dataclass
 class MiniSweAgentConfig(AgentConfig):
-    """agent=mini_swe_agent: mini-swe-agent's own agent class (``pip install 'clo[agents]'``), its
+    """agent=mini_swe_agent: mini-swe-agent's own agent class (``pip install -e '.[agents]'``), its
     model calls sent through clo's LLM client, each bash command run in the policy sandbox."""
     _target_: str = "clo.agents.mini_swe.agent.MiniSweAgent"
     tool_calling: bool = True          # the bash tool (False: mini-swe-agent's text protocol, one
@@ -93,7 +93,8 @@ class MiniSweAgentConfig(AgentConfig):
 
         if importlib.util.find_spec("minisweagent") is None:
             raise ConfigError("agent=mini_swe_agent needs mini-swe-agent, which is not installed: "
-                              "pip install 'clo[agents]' (mini-swe-agent 2.4.6), or pick agent=tools")
+                              "pip install -e '.[agents]' in clo's checkout (mini-swe-agent 2.4.6), or pick "
+                              "agent=tools")
 
 
 def agent_option(target: object) -> str:

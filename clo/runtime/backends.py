@@ -39,7 +39,8 @@ Where neither ``bwrap`` nor ``unshare`` works, ``auto`` does not silently run co
 when its origin is known to be untrusted: ``resolve_backend(requested, trusted_code=False)``
 (LLM-written code, or a package scored by ``method=evaluate``) raises
 :class:`SandboxUnavailable`, naming the probes' failures and the fix (``apt-get install
-bubblewrap``); only an explicit ``none`` runs it. ``trusted_code=True`` (the embedded
+bubblewrap``; for a normal user whose kernel disables unprivileged user namespaces, which both
+backends then need, the sysctl that does it: :func:`fix_hint`); only an explicit ``none`` runs it. ``trusted_code=True`` (the embedded
 ``model=synth`` agent) runs under ``none`` with a warning. ``sandbox_for_run`` makes that
 decision once per run, before anything is simulated, and gives run.json's
 ``{"requested", "backend", "isolates": {network, filesystem, pids, uid}}``.
@@ -71,6 +72,12 @@ TMPFS_MB = 256
 UID_BASE = 200000
 UID_SPAN = 60000
 INSTALL_HINT = "apt-get install bubblewrap"
+#: where the kernel's sysctls are read (a test points it elsewhere)
+SYSCTL_DIR = Path("/proc/sys")
+#: sysctls that stop a normal user from creating user namespaces: (name, value that blocks, fix)
+USERNS_SYSCTLS = (("user.max_user_namespaces", "0", "15000"),
+                  ("kernel.unprivileged_userns_clone", "0", "1"),        # Debian's older kernels
+                  ("kernel.apparmor_restrict_unprivileged_userns", "1", "0"))  # Ubuntu 23.10+
 
 
 def is_root() -> bool:
@@ -106,6 +113,31 @@ def ns_args() -> list[str]:
         return ["--unshare-net", "--unshare-pid", "--unshare-ipc", "--unshare-uts",
                 "--unshare-cgroup-try"]
     return ["--unshare-all"]
+
+
+def userns_blocked() -> Optional[tuple[str, str, str]]:
+    """The sysctl ``(name, value, fix)`` that disables unprivileged user namespaces here, or None."""
+    for name, off, fix in USERNS_SYSCTLS:
+        try:
+            value = (SYSCTL_DIR / name.replace(".", "/")).read_text().strip()
+        except OSError:
+            continue  # not this kernel's knob
+        if value == off:
+            return name, value, fix
+    return None
+
+
+def fix_hint() -> str:
+    """How to get a working sandbox here: install bubblewrap, or (a normal user on a machine whose
+    kernel disables unprivileged user namespaces, which both backends need then) the sysctl."""
+    blocked = None if is_root() else userns_blocked()
+    if blocked is None:
+        return INSTALL_HINT
+    name, value, fix = blocked
+    return (f"unprivileged user namespaces are disabled on this machine ({name} = {value}), and as a "
+            f"normal user both bwrap and unshare need them; an administrator can enable them (`sysctl -w "
+            f"{name}={fix}`, kept across reboots in /etc/sysctl.d/) or make bubblewrap setuid root, which "
+            f"works without them (`{INSTALL_HINT} && chmod u+s /usr/bin/bwrap`)")
 
 
 #: why a backend's probe failed (for the error that refuses to run without isolation)
@@ -225,17 +257,19 @@ def _warn_none(reason: str) -> None:
         _warned_none.add(reason)
         warnings.warn(f"{reason}: policy code runs in a plain subprocess (rlimits and a cleared "
                       "environment only; network and filesystem NOT isolated: it can read and "
-                      f"write your files). To sandbox it: {INSTALL_HINT}", RuntimeWarning,
+                      f"write your files). To sandbox it: {fix_hint()}", RuntimeWarning,
                       stacklevel=3)
 
 
 def no_isolation_message() -> str:
     why = "; ".join(f"{b}: {_probe_errors.get(b, 'does not work')}" for b in ("bwrap", "unshare"))
+    hint = fix_hint()
+    fix = (f"install bubblewrap (`{INSTALL_HINT}`; or let `unshare --mount --net --pid` work: run as "
+           "root or enable unprivileged user namespaces)") if hint == INSTALL_HINT else hint
     return (f"no sandbox backend can isolate the filesystem on this machine ({why}), so code "
-            "written by an LLM could read and write any of your files. Fix: install bubblewrap "
-            f"(`{INSTALL_HINT}`; or let `unshare --mount --net --pid` work: run as root or enable "
-            "unprivileged user namespaces). To run it without a sandbox anyway, at your own "
-            "risk, ask for that explicitly with runtime.sandbox=none.")
+            f"written by an LLM could read and write any of your files. Fix: {fix}. To run it "
+            "without a sandbox anyway, at your own risk, ask for that explicitly with "
+            "runtime.sandbox=none.")
 
 
 def resolve_backend(requested: str = "auto", trusted_code: Optional[bool] = None) -> str:
@@ -258,10 +292,12 @@ def resolve_backend(requested: str = "auto", trusted_code: Optional[bool] = None
         return "none"
     if requested == "bwrap" and not bwrap_works():
         raise RuntimeError("sandbox backend 'bwrap' requested but bwrap "
-                           f"{_probe_errors.get('bwrap', 'does not work here')} ({INSTALL_HINT})")
+                           f"{_probe_errors.get('bwrap', 'does not work here')} ({fix_hint()})")
     if requested == "unshare" and not unshare_works():
+        hint = fix_hint()
         raise RuntimeError("sandbox backend 'unshare' requested but it does not work here: "
-                           f"{_probe_errors.get('unshare', '')} (or use bwrap: {INSTALL_HINT})")
+                           f"{_probe_errors.get('unshare', '')} "
+                           f"({'or use bwrap: ' + hint if hint == INSTALL_HINT else hint})")
     if requested not in BACKENDS:
         raise ValueError(f"unknown sandbox backend {requested!r}")
     if requested == "none":

@@ -1,4 +1,4 @@
-# mini-swe-agent (clo/agents/mini_swe; `pip install 'clo[agents]'`): its own DefaultAgent class in the
+# mini-swe-agent (clo/agents/mini_swe; `pip install -e '.[agents]'`): its own DefaultAgent class in the
 # workspace, bash only. Every model call goes through clo's LLM client (session limits, cost cap,
 # retries, response cache, model.replay, llm/calls.jsonl); every bash command runs in the policy
 # sandbox (workspace as working directory, archive/ read-only, no network, no API keys). Pick it

@@ -39,7 +39,8 @@ def import_mini_swe_agent():
         import minisweagent
         from minisweagent.agents.default import DefaultAgent
     except ImportError as exc:
-        raise SessionStopped(f"agent=mini_swe_agent needs mini-swe-agent ({exc}): pip install 'clo[agents]'",
+        raise SessionStopped(f"agent=mini_swe_agent needs mini-swe-agent ({exc}): pip install -e '.[agents]' "
+                             "in clo's checkout",
                              "credentials") from None
     return minisweagent, DefaultAgent
 
