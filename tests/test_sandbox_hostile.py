@@ -23,6 +23,8 @@ import os
 import re
 import shutil
 import socket
+import subprocess
+import sys
 import textwrap
 import uuid
 from pathlib import Path
@@ -371,3 +373,45 @@ def test_a_normal_user_without_user_namespaces_is_told_the_sysctl(sysctl, value,
         assert sb.fix_hint() == sb.INSTALL_HINT
     finally:
         _clear_probes()
+
+
+#: run as root: a user namespace whose own limit of user namespaces is 0 (the sysctl's per-namespace
+#: copy), in which a normal uid (1000, mapped to root outside: it can read the environment) runs PROBE
+NO_USERNS = """
+import ctypes, os, sys
+r, w = os.pipe(); r2, w2 = os.pipe()
+pid = os.fork()
+if pid == 0:
+    if ctypes.CDLL(None, use_errno=True).unshare(0x10000000):  # CLONE_NEWUSER
+        os._exit(90)
+    os.write(w, b"x"); os.read(r2, 1)
+    with open("/proc/sys/user/max_user_namespaces", "w") as f:
+        f.write("0")
+    os.setresgid(1000, 1000, 1000); os.setresuid(1000, 1000, 1000)
+    os.execv(sys.executable, [sys.executable, "-c", sys.argv[1]])
+os.read(r, 1)
+for m in ("uid_map", "gid_map"):
+    with open(f"/proc/{pid}/{m}", "w") as f:
+        f.write("1000 0 1\\n")
+os.write(w2, b"x")
+sys.exit(os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]))
+"""
+PROBE = """
+import os
+from clo.runtime import backends as sb
+assert os.geteuid() == 1000
+try:
+    sb.sandbox_for_run("auto", trusted_code=False)
+except sb.SandboxUnavailable as e:
+    print(e)
+"""
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to make a user namespace whose own limit is 0")
+def test_a_kernel_without_user_namespaces_is_named_for_real():
+    """Not simulated: the kernel refuses a normal user's namespaces, bwrap and unshare really fail, and clo
+    reads the real sysctl."""
+    r = subprocess.run([sys.executable, "-c", NO_USERNS, PROBE], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(Path(sb.__file__).resolve().parents[2])})
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "(user.max_user_namespaces = 0)" in r.stdout and "sysctl -w user.max_user_namespaces=" in r.stdout, r.stdout

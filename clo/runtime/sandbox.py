@@ -328,11 +328,9 @@ def build_command(child_args: list[str], policy_dir: Union[str, Path],
     env = child_env(scratch, config, python)
     uid = _pick_uid(config, backend)
     limits = child_rlimits(config, uid)
-    py_argv = [python, "-B", "-s"]
-    if sys.version_info >= (3, 11):
-        py_argv.append("-P")  # do not put the script's dir on sys.path
-    py_argv += [str(CHILD_SCRIPT), *child_args,
-                "--limits", json.dumps(limits, separators=(",", ":"))]
+    py_argv = [python, "-B", "-s", "-P",  # -P: do not put the script's dir on sys.path
+               str(CHILD_SCRIPT), *child_args,
+               "--limits", json.dumps(limits, separators=(",", ":"))]
     cmd = SandboxCommand(argv=[], env=env, backend=backend, limits=limits)
 
     if backend == "none":
