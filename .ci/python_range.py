@@ -17,7 +17,7 @@ import tomllib
 import zipfile
 from pathlib import Path
 
-from pip._vendor.packaging.specifiers import SpecifierSet
+from packaging.specifiers import SpecifierSet  # matplotlib brings it
 
 
 def dry_run(python_version: str, target: str, packages: list[str]) -> subprocess.CompletedProcess:
