@@ -89,22 +89,26 @@ class SynthAgent:
              "best": [{"spec": c, "spread_m": round(v, 4)} for v, _, c in scored[:5]]})
         # the robot base is the fallback target: it wins when no perceived one explains the
         # demonstrated waypoints better (a place region where demos released at varying spots)
-        base_spread = analysis.spread_of(pos, [d.base_pos for d in demos], ref)
+        rots = analysis.base_rotations(demos)
+        base_spread = analysis.spread_of(pos, [d.base_pos for d in demos], ref, rots)
         if scored and np.isfinite(scored[0][0]) and scored[0][0] <= base_spread:
             spread, located, spec = scored[0]
         else:
             spread, located, spec = float("nan"), [d.base_pos for d in demos], {"mode": "none"}
             log({"step": "choose_target", "slot": slot, "decision": "relative to the robot base",
                  "base_spread_m": round(base_spread, 4)})
-        from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
-        err = max(np.linalg.norm(p - d.base_pos - from_base) for p, d in zip(located, demos))
+        # every offset is written in the arm base's frame at step 0: the robot faces its fixture,
+        # so the same numbers hold at any heading of the kitchen
+        rel = [analysis.in_base(R, p - d.base_pos) for p, d, R in zip(located, demos, rots)]
+        from_base = np.mean(rel, axis=0)
+        err = max(np.linalg.norm(r - from_base) for r in rel)
         part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else "colour")
         label_name = f"named{spec['named']}" if "named" in spec else f"{spec.get('class')}_{part}"
         target = {"name": label_name if spec["mode"] == "label" else part,
                   "spec": spec, "from_base": [round(float(x), 4) for x in from_base],
                   "search_radius": round(float(np.clip(err + 0.12, 0.15, 0.8)), 3),
                   "demo_spread_m": None if not np.isfinite(spread) else round(spread, 4)}
-        mean = np.mean([p - loc for p, loc in zip(pos, located)], axis=0)
+        mean = np.mean([analysis.in_base(R, p - loc) for p, loc, R in zip(pos, located, rots)], axis=0)
         return target, {j: mean[k] for k, j in enumerate(idx)}
 
     # ------------------------------------------------------------ later generations
@@ -259,7 +263,8 @@ def waypoint_phases(demos, anchors, targets: list[dict], offsets: dict, by_conta
             # success, so their last waypoint sits on the threshold: go a little beyond it
             "extend": 0.03 if (a.role == "at" and not a.event and by_contact) else 0.02 if a.role == "final" else 0.0,
             "quat": [round(float(x), 4) for x in analysis.mean_quat(
-                [d.eef_quat[anchors[i][j].t] for i, d in enumerate(demos)])] if turns else None,
+                [analysis.quat_in_base(d.base_quat, d.eef_quat[anchors[i][j].t]) for i, d in enumerate(demos)])]
+            if turns else None,
         })
         if a.event:
             phases.append({

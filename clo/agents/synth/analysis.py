@@ -125,6 +125,9 @@ def label_candidates(demos: list[Demo]) -> list[dict]:
                 row = table.get(int(gid))
                 if row and row["class"] not in EXCLUDED_CLASSES:
                     seen.add((row["class"], row["part"]))
+    # a part's role is a word of its name: "handle" covers handle_bar, handle_knob and handle_lip,
+    # so a target is found across the variants the demos show (bar, knob or recessed handles)
+    seen |= {(c, w) for c, p in seen for w in p.split("_") if w.isalpha() and len(w) > 2 and w != p}
     candidates = [{"mode": "label", "class": c, "part": p} for (c, p) in sorted(seen)]
     # Objects that change from case to case are found by the name the instruction gives them;
     # fixture words in it ("from the counter") are skipped: fixtures are the classes that span
@@ -181,9 +184,16 @@ def colour_candidates(demos: list[Demo], points: list[np.ndarray], k: int, seed:
     return [{"mode": "colour", "rgb": [round(float(x), 1) for x in c], "tol": 20.0} for c in centres]
 
 
+def base_rotations(demos: list[Demo]) -> list[np.ndarray]:
+    """Each demo's arm-base rotation at step 0: the frame every synthesized offset is written in,
+    so that a policy works at any heading of the kitchen (the robot faces its fixture)."""
+    return [perception.quat_to_mat(d.base_quat) for d in demos]
+
+
 def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], ref: int,
                  radius: float = 0.3) -> tuple[float, list]:
-    """Spread across demos of the anchors' offsets from this target (lower is better).
+    """Spread across demos of the anchors' offsets from this target, in each demo's base frame
+    (lower is better).
 
     ``anchor_pos[d]`` is (n_anchors, 3) for demo d; ``ref`` is the anchor the target must be near.
     """
@@ -195,12 +205,18 @@ def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], re
         if p is None or np.linalg.norm(p - pos[ref]) > radius:
             return float("inf"), []
         located.append(p)
-    return spread_of(anchor_pos, located, ref), located
+    return spread_of(anchor_pos, located, ref, base_rotations(demos)), located
 
 
-def spread_of(anchor_pos: list[np.ndarray], located: list[np.ndarray], ref: int) -> float:
-    """How much the anchors' offsets from the located targets vary across demos (m)."""
-    offsets = np.array([pos - np.asarray(p) for pos, p in zip(anchor_pos, located)])
+def in_base(rot: np.ndarray, vectors) -> np.ndarray:
+    """World-frame vectors (rows) expressed in a base frame with rotation ``rot``."""
+    return np.asarray(vectors, dtype=float) @ rot
+
+
+def spread_of(anchor_pos: list[np.ndarray], located: list[np.ndarray], ref: int, rots: list[np.ndarray]) -> float:
+    """How much the anchors' offsets from the located targets, in each demo's base frame, vary
+    across demos (m)."""
+    offsets = np.array([in_base(R, pos - np.asarray(p)) for pos, p, R in zip(anchor_pos, located, rots)])
     spread = offsets.std(axis=0).sum(axis=-1)  # per anchor
     return float(spread[ref] + 0.25 * spread.mean())
 
@@ -210,6 +226,11 @@ def segment_speed(demo: Demo, t0: int, t1: int) -> float:
         return 0.0
     v = np.linalg.norm(np.diff(demo.eef[t0:t1 + 1], axis=0), axis=1)
     return float(np.quantile(v, 0.9)) if len(v) else 0.0
+
+
+def quat_in_base(base_quat: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    """A world-frame orientation (x, y, z, w) relative to the arm base's orientation."""
+    return perception.mat_to_quat(perception.quat_to_mat(base_quat).T @ perception.quat_to_mat(quat))
 
 
 def mean_quat(quats: list[np.ndarray]) -> np.ndarray:

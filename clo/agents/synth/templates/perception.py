@@ -24,9 +24,29 @@ def quat_to_mat(q):
     ])
 
 
-def rotation_to(obs, goal_quat):
-    """Axis-angle (controller frame) that turns the end effector to ``goal_quat`` (x, y, z, w)."""
-    R = quat_to_mat(goal_quat) @ quat_to_mat(obs["robot0_eef_quat"]).T
+def mat_to_quat(R):
+    """Quaternion (x, y, z, w) of a rotation matrix (Shepperd's method: stable near 180 degrees)."""
+    R = np.asarray(R, dtype=float)
+    t = np.trace(R)
+    if t > max(R[0, 0], R[1, 1], R[2, 2]):
+        w = np.sqrt(1 + t) / 2
+        q = [(R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w), w]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        v = np.zeros(3)
+        v[i] = np.sqrt(max(0.0, 1 + R[i, i] - R[j, j] - R[k, k])) / 2
+        v[j] = (R[j, i] + R[i, j]) / (4 * v[i])
+        v[k] = (R[k, i] + R[i, k]) / (4 * v[i])
+        q = [*v, (R[k, j] - R[j, k]) / (4 * v[i])]
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+def rotation_to(obs, goal):
+    """Axis-angle (controller frame) that turns the end effector to the world-frame rotation
+    matrix ``goal``."""
+    R = np.asarray(goal) @ quat_to_mat(obs["robot0_eef_quat"]).T
     angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
     if angle < 1e-6:
         return np.zeros(3)
@@ -74,12 +94,24 @@ def triangulate(rays):
     return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
+def phrase_position(phrase, instruction):
+    """Where a class name (``bell_pepper``, ``cup``) occurs as whole words in an instruction, or -1."""
+    words = " " + " ".join(w.strip(".,!?;:'\"()").lower() for w in str(instruction).split()) + " "
+    name = " " + str(phrase).replace("_", " ").lower() + " "
+    found = words.find(name)
+    if found < 0 and not name.endswith("s "):  # a plural in the instruction ("the cups")
+        found = words.find(name[:-1] + "s ")
+    return found
+
+
 def named_class(obs, spec):
-    """The ``spec["named"]``-th object class the instruction names ("Pick the cup ..." -> cup),
-    among classes of the scene other than ``spec["exclude"]`` (fixtures present in every case)."""
-    words = [w.strip(".,").lower() for w in str(obs["instruction"]).split()]
+    """The ``spec["named"]``-th object class the instruction names ("Pick the bell pepper ..." ->
+    bell_pepper), among classes of the scene other than ``spec["exclude"]`` (fixtures)."""
     classes = {row["class"] for row in obs["geom_table"]} - set(spec.get("exclude", ()))
-    named = sorted((words.index(c), c) for c in classes if c in words)
+    spans = {c: (p, p + len(c)) for c in classes if (p := phrase_position(c, obs["instruction"])) >= 0}
+    # a name inside a longer one ("pepper" in "bell pepper") is that longer name
+    named = sorted((a, c) for c, (a, b) in spans.items()
+                   if not any(a2 <= a and b <= b2 and (a2, b2) != (a, b) for a2, b2 in spans.values()))
     return named[spec["named"]][1] if len(named) > spec["named"] else None
 
 

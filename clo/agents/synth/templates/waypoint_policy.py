@@ -1,7 +1,7 @@
 """__DOCSTRING__"""
 import numpy as np
 
-from perception import locate, rotation_to, world_to_base
+from perception import locate, quat_to_mat, rotation_to, world_to_base
 
 # ---------------------------------------------------------------- parameters (revised by the agent)
 PARAMS = __PARAMS__
@@ -25,6 +25,8 @@ class Policy:
         self.steps_in_phase = 0
         self.drive_steps = 0
         self.base0 = np.asarray(obs["robot0_base_pos"], dtype=float)
+        # the arm base's frame at step 0: every offset and orientation in PARAMS is written in it
+        self.frame = quat_to_mat(obs["robot0_base_quat"])
         self.phase = self.phases[0]["name"]
 
     # ------------------------------------------------------------ perception
@@ -33,7 +35,7 @@ class Policy:
         base = np.asarray(obs["robot0_base_pos"], dtype=float)
         found = []
         for i, t in enumerate(PARAMS["targets"]):
-            prior = base + np.asarray(t["from_base"])
+            prior = base + self.frame @ np.asarray(t["from_base"])
             # Labels name the target exactly; colours are searched near the prior first.
             near = None if t["spec"]["mode"] == "label" else prior
             pos = locate(obs, t["spec"], prior=near, radius=t["search_radius"], z_prior=prior[2], choose_near=prior)
@@ -54,7 +56,7 @@ class Policy:
 
     def goal(self, index):
         phase = self.phases[index]
-        goal = self.targets[phase["target"]] + np.asarray(phase["offset"])
+        goal = self.targets[phase["target"]] + self.frame @ np.asarray(phase["offset"])
         if phase["extend"] and index > 0:  # go further along the direction of approach
             direction = goal - self.goal(index - 1)
             norm = np.linalg.norm(direction)
@@ -114,6 +116,7 @@ class Policy:
         delta = world_to_base(obs, goal - eef)
         action[0:3] = np.clip(phase["gain"] * delta / POS_SCALE, -phase["max_speed"], phase["max_speed"])
         if phase.get("quat") is not None:  # hold the demonstrated gripper orientation
-            action[3:6] = np.clip(PARAMS["rot_gain"] * rotation_to(obs, phase["quat"]) / ROT_SCALE, -0.5, 0.5)
+            goal_rot = self.frame @ quat_to_mat(phase["quat"])
+            action[3:6] = np.clip(PARAMS["rot_gain"] * rotation_to(obs, goal_rot) / ROT_SCALE, -0.5, 0.5)
         action[6] = phase["gripper"]
         return action
