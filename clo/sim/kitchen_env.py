@@ -45,6 +45,9 @@ class KitchenEnv(ManipulationEnv):
     #: joint positions against ``fast_step = False``, robosuite's stock path). ``CLO_STOCK_STEP=1``
     #: in the environment makes the stock path the default (``benchmarks/bench_protocol.py --stock``).
     fast_step: bool = os.environ.get("CLO_STOCK_STEP", "0") != "1"
+    #: every case's kitchen turned by this many quarter turns about world z (:meth:`Layout.turned`;
+    #: 0 in every protocol: a test sets it to check that a policy works at any heading)
+    quarter_turns: int = 0
 
     def __init__(self, case: Case | None = None):
         cfg = load_composite_controller_config(robot="PandaOmron")
@@ -99,11 +102,11 @@ class KitchenEnv(ManipulationEnv):
     @classmethod
     def layout_for(cls, case: Case) -> Layout:
         """The case's Layout without building the simulator (the same one the env builds)."""
-        return cls.__new__(cls).sample_layout(cls._case_rngs(case)[0])
+        return cls.__new__(cls).sample_layout(cls._case_rngs(case)[0]).turned(cls.quarter_turns)
 
     def _sample_case(self, case: Case) -> None:
         layout_rng, self._init_rng = self._case_rngs(case)
-        self.layout = self.sample_layout(layout_rng)
+        self.layout = self.sample_layout(layout_rng).turned(self.quarter_turns)
         self._frame = self.layout.task_frame
 
     def reset_to_case(self, case: Case) -> None:

@@ -7,12 +7,13 @@ use these names cheaply; :mod:`clo.sim.kitchen_env` builds the simulation from t
 """
 from __future__ import annotations
 
+import copy
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from clo.sim.frame import TaskFrame
+from clo.sim.frame import TaskFrame, yaw_matrix
 
 CONTROL_FREQ = 20   # control steps per second
 ACTION_DIM = 12     # PandaOmron composite controller: arm, gripper, base, torso, mode
@@ -90,6 +91,27 @@ class Layout:
     @property
     def task_frame(self) -> TaskFrame:
         return TaskFrame.from_pose(self.frame)
+
+    def turned(self, quarter_turns: int) -> "Layout":
+        """The same kitchen turned about the world z axis by ``quarter_turns`` x 90 degrees: the
+        kitchen body, the task frame and the robot turn together, so every task-frame fact (and
+        the physics) is unchanged and only the world heading differs (a check that a policy
+        works at any heading)."""
+        k = quarter_turns % 4
+        if not k:
+            return self
+        angle = k * np.pi / 2
+        rot = yaw_matrix(angle)
+        x, y, z, yaw = self.frame
+        fx, fy = (rot @ [x, y, 0.0])[:2]
+        rx, ry = (rot @ [self.robot_pos[0], self.robot_pos[1], 0.0])[:2]
+        fixtures = copy.deepcopy(self.fixtures)
+        for body in fixtures:
+            if body.get("name") == "kitchen":
+                body.set("pos", f"{fx} {fy} {z}")
+                body.set("quat", f"{np.cos((yaw + angle) / 2)} 0 0 {np.sin((yaw + angle) / 2)}")
+        return replace(self, fixtures=fixtures, frame=[float(fx), float(fy), z, yaw + angle],
+                       robot_pos=[float(rx), float(ry), *self.robot_pos[2:]], robot_yaw=self.robot_yaw + angle)
 
     def robot_task_pos(self) -> list[float]:
         """The robot base's (x, y) in the task frame."""

@@ -18,12 +18,14 @@ import numpy as np
 
 from clo.agents.synth import analysis, transfer
 from clo.agents.synth.demos import load_demos
-from clo.agents.synth.revise import revise
+from clo.agents.synth.revise import drive_block, revise
+from clo.agents.synth.templates import perception
 from clo.protocols import AgentTurn, Workspace
 
 TEMPLATES = Path(__file__).parent / "templates"
 GO_BASE = re.compile(r"\[go ([0-9.]+) base ([0-9.]+)\]")  # the generated policy's phase label
 POS_SCALE = 0.05
+MIN_CLUSTER = 2  # demos a phase program is written from
 
 
 class SynthAgent:
@@ -50,7 +52,28 @@ class SynthAgent:
         return turn
 
     def synthesize(self, demos, iface: dict, log) -> dict:
-        demos, anchors, reasons = analysis.consistent_demos(demos)
+        """One phase program per demo cluster (the largest is the policy's main program; the
+        others are alternatives it switches to when their targets are the ones in view)."""
+        clusters = analysis.demo_clusters(demos)
+        main = self.program(*clusters[0], iface, log)
+        alternatives = [self.program(*c, iface, log) for c in clusters[1:] if len(c[0]) >= MIN_CLUSTER]
+        programs = [main, *alternatives]
+        for k, prog in enumerate(programs):  # a program whose targets only its own demos show is chosen first
+            others = [d for j, c in enumerate(clusters[:len(programs)]) if j != k for d in c[0]]
+            prog["exclusive"] = bool(others) and not any(self.targets_seen(prog["targets"], d) for d in others)
+        # What the demos show about the base (facts for later revisions; generation 1 keeps the
+        # base still: base motion is not part of the demos' common phase structure)
+        demo_base = analysis.base_motion(demos)
+        log({"step": "base_motion", **demo_base})
+        params = {"task": iface["task"], **main, "alternatives": alternatives, "stall_window": 15,
+                  "stall_tol": 0.002, "rot_gain": 1.0, "demo_base": demo_base}
+        if demo_base["demos_driving"] * 2 > len(demos):  # most demos drove the base: so does the policy
+            params["drive"] = drive_block(demo_base)
+            log({"step": "base_motion", "decision": f"{demo_base['demos_driving']} of {len(demos)} demos drove the "
+                 f"base: drive until a waypoint is within {params['drive']['reach']:.2f} m of the arm base"})
+        return params
+
+    def program(self, demos, anchors, reasons, iface: dict, log) -> dict:
         log({"step": "anchors", "demos_used": len(demos), "how": reasons,
              "anchors": [f"{a.role}:{a.slot}" + (f":{a.event}" if a.event else "") for a in anchors[0]]})
         groups = set(iface["groups"])
@@ -61,13 +84,13 @@ class SynthAgent:
             targets.append(target)
             offsets.update(slot_offsets)
         by_contact = "contact" in groups and all("contact" in r for r in reasons)
-        phases = waypoint_phases(demos, anchors, targets, offsets, by_contact)
-        # What the demos show about the base (facts for later revisions; generation 1 keeps the
-        # base still: base motion is not part of the demos' common phase structure)
-        demo_base = analysis.base_motion(demos)
-        log({"step": "base_motion", **demo_base})
-        return {"task": iface["task"], "targets": targets, "stall_window": 15, "stall_tol": 0.002,
-                "rot_gain": 1.0, "phases": phases, "demo_base": demo_base}
+        return {"targets": targets, "phases": waypoint_phases(demos, anchors, targets, offsets, by_contact),
+                "demos": len(demos)}
+
+    @staticmethod
+    def targets_seen(targets: list[dict], demo) -> bool:
+        obs = dict(demo.obs0, instruction=demo.instruction)
+        return all(t["spec"]["mode"] == "none" or perception.locate(obs, t["spec"]) is not None for t in targets)
 
     def locate_target(self, slot: int, demos, anchors, groups: set, log) -> tuple[dict, dict]:
         """The scene element (or the robot base) that anchor slot ``slot`` moves relative to, and
@@ -221,6 +244,9 @@ class SynthAgent:
             "Targets (located once from the agent-view cameras, near where the demos had them):",
             *[f"- {describe(t)}" for t in params["targets"]],
             "Phases: " + " -> ".join(p["name"] for p in params["phases"]) + ".",
+            *[f"Alternative program {k + 1} (from {alt['demos']} demos whose structure differs; used when its "
+              f"targets are in view): " + ", ".join(describe(t) for t in alt["targets"]) + "; phases "
+              + " -> ".join(p["name"] for p in alt["phases"]) + "." for k, alt in enumerate(params.get("alternatives", []))],
             "Each moves the end effector to a waypoint offset from its target (offsets averaged over",
             "the demos) and advances when the waypoint is reached, progress stalls, or its step budget",
             "runs out; grasp/release phases wait for the gripper."

@@ -108,12 +108,14 @@ def signature(anchors: list[Anchor]) -> tuple:
     return tuple((a.role, a.slot, a.event) for a in anchors)
 
 
-def consistent_demos(demos: list[Demo]) -> tuple[list[Demo], list[list[Anchor]], list[str]]:
-    """The demos sharing the most common anchor structure (others are left out, and said so)."""
+def demo_clusters(demos: list[Demo]) -> list[tuple[list[Demo], list[list[Anchor]], list[str]]]:
+    """The demos grouped by anchor structure (a knob turned by a grasp, a lever pushed), the
+    largest group first; each group becomes a phase program of its own."""
     found = [demo_anchors(d) for d in demos]
-    common = Counter(signature(a) for a, _ in found).most_common(1)[0][0]
-    keep = [i for i, (a, _) in enumerate(found) if signature(a) == common]
-    return [demos[i] for i in keep], [found[i][0] for i in keep], [found[i][1] for i in keep]
+    order = Counter(signature(a) for a, _ in found).most_common()
+    return [([demos[i] for i, (a, _) in enumerate(found) if signature(a) == sig],
+             [a for a, _ in found if signature(a) == sig],
+             [why for a, why in found if signature(a) == sig]) for sig, _ in order]
 
 
 def label_candidates(demos: list[Demo]) -> list[dict]:

@@ -103,10 +103,15 @@ def fix_drive_base(params: dict, n: int) -> str:
     if params.get("drive"):
         params["drive"]["reach"] = round(max(0.4, params["drive"]["reach"] - 0.05), 3)
         return f"{n} episode(s) still fell short of a waypoint: drive until it is {params['drive']['reach']:.2f} m from the arm base"
-    params["drive"] = {"reach": round(facts["reach"] - 0.04, 3), "forward_max": facts.get("forward_max", 0.0),
-                       "speed": round(float(np.clip(facts.get("speed", 0.6), 0.4, 0.8)), 3), "max_steps": 150}
+    params["drive"] = drive_block(facts)
     return (f"{n} episode(s) stalled short of a waypoint beyond the arm's demonstrated reach "
             f"({facts['reach']:.2f} m): drive the base until it is within {params['drive']['reach']:.2f} m")
+
+
+def drive_block(facts: dict) -> dict:
+    """Drive the base until a waypoint is within the reach the demos showed, less 4 cm."""
+    return {"reach": round(facts["reach"] - 0.04, 3), "forward_max": facts.get("forward_max", 0.0),
+            "speed": round(float(np.clip(facts.get("speed", 0.6), 0.4, 0.8)), 3), "max_steps": 150}
 
 
 FIXES = {

@@ -15,7 +15,7 @@ class Policy:
 
     def __init__(self, interface):
         self.interface = interface
-        self.phases = PARAMS["phases"]
+        self.programs = [PARAMS] + PARAMS.get("alternatives", [])
 
     def reset(self, obs):
         self.index = 0
@@ -27,14 +27,16 @@ class Policy:
         self.base0 = np.asarray(obs["robot0_base_pos"], dtype=float)
         # the arm base's frame at step 0: every offset and orientation in PARAMS is written in it
         self.frame = quat_to_mat(obs["robot0_base_quat"])
+        self.phases = PARAMS["phases"]
         self.phase = self.phases[0]["name"]
 
     # ------------------------------------------------------------ perception
-    def find_targets(self, obs):
-        """Locate every target once, in the first observation, near where the demos had it."""
+    def find_targets(self, obs, targets):
+        """Locate each target in the observation, near where the demos had it; returns the
+        positions and the indices of those not seen (placed where the demos had them)."""
         base = np.asarray(obs["robot0_base_pos"], dtype=float)
-        found = []
-        for i, t in enumerate(PARAMS["targets"]):
+        found, unseen = [], set()
+        for i, t in enumerate(targets):
             prior = base + self.frame @ np.asarray(t["from_base"])
             # Labels name the target exactly; colours are searched near the prior first.
             near = None if t["spec"]["mode"] == "label" else prior
@@ -44,9 +46,19 @@ class Policy:
             if pos is None:  # not visible: fall back to where the demos had it relative to the base
                 pos = prior
                 if t["spec"]["mode"] != "none":
-                    self.unseen.add(i)
+                    unseen.add(i)
             found.append(np.asarray(pos, dtype=float))
-        return found
+        return found, unseen
+
+    def choose_program(self, obs):
+        """The phase program whose targets are in view: programs whose targets only their own demos
+        showed come first, then the main one (the largest demo cluster), then the others."""
+        order = sorted(range(len(self.programs)), key=lambda i: (not self.programs[i].get("exclusive"), i))
+        for i in order:
+            found, unseen = self.find_targets(obs, self.programs[i]["targets"])
+            if not unseen:
+                return self.programs[i], found, unseen
+        return (PARAMS, *self.find_targets(obs, PARAMS["targets"]))
 
     # ------------------------------------------------------------ control
     def stalled(self, eef):
@@ -87,7 +99,8 @@ class Policy:
 
     def act(self, obs):
         if self.targets is None:
-            self.targets = self.find_targets(obs)
+            program, self.targets, self.unseen = self.choose_program(obs)
+            self.phases = program["phases"]
         eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
         phase = self.phases[self.index]
         goal = self.goal(self.index)
