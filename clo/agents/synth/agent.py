@@ -26,6 +26,7 @@ TEMPLATES = Path(__file__).parent / "templates"
 GO_BASE = re.compile(r"\[go ([0-9.]+) base ([0-9.]+)\]")  # the generated policy's phase label
 POS_SCALE = 0.05
 MIN_CLUSTER = 2  # demos a phase program is written from
+RETRIES = 2      # times a policy starts over when its last phase is done and the task is not
 
 
 class SynthAgent:
@@ -66,7 +67,7 @@ class SynthAgent:
         demo_base = analysis.base_motion(demos)
         log({"step": "base_motion", **demo_base})
         params = {"task": iface["task"], **main, "alternatives": alternatives, "stall_window": 15,
-                  "stall_tol": 0.002, "rot_gain": 1.0, "demo_base": demo_base}
+                  "stall_tol": 0.002, "rot_gain": 1.0, "retries": RETRIES, "demo_base": demo_base}
         if demo_base["demos_driving"] * 2 > len(demos):  # most demos drove the base: so does the policy
             params["drive"] = drive_block(demo_base)
             log({"step": "base_motion", "decision": f"{demo_base['demos_driving']} of {len(demos)} demos drove the "
@@ -249,7 +250,8 @@ class SynthAgent:
               + " -> ".join(p["name"] for p in alt["phases"]) + "." for k, alt in enumerate(params.get("alternatives", []))],
             "Each moves the end effector to a waypoint offset from its target (offsets averaged over",
             "the demos) and advances when the waypoint is reached, progress stalls, or its step budget",
-            "runs out; grasp/release phases wait for the gripper."
+            "runs out; grasp/release phases wait for the gripper. When the last phase is done and the episode goes on"
+            f" (the task is not done), the policy perceives the targets again and starts over (at most {params.get('retries', 0)} times)."
             + (f" Before a waypoint farther than {params['drive']['reach']:.2f} m from the arm base (horizontally),"
                " the base drives until it is within that reach." if params.get("drive") else ""), "",
             "Changelog:", *[f"- {c}" for c in changelog],

@@ -24,6 +24,7 @@ class Policy:
         self.recent = []
         self.steps_in_phase = 0
         self.drive_steps = 0
+        self.attempt = 0
         self.base0 = np.asarray(obs["robot0_base_pos"], dtype=float)
         # the arm base's frame at step 0: every offset and orientation in PARAMS is written in it
         self.frame = quat_to_mat(obs["robot0_base_quat"])
@@ -116,7 +117,15 @@ class Policy:
             self.phase = f"{phase['name']} (driving)"
             return action
         self.steps_in_phase += 1
-        if self.index < len(self.phases) - 1 and self.done_with(phase, eef, goal, obs):
+        done = self.done_with(phase, eef, goal, obs)
+        if done and self.index == len(self.phases) - 1 and self.attempt < PARAMS.get("retries", 0):
+            # the last phase is done and the episode goes on, so the task is not: perceive the
+            # targets again, where they are now, and start over
+            self.attempt += 1
+            self.index, self.targets = 0, None
+            self.recent, self.steps_in_phase, self.drive_steps = [], 0, 0
+            return self.act(obs)
+        if self.index < len(self.phases) - 1 and done:
             self.index += 1
             self.recent, self.steps_in_phase, self.drive_steps = [], 0, 0
             phase = self.phases[self.index]
@@ -125,6 +134,7 @@ class Policy:
         # it is from the arm base horizontally: Train feedback can tell an unreachable one
         base = np.asarray(obs["robot0_base_pos"], dtype=float)
         self.phase = (phase["name"] + (" (target_not_seen)" if phase["target"] in self.unseen else "")
+                      + (f" (attempt {self.attempt + 1})" if self.attempt else "")
                       + f" [go {np.linalg.norm(goal - eef):.3f} base {np.linalg.norm((goal - base)[:2]):.3f}]")
         delta = world_to_base(obs, goal - eef)
         action[0:3] = np.clip(phase["gain"] * delta / POS_SCALE, -phase["max_speed"], phase["max_speed"])
