@@ -11,6 +11,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pandas as pd
 import pytest
 
 #: Train feedback per episode: outcome, error and the policy's own trace
@@ -67,8 +68,8 @@ def test_no_workspace_file_carries_a_field_outside_the_interface_and_the_feedbac
     ws = tmp_path / "run" / "workspace"
     iface = json.loads((ws / "interface.json").read_text())
     fields = set(iface["fields"])
-    test_ids = {str(r["case_id"]) for r in json.loads((tmp_path / "run" / "test" / "episodes.json").read_text())}
-    test_seeds = {str(r["seed"]) for r in json.loads((tmp_path / "run" / "test" / "episodes.json").read_text())}
+    rows = pd.read_parquet(tmp_path / "run" / "results.parquet")
+    test_seeds = {str(s) for s in rows[rows.split == "test"].seed}
     seen = set()
     for path in sorted(p for p in ws.rglob("*") if p.is_file()):
         rel = path.relative_to(ws)
@@ -89,4 +90,4 @@ def test_no_workspace_file_carries_a_field_outside_the_interface_and_the_feedbac
             assert "latch" not in text, rel
             assert not any(s in text for s in test_seeds), f"{rel} names a Test case's seed"
     assert {"demos", "feedback", "interface.json"} <= seen
-    assert test_ids  # the run had Test cases; none of them reached the workspace
+    assert test_seeds  # the run had Test cases; none of them reached the workspace
