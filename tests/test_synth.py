@@ -154,3 +154,48 @@ def test_driving_is_lent_across_phase_structures(tmp_path):
     still["demo_base"] = {"reach": 0.54, "forward_max": 0.0, "speed": 0.5, "demos_driving": 0}
     assert transfer.reuse(still, tmp_path, lambda _: None) == []
     assert "drive" not in still
+
+
+def test_initial4_and_best4_give_different_packages_when_their_archived_packages_differ(tmp_path):
+    """The archived control settings of a program with the new program's structure are reused:
+    a first executable generation (initial4) and a revised, selected one (best4) of the same
+    source task lend different settings, so the new packages differ; geometry stays the target's."""
+    from clo.agents.synth import revise
+
+    first = params_of(*PULL, task="OpenDrawer")
+    best = copy.deepcopy(first)
+    revise.revise(best, ["stuck:reach_handle", "final_reached_not_done"], set())   # two selected revisions
+    best["fixes"] = ["loosen:reach_handle", "extend_final"]
+    for kind, params in (("initial4", first), ("best4", best)):
+        write_impl(tmp_path / kind, "OpenDrawer", params)
+    target = [dict(p, name=p["name"].replace("handle", "door"), offset=[0.1, 0.2, 0.3]) for p in PULL]
+    for p in target:
+        p["tol"] = 0.05   # the target's own demos gave other settings
+    new = {kind: params_of(*target, task="CloseDrawer") for kind in ("initial4", "best4")}
+    used = {kind: transfer.reuse(new[kind], tmp_path / kind, lambda _: None) for kind in new}
+
+    assert used == {"initial4": ["OpenDrawer"], "best4": ["OpenDrawer"]}
+    assert new["initial4"] != new["best4"]
+    reach = {kind: new[kind]["phases"][1] for kind in new}
+    assert reach["initial4"]["tol"] == 0.01                       # the first generation's setting
+    assert reach["best4"]["tol"] > 0.01 * 1.4                      # loosened by the revision, then lent
+    assert new["best4"]["phases"][-1]["extend"] > new["initial4"]["phases"][-1]["extend"]
+    assert all(p["offset"] == [0.1, 0.2, 0.3] for k in new for p in new[k]["phases"])   # geometry untouched
+    assert any("reach_door.tol" in c for c in new["best4"]["reused"]["OpenDrawer"])
+
+
+@pytest.mark.parametrize("diagnosis, phase, key", [
+    ("stuck:reach_handle", 1, "tol"),
+    ("missed_grasp", 2, "offset"),
+    ("final_reached_not_done", 1, "offset"),   # a short last stroke: act 2 cm deeper
+])
+def test_a_revision_changes_the_parameters_it_diagnosed(diagnosis, phase, key):
+    from clo.agents.synth.revise import revise
+
+    params = params_of(*PULL)
+    before = copy.deepcopy(params)
+    changes, fixes = revise(params, [diagnosis, diagnosis, "success"], set())
+    assert changes and fixes
+    assert params["phases"][phase][key] != before["phases"][phase][key]
+    untouched = [i for i in range(len(PULL)) if i not in (phase, phase - 1)]
+    assert all(params["phases"][i] == before["phases"][i] for i in untouched)

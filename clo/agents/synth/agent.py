@@ -46,9 +46,8 @@ class SynthAgent:
         changelog = [f"generation 1: synthesized from {len(demos)} demonstrations"]
         if ws.archive.exists():
             turn.references_used = transfer.reuse(params, ws.archive, log)
-            if turn.references_used:
-                changelog.append("reused revisions of archived " + ", ".join(turn.references_used) + ": "
-                                 + ", ".join(params["fixes"]))
+            for name in turn.references_used:
+                changelog.append(f"reused from archived {name}: " + "; ".join(params["reused"][name]))
         self.write(ws, params, changelog)
         return turn
 
