@@ -128,7 +128,7 @@ def test_a_waypoint_beyond_the_demonstrated_reach_is_diagnosed_and_fixed_by_driv
               + ["release_sink [go 0.010 base 0.500]"] * 3 + ["retreat_sink [go 0.010 base 0.500]"] * 5)
     traces = traces_for(labels, [0.08] * 10 + [0.0] * 11 + [0.08] * 5)
     assert SynthAgent.diagnose(EPISODE, traces, params) == "out_of_reach"
-    changes, fixes = revise(params, ["out_of_reach", "success"], set())
+    changes, fixes, _ = revise(params, ["out_of_reach", "success"], set())
     assert fixes == ["drive_base"] and "0.71 m" in changes[0]
     assert params["drive"] == {"reach": 0.67, "forward_max": 0.0, "speed": 0.6, "max_steps": 150}
     # a waypoint within reach that is missed is not a reach problem: the empty grip is found while
@@ -194,7 +194,7 @@ def test_a_revision_changes_the_parameters_it_diagnosed(diagnosis, phase, key):
 
     params = params_of(*PULL)
     before = copy.deepcopy(params)
-    changes, fixes = revise(params, [diagnosis, diagnosis, "success"], set())
+    changes, fixes, _ = revise(params, [diagnosis, diagnosis, "success"], set())
     assert changes and fixes
     assert params["phases"][phase][key] != before["phases"][phase][key]
     untouched = [i for i in range(len(PULL)) if i not in (phase, phase - 1)]

@@ -18,7 +18,7 @@ import numpy as np
 
 from clo.agents.synth import analysis, transfer
 from clo.agents.synth.demos import load_demos
-from clo.agents.synth.revise import drive_block, revise
+from clo.agents.synth.revise import drive_block, next_steps, revise
 from clo.agents.synth.templates import perception
 from clo.protocols import AgentTurn, Workspace
 
@@ -148,18 +148,20 @@ class SynthAgent:
                                              for e, d in zip(episodes, diagnoses)]})
         notes = ws.root / "notes" / "synth_attempts.json"
         attempts = json.loads(notes.read_text()) if notes.exists() else []
-        tried = {a["fix"] for a in attempts if a["parent"] == task["revise_from"]}
-        changes, fixes = revise(params, diagnoses, tried)
+        successes = {row["generation"]: row["train_successes"] for row in ws.history()}
+        steps = next_steps(attempts, task["revise_from"], successes)
+        changes, fixes, taken = revise(params, diagnoses, steps)
         if not changes:  # nothing to address: the package stays byte-identical to its parent
-            turn.transcript.append({"step": "revise", "tried_before_from_parent": sorted(tried), "fixes": [],
+            turn.transcript.append({"step": "revise", "search_steps": steps, "fixes": [],
                                     "changes": [], "decision": "no failure to address; package unchanged"})
             return turn
         params.setdefault("fixes", []).extend(fixes)  # what an archived copy lends to other tasks
-        attempts += [{"parent": task["revise_from"], "generation": task["generation"], "fix": f} for f in fixes]
+        attempts += [{"parent": task["revise_from"], "generation": task["generation"], "fix": f, "step": taken[f]}
+                     for f in fixes]
         notes.parent.mkdir(exist_ok=True)
         notes.write_text(json.dumps(attempts, indent=1))
-        turn.transcript.append({"step": "revise", "tried_before_from_parent": sorted(tried), "fixes": fixes,
-                                "changes": changes})
+        turn.transcript.append({"step": "revise", "search_steps": steps, "train_successes": successes,
+                                "fixes": fixes, "steps_taken": taken, "changes": changes})
         changelog.append(f"generation {task['generation']} (from {task['revise_from']}): " + "; ".join(changes))
         self.write(ws, params, changelog)
         return turn

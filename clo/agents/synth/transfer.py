@@ -111,8 +111,7 @@ def reuse(params: dict, archive: Path, log) -> list[str]:
             mapped = _map_fix(fix, ref, params)
             if mapped is None:
                 continue
-            text = (revise.fix_loosen(params, 1, mapped.split(":", 1)[1]) if mapped.startswith("loosen:")
-                    else revise.FIXES[mapped](params, 1))
+            text = revise.apply_fix(params, mapped, 1)
             if text:
                 applied.append(mapped)
         controls = lent.get(name, [])
