@@ -199,3 +199,30 @@ def test_a_revision_changes_the_parameters_it_diagnosed(diagnosis, phase, key):
     assert params["phases"][phase][key] != before["phases"][phase][key]
     untouched = [i for i in range(len(PULL)) if i not in (phase, phase - 1)]
     assert all(params["phases"][i] == before["phases"][i] for i in untouched)
+
+
+def test_revision_is_a_pattern_search_over_each_fixs_step():
+    """A step that did not raise Train successes is retried at half size the other way; once it
+    has shrunk away the next fix for the diagnosis is taken; a step that made the parent better
+    is continued."""
+    from clo.agents.synth.revise import next_steps, revise
+
+    successes = {1: 4, 2: 3, 3: 4, 4: 4, 5: 6}
+    tries = [{"parent": 1, "generation": 2, "fix": "deeper_interaction", "step": 1.0}]
+    assert next_steps(tries, 1, successes) == {"deeper_interaction": -0.5}
+    tries.append({"parent": 1, "generation": 3, "fix": "deeper_interaction", "step": -0.5})
+    assert next_steps(tries, 1, successes) == {"deeper_interaction": 0.25}
+    tries.append({"parent": 1, "generation": 4, "fix": "deeper_interaction", "step": 0.25})
+    steps = next_steps(tries, 1, successes)
+    assert steps == {"deeper_interaction": 0.0}                      # exhausted from this parent
+    params = params_of(*PULL)
+    before = copy.deepcopy(params)
+    changes, fixes, taken = revise(params, ["final_reached_not_done"], steps)
+    assert fixes == ["extend_final"] and taken == {"extend_final": 1.0}
+    assert params["phases"][1] == before["phases"][1]               # the exhausted coordinate is left alone
+
+    tries.append({"parent": 1, "generation": 5, "fix": "lower_grasp", "step": 0.5})   # 4 -> 6 successes
+    assert next_steps(tries, 5, successes) == {"lower_grasp": 0.5}  # from the better child: keep going
+    params = params_of(*PULL)
+    revise(params, ["missed_grasp"], {"lower_grasp": 0.5})
+    assert params["phases"][2]["offset"][2] == pytest.approx(-0.005)  # half the unit step (1 cm)
