@@ -26,6 +26,7 @@ TEMPLATES = Path(__file__).parent / "templates"
 GO_BASE = re.compile(r"\[go ([0-9.]+) base ([0-9.]+)\]")  # the generated policy's phase label
 POS_SCALE = 0.05
 MIN_CLUSTER = 2  # demos a phase program is written from
+TURN_BEYOND = 1.25  # the last phase turns this much of the demonstrated turn
 RETRIES = 2      # times a policy starts over when its last phase is done and the task is not
 
 
@@ -303,4 +304,22 @@ def waypoint_phases(demos, anchors, targets: list[dict], offsets: dict, by_conta
                 "max_steps": int(max(8, np.median([anchors[i][j].dwell for i in range(len(demos))]))),
                 "extend": 0.0, "hold": True, "quat": phases[-1]["quat"],
             })
+    if turns and len(phases) > 1:
+        phases[-1]["quat"] = turned_further(phases[-2]["quat"], phases[-1]["quat"], TURN_BEYOND)
     return phases
+
+
+def turned_further(q_from: list, q_to: list, factor: float) -> list:
+    """``q_to`` turned on past ``q_from -> q_to`` by ``factor`` of that turn (at most 0.3 rad more):
+    demos stop at the first step of success, so their last orientation sits on the threshold."""
+    R0, R1 = perception.quat_to_mat(q_from), perception.quat_to_mat(q_to)
+    rel = R0.T @ R1
+    angle = float(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1.0, 1.0)))
+    if angle < 0.1 or angle > np.pi - 0.05:
+        return q_to
+    axis = np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]]) / (2 * np.sin(angle))
+    more = min((factor - 1.0) * angle, 0.3)
+    x, y, z = axis
+    K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    extra = np.eye(3) + np.sin(more) * K + (1 - np.cos(more)) * K @ K
+    return [round(float(v), 4) for v in perception.mat_to_quat(R1 @ extra)]

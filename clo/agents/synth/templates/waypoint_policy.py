@@ -44,12 +44,22 @@ class Policy:
             pos = locate(obs, t["spec"], prior=near, radius=t["search_radius"], z_prior=prior[2], choose_near=prior)
             if pos is None and near is not None:
                 pos = locate(obs, t["spec"], z_prior=prior[2], choose_near=prior)
+            if pos is None and t["spec"]["mode"] == "label" and t["spec"].get("part"):
+                pos = self.by_part_word(obs, t["spec"], prior)
             if pos is None:  # not visible: fall back to where the demos had it relative to the base
                 pos = prior
                 if t["spec"]["mode"] != "none":
                     unseen.add(i)
             found.append(np.asarray(pos, dtype=float))
         return found, unseen
+
+    @staticmethod
+    def by_part_word(obs, spec, prior):
+        """A labelled target not in view under its part name ("handle_knob"): the nearest part to
+        the prior named by one word of it ("handle", "knob": another variant of the same part)."""
+        found = [p for word in spec["part"].split("_") if len(word) > 2 and word != spec["part"]
+                 for p in [locate(obs, dict(spec, part=word), z_prior=prior[2], choose_near=prior)] if p is not None]
+        return min(found, key=lambda p: np.linalg.norm(p - prior)) if found else None
 
     def choose_program(self, obs):
         """The phase program whose targets are in view: programs whose targets only their own demos
