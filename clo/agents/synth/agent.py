@@ -103,7 +103,9 @@ class SynthAgent:
         if "gt_geom" in groups:
             candidates = analysis.label_candidates(demos)
         else:
-            candidates = analysis.colour_candidates(demos, [p[ref] for p in pos], k=4, seed=self.seed + slot)
+            anchor = [p[ref] for p in pos]
+            candidates = (analysis.appearance_candidate(demos, anchor)
+                          + analysis.colour_candidates(demos, anchor, k=4, seed=self.seed + slot))
         for radius in analysis.SEARCH_RADII:  # a wide place region (a sink basin): look further
             scored = analysis.rank_targets(
                 [(*analysis.score_target(c, demos, pos, ref, radius=radius), c) for c in candidates], instructions)
@@ -126,7 +128,7 @@ class SynthAgent:
         rel = [analysis.in_base(R, p - d.base_pos) for p, d, R in zip(located, demos, rots)]
         from_base = np.mean(rel, axis=0)
         err = max(np.linalg.norm(r - from_base) for r in rel)
-        part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else "colour")
+        part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else spec["mode"])
         label_name = f"named{spec['named']}" if "named" in spec else f"{spec.get('class')}_{part}"
         target = {"name": label_name if spec["mode"] == "label" else part,
                   "spec": spec, "from_base": [round(float(x), 4) for x in from_base],
@@ -241,6 +243,9 @@ class SynthAgent:
                 return f"{t['name']}: GT-Geom label class={spec['class']!r} part~{spec['part']!r}"
             if spec["mode"] == "colour":
                 return f"{t['name']}: colour {spec['rgb']} +- {spec['tol']}"
+            if spec["mode"] == "appearance":
+                return (f"{t['name']}: the colour the demos' cameras saw where they acted (mean RGB {spec['mean']}), "
+                        "its densest patch near the prior")
             return f"{t['name']}: not perceived (offsets from the robot base)"
         doc = "\n".join([
             f"Policy for {params['task']}, written by clo's offline synthesizer (model=synth).", "",

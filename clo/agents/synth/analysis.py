@@ -192,6 +192,30 @@ def base_rotations(demos: list[Demo]) -> list[np.ndarray]:
     return [perception.quat_to_mat(d.base_quat) for d in demos]
 
 
+def appearance_candidate(demos: list[Demo], points: list[np.ndarray], near: float = 0.04, window: int = 2) -> list[dict]:
+    """A colour model of what the cameras saw, at step 0, where each demo later acted: the pixels
+    whose points lie within ``near`` of the demo's interaction point (with Metric 3D), else a small
+    window around its projection. Mean and regularised inverse covariance (RGB), pooled over demos."""
+    pix = []
+    for d, p in zip(demos, points):
+        for cam in perception.AGENT_CAMERAS:
+            img = d.obs0[cam + "_image"]
+            if cam + "_points" in d.obs0:
+                close = np.linalg.norm(d.obs0[cam + "_points"] - p, axis=-1) < near
+                pix.append(img[close].reshape(-1, 3))
+                continue
+            proj = perception.project(d.obs0, cam, p)
+            if proj is not None and 0 <= proj[0] < img.shape[1] and 0 <= proj[1] < img.shape[0]:
+                u, v = int(round(proj[0])), int(round(proj[1]))
+                pix.append(img[max(0, v - window):v + window + 1, max(0, u - window):u + window + 1].reshape(-1, 3))
+    pix = np.concatenate(pix).astype(float) if pix else np.zeros((0, 3))
+    if len(pix) < 10:
+        return []
+    cov = np.cov(pix.T) + 25.0 * np.eye(3)  # a 5-level floor: lighting noise, flat colours
+    return [{"mode": "appearance", "mean": [round(float(x), 2) for x in pix.mean(axis=0)],
+             "icov": [[round(float(x), 6) for x in row] for row in np.linalg.inv(cov)], "thresh": 11.3}]
+
+
 def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], ref: int,
                  radius: float = 0.3) -> tuple[float, list]:
     """Spread across demos of the anchors' offsets from this target, in each demo's base frame

@@ -130,8 +130,30 @@ def target_masks(obs, spec, cameras):
     if spec["mode"] == "label":
         return [{cam: np.isin(obs[cam + "_segmentation"], ids) for cam in cameras}
                 for ids in label_instances(obs, spec).values()]
+    if spec["mode"] == "appearance":
+        return [{cam: appearance_mask(obs[cam + "_image"], spec) for cam in cameras}]
     ref = np.asarray(spec["rgb"], dtype=float)
     return [{cam: np.linalg.norm(obs[cam + "_image"].astype(float) - ref, axis=-1) < spec["tol"] for cam in cameras}]
+
+
+def appearance_mask(image, spec):
+    """Pixels whose colour is within ``spec["thresh"]`` (squared Mahalanobis distance) of the
+    colour model learned from the demos (``mean``, inverse covariance ``icov``)."""
+    d = image.reshape(-1, 3).astype(float) - np.asarray(spec["mean"], dtype=float)
+    m = np.einsum("ij,jk,ik->i", d, np.asarray(spec["icov"], dtype=float), d)
+    return (m < spec["thresh"]).reshape(image.shape[:2])
+
+
+def densest(points, prior, scale, r):
+    """The centre of the densest patch of ``points`` (radius ``r``), favouring those near ``prior``
+    (Gaussian weight of width ``scale``): where a colour blob is, not the mean of every match."""
+    pts = np.asarray(points, dtype=float)
+    if len(pts) > 400:
+        pts = pts[:: int(np.ceil(len(pts) / 400))]
+    near = (np.linalg.norm(pts[:, None] - pts[None], axis=-1) < r).sum(axis=1)
+    weight = np.exp(-np.sum((pts - prior) ** 2, axis=1) / (2 * scale ** 2)) if prior is not None else 1.0
+    centre = pts[int(np.argmax(near * weight))]
+    return np.median(pts[np.linalg.norm(pts - centre, axis=1) < r], axis=0)
 
 
 def near_prior(obs, cam, mask, prior, radius):
@@ -148,8 +170,9 @@ def near_prior(obs, cam, mask, prior, radius):
     return mask & ((us - u) ** 2 + (vs - v) ** 2 <= r_px ** 2)
 
 
-def lift(obs, masks, prior, radius, z_prior):
-    """3D position of the pixels in ``masks`` (per camera), or None."""
+def lift(obs, masks, prior, radius, z_prior, dense=False):
+    """3D position of the pixels in ``masks`` (per camera), or None. ``dense``: of the densest
+    patch of them near the prior (colour models match more than the target)."""
     points, rays = [], []
     for cam, mask in masks.items():
         mask = near_prior(obs, cam, mask, prior, radius)
@@ -160,13 +183,21 @@ def lift(obs, masks, prior, radius, z_prior):
             if prior is not None:
                 pts = pts[np.linalg.norm(pts - prior, axis=1) < radius]
             if len(pts) >= MIN_PIXELS:
-                points.append((np.median(pts, axis=0), len(pts)))
+                points.append(pts)
         else:
             vs, us = np.nonzero(mask)
-            rays.append(pixel_ray(obs, cam, us.mean(), vs.mean()))
-    if points:
-        w = np.array([n for _, n in points], dtype=float)
-        return np.sum([p * n for p, n in points], axis=0) / w.sum(), int(w.sum())
+            if dense:
+                proj = project(obs, cam, prior) if prior is not None else None
+                u, v = densest(np.stack([us, vs], axis=1), None if proj is None else np.array(proj[:2]), 30.0, 3.0)
+            else:
+                u, v = us.mean(), vs.mean()
+            rays.append(pixel_ray(obs, cam, u, v))
+    if points and dense:
+        pts = np.concatenate(points)
+        return densest(pts, prior, radius / 2, 0.03), len(pts)
+    if points:  # each camera's median, weighted by its pixel count
+        w = np.array([len(p) for p in points], dtype=float)
+        return np.sum([np.median(p, axis=0) * len(p) for p in points], axis=0) / w.sum(), int(w.sum())
     if len(rays) >= 2:
         return triangulate(rays), 2
     if len(rays) == 1 and z_prior is not None:
@@ -181,9 +212,10 @@ def locate(obs, spec, prior=None, radius=0.25, z_prior=None, cameras=AGENT_CAMER
 
     Several matching instances (two cups): the one nearest ``choose_near``, else the biggest.
     """
-    if spec.get("mode") not in ("label", "colour"):
+    if spec.get("mode") not in ("label", "colour", "appearance"):
         return None
-    found = [f for f in (lift(obs, m, prior, radius, z_prior) for m in target_masks(obs, spec, cameras)) if f]
+    dense = spec["mode"] == "appearance"
+    found = [f for f in (lift(obs, m, prior, radius, z_prior, dense) for m in target_masks(obs, spec, cameras)) if f]
     if not found:
         return None
     if choose_near is not None:
