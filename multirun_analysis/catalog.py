@@ -67,8 +67,8 @@ AGENT_KINDS: dict[str, str] = {
     "selected": "Iterative", "first_executable": "First executable", "online": "Online",
 }
 SYNTH = "synth"
-SYNTH_NOTE = ("synth is an engineered offline baseline, not an LLM: it fills a hand-written waypoint "
-              "template from the demos.")
+SYNTH_NOTE = ("synth is an engineered program synthesizer, not an LLM: it writes closed-loop phase programs "
+              "from the demos in the robot's base frame and revises them from Train feedback.")
 
 
 # The coding-agent scaffold (clo's ``agent=`` option) a ``model=`` option implies: the embedded agents
