@@ -128,7 +128,7 @@ def test_a_waypoint_beyond_the_demonstrated_reach_is_diagnosed_and_fixed_by_driv
               + ["release_sink [go 0.010 base 0.500]"] * 3 + ["retreat_sink [go 0.010 base 0.500]"] * 5)
     traces = traces_for(labels, [0.08] * 10 + [0.0] * 11 + [0.08] * 5)
     assert SynthAgent.diagnose(EPISODE, traces, params) == "out_of_reach"
-    changes, fixes = revise(params, ["out_of_reach", "success"], set())
+    changes, fixes, _ = revise(params, ["out_of_reach", "success"], set())
     assert fixes == ["drive_base"] and "0.71 m" in changes[0]
     assert params["drive"] == {"reach": 0.67, "forward_max": 0.0, "speed": 0.6, "max_steps": 150}
     # a waypoint within reach that is missed is not a reach problem: the empty grip is found while
@@ -154,3 +154,75 @@ def test_driving_is_lent_across_phase_structures(tmp_path):
     still["demo_base"] = {"reach": 0.54, "forward_max": 0.0, "speed": 0.5, "demos_driving": 0}
     assert transfer.reuse(still, tmp_path, lambda _: None) == []
     assert "drive" not in still
+
+
+def test_initial4_and_best4_give_different_packages_when_their_archived_packages_differ(tmp_path):
+    """The archived control settings of a program with the new program's structure are reused:
+    a first executable generation (initial4) and a revised, selected one (best4) of the same
+    source task lend different settings, so the new packages differ; geometry stays the target's."""
+    from clo.agents.synth import revise
+
+    first = params_of(*PULL, task="OpenDrawer")
+    best = copy.deepcopy(first)
+    revise.revise(best, ["stuck:reach_handle", "final_reached_not_done"], set())   # two selected revisions
+    best["fixes"] = ["loosen:reach_handle", "extend_final"]
+    for kind, params in (("initial4", first), ("best4", best)):
+        write_impl(tmp_path / kind, "OpenDrawer", params)
+    target = [dict(p, name=p["name"].replace("handle", "door"), offset=[0.1, 0.2, 0.3]) for p in PULL]
+    for p in target:
+        p["tol"] = 0.05   # the target's own demos gave other settings
+    new = {kind: params_of(*target, task="CloseDrawer") for kind in ("initial4", "best4")}
+    used = {kind: transfer.reuse(new[kind], tmp_path / kind, lambda _: None) for kind in new}
+
+    assert used == {"initial4": ["OpenDrawer"], "best4": ["OpenDrawer"]}
+    assert new["initial4"] != new["best4"]
+    reach = {kind: new[kind]["phases"][1] for kind in new}
+    assert reach["initial4"]["tol"] == 0.01                       # the first generation's setting
+    assert reach["best4"]["tol"] > 0.01 * 1.4                      # loosened by the revision, then lent
+    assert new["best4"]["phases"][-1]["extend"] > new["initial4"]["phases"][-1]["extend"]
+    assert all(p["offset"] == [0.1, 0.2, 0.3] for k in new for p in new[k]["phases"])   # geometry untouched
+    assert any("reach_door.tol" in c for c in new["best4"]["reused"]["OpenDrawer"])
+
+
+@pytest.mark.parametrize("diagnosis, phase, key", [
+    ("stuck:reach_handle", 1, "tol"),
+    ("missed_grasp", 2, "offset"),
+    ("final_reached_not_done", 1, "offset"),   # a short last stroke: act 2 cm deeper
+])
+def test_a_revision_changes_the_parameters_it_diagnosed(diagnosis, phase, key):
+    from clo.agents.synth.revise import revise
+
+    params = params_of(*PULL)
+    before = copy.deepcopy(params)
+    changes, fixes, _ = revise(params, [diagnosis, diagnosis, "success"], set())
+    assert changes and fixes
+    assert params["phases"][phase][key] != before["phases"][phase][key]
+    untouched = [i for i in range(len(PULL)) if i not in (phase, phase - 1)]
+    assert all(params["phases"][i] == before["phases"][i] for i in untouched)
+
+
+def test_revision_is_a_pattern_search_over_each_fixs_step():
+    """A step that did not raise Train successes is retried at half size the other way; once it
+    has shrunk away the next fix for the diagnosis is taken; a step that made the parent better
+    is continued."""
+    from clo.agents.synth.revise import next_steps, revise
+
+    successes = {1: 4, 2: 3, 3: 4, 4: 4, 5: 6}
+    tries = [{"parent": 1, "generation": 2, "fix": "deeper_interaction", "step": 1.0}]
+    assert next_steps(tries, 1, successes) == {"deeper_interaction": -0.5}
+    tries.append({"parent": 1, "generation": 3, "fix": "deeper_interaction", "step": -0.5})
+    assert next_steps(tries, 1, successes) == {"deeper_interaction": 0.25}
+    tries.append({"parent": 1, "generation": 4, "fix": "deeper_interaction", "step": 0.25})
+    steps = next_steps(tries, 1, successes)
+    assert steps == {"deeper_interaction": 0.0}                      # exhausted from this parent
+    params = params_of(*PULL)
+    before = copy.deepcopy(params)
+    changes, fixes, taken = revise(params, ["final_reached_not_done"], steps)
+    assert fixes == ["extend_final"] and taken == {"extend_final": 1.0}
+    assert params["phases"][1] == before["phases"][1]               # the exhausted coordinate is left alone
+
+    tries.append({"parent": 1, "generation": 5, "fix": "lower_grasp", "step": 0.5})   # 4 -> 6 successes
+    assert next_steps(tries, 5, successes) == {"lower_grasp": 0.5}  # from the better child: keep going
+    params = params_of(*PULL)
+    revise(params, ["missed_grasp"], {"lower_grasp": 0.5})
+    assert params["phases"][2]["offset"][2] == pytest.approx(-0.005)  # half the unit step (1 cm)

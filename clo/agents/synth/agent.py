@@ -18,12 +18,16 @@ import numpy as np
 
 from clo.agents.synth import analysis, transfer
 from clo.agents.synth.demos import load_demos
-from clo.agents.synth.revise import revise
+from clo.agents.synth.revise import drive_block, next_steps, revise
+from clo.agents.synth.templates import perception
 from clo.protocols import AgentTurn, Workspace
 
 TEMPLATES = Path(__file__).parent / "templates"
 GO_BASE = re.compile(r"\[go ([0-9.]+) base ([0-9.]+)\]")  # the generated policy's phase label
 POS_SCALE = 0.05
+MIN_CLUSTER = 2  # demos a phase program is written from
+TURN_BEYOND = 1.25  # the last phase turns this much of the demonstrated turn
+RETRIES = 2      # times a policy starts over when its last phase is done and the task is not
 
 
 class SynthAgent:
@@ -43,14 +47,34 @@ class SynthAgent:
         changelog = [f"generation 1: synthesized from {len(demos)} demonstrations"]
         if ws.archive.exists():
             turn.references_used = transfer.reuse(params, ws.archive, log)
-            if turn.references_used:
-                changelog.append("reused revisions of archived " + ", ".join(turn.references_used) + ": "
-                                 + ", ".join(params["fixes"]))
+            for name in turn.references_used:
+                changelog.append(f"reused from archived {name}: " + "; ".join(params["reused"][name]))
         self.write(ws, params, changelog)
         return turn
 
     def synthesize(self, demos, iface: dict, log) -> dict:
-        demos, anchors, reasons = analysis.consistent_demos(demos)
+        """One phase program per demo cluster (the largest is the policy's main program; the
+        others are alternatives it switches to when their targets are the ones in view)."""
+        clusters = analysis.demo_clusters(demos)
+        main = self.program(*clusters[0], iface, log)
+        alternatives = [self.program(*c, iface, log) for c in clusters[1:] if len(c[0]) >= MIN_CLUSTER]
+        programs = [main, *alternatives]
+        for k, prog in enumerate(programs):  # a program whose targets only its own demos show is chosen first
+            others = [d for j, c in enumerate(clusters[:len(programs)]) if j != k for d in c[0]]
+            prog["exclusive"] = bool(others) and not any(self.targets_seen(prog["targets"], d) for d in others)
+        # What the demos show about the base (facts for later revisions; generation 1 keeps the
+        # base still: base motion is not part of the demos' common phase structure)
+        demo_base = analysis.base_motion(demos)
+        log({"step": "base_motion", **demo_base})
+        params = {"task": iface["task"], **main, "alternatives": alternatives, "stall_window": 15,
+                  "stall_tol": 0.002, "rot_gain": 1.0, "retries": RETRIES, "demo_base": demo_base}
+        if demo_base["demos_driving"] * 2 > len(demos):  # most demos drove the base: so does the policy
+            params["drive"] = drive_block(demo_base)
+            log({"step": "base_motion", "decision": f"{demo_base['demos_driving']} of {len(demos)} demos drove the "
+                 f"base: drive until a waypoint is within {params['drive']['reach']:.2f} m of the arm base"})
+        return params
+
+    def program(self, demos, anchors, reasons, iface: dict, log) -> dict:
         log({"step": "anchors", "demos_used": len(demos), "how": reasons,
              "anchors": [f"{a.role}:{a.slot}" + (f":{a.event}" if a.event else "") for a in anchors[0]]})
         groups = set(iface["groups"])
@@ -61,13 +85,13 @@ class SynthAgent:
             targets.append(target)
             offsets.update(slot_offsets)
         by_contact = "contact" in groups and all("contact" in r for r in reasons)
-        phases = waypoint_phases(demos, anchors, targets, offsets, by_contact)
-        # What the demos show about the base (facts for later revisions; generation 1 keeps the
-        # base still: base motion is not part of the demos' common phase structure)
-        demo_base = analysis.base_motion(demos)
-        log({"step": "base_motion", **demo_base})
-        return {"task": iface["task"], "targets": targets, "stall_window": 15, "stall_tol": 0.002,
-                "rot_gain": 1.0, "phases": phases, "demo_base": demo_base}
+        return {"targets": targets, "phases": waypoint_phases(demos, anchors, targets, offsets, by_contact),
+                "demos": len(demos)}
+
+    @staticmethod
+    def targets_seen(targets: list[dict], demo) -> bool:
+        obs = dict(demo.obs0, instruction=demo.instruction)
+        return all(t["spec"]["mode"] == "none" or perception.locate(obs, t["spec"]) is not None for t in targets)
 
     def locate_target(self, slot: int, demos, anchors, groups: set, log) -> tuple[dict, dict]:
         """The scene element (or the robot base) that anchor slot ``slot`` moves relative to, and
@@ -79,7 +103,9 @@ class SynthAgent:
         if "gt_geom" in groups:
             candidates = analysis.label_candidates(demos)
         else:
-            candidates = analysis.colour_candidates(demos, [p[ref] for p in pos], k=4, seed=self.seed + slot)
+            anchor = [p[ref] for p in pos]
+            candidates = (analysis.appearance_candidate(demos, anchor)
+                          + analysis.colour_candidates(demos, anchor, k=4, seed=self.seed + slot))
         for radius in analysis.SEARCH_RADII:  # a wide place region (a sink basin): look further
             scored = analysis.rank_targets(
                 [(*analysis.score_target(c, demos, pos, ref, radius=radius), c) for c in candidates], instructions)
@@ -89,22 +115,26 @@ class SynthAgent:
              "best": [{"spec": c, "spread_m": round(v, 4)} for v, _, c in scored[:5]]})
         # the robot base is the fallback target: it wins when no perceived one explains the
         # demonstrated waypoints better (a place region where demos released at varying spots)
-        base_spread = analysis.spread_of(pos, [d.base_pos for d in demos], ref)
+        rots = analysis.base_rotations(demos)
+        base_spread = analysis.spread_of(pos, [d.base_pos for d in demos], ref, rots)
         if scored and np.isfinite(scored[0][0]) and scored[0][0] <= base_spread:
             spread, located, spec = scored[0]
         else:
             spread, located, spec = float("nan"), [d.base_pos for d in demos], {"mode": "none"}
             log({"step": "choose_target", "slot": slot, "decision": "relative to the robot base",
                  "base_spread_m": round(base_spread, 4)})
-        from_base = np.mean([p - d.base_pos for p, d in zip(located, demos)], axis=0)
-        err = max(np.linalg.norm(p - d.base_pos - from_base) for p, d in zip(located, demos))
-        part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else "colour")
+        # every offset is written in the arm base's frame at step 0: the robot faces its fixture,
+        # so the same numbers hold at any heading of the kitchen
+        rel = [analysis.in_base(R, p - d.base_pos) for p, d, R in zip(located, demos, rots)]
+        from_base = np.mean(rel, axis=0)
+        err = max(np.linalg.norm(r - from_base) for r in rel)
+        part = spec.get("part") or spec.get("class") or ("target" if spec["mode"] == "none" else spec["mode"])
         label_name = f"named{spec['named']}" if "named" in spec else f"{spec.get('class')}_{part}"
         target = {"name": label_name if spec["mode"] == "label" else part,
                   "spec": spec, "from_base": [round(float(x), 4) for x in from_base],
                   "search_radius": round(float(np.clip(err + 0.12, 0.15, 0.8)), 3),
                   "demo_spread_m": None if not np.isfinite(spread) else round(spread, 4)}
-        mean = np.mean([p - loc for p, loc in zip(pos, located)], axis=0)
+        mean = np.mean([analysis.in_base(R, p - loc) for p, loc, R in zip(pos, located, rots)], axis=0)
         return target, {j: mean[k] for k, j in enumerate(idx)}
 
     # ------------------------------------------------------------ later generations
@@ -121,18 +151,20 @@ class SynthAgent:
                                              for e, d in zip(episodes, diagnoses)]})
         notes = ws.root / "notes" / "synth_attempts.json"
         attempts = json.loads(notes.read_text()) if notes.exists() else []
-        tried = {a["fix"] for a in attempts if a["parent"] == task["revise_from"]}
-        changes, fixes = revise(params, diagnoses, tried)
+        successes = {row["generation"]: row["train_successes"] for row in ws.history()}
+        steps = next_steps(attempts, task["revise_from"], successes)
+        changes, fixes, taken = revise(params, diagnoses, steps)
         if not changes:  # nothing to address: the package stays byte-identical to its parent
-            turn.transcript.append({"step": "revise", "tried_before_from_parent": sorted(tried), "fixes": [],
+            turn.transcript.append({"step": "revise", "search_steps": steps, "fixes": [],
                                     "changes": [], "decision": "no failure to address; package unchanged"})
             return turn
         params.setdefault("fixes", []).extend(fixes)  # what an archived copy lends to other tasks
-        attempts += [{"parent": task["revise_from"], "generation": task["generation"], "fix": f} for f in fixes]
+        attempts += [{"parent": task["revise_from"], "generation": task["generation"], "fix": f, "step": taken[f]}
+                     for f in fixes]
         notes.parent.mkdir(exist_ok=True)
         notes.write_text(json.dumps(attempts, indent=1))
-        turn.transcript.append({"step": "revise", "tried_before_from_parent": sorted(tried), "fixes": fixes,
-                                "changes": changes})
+        turn.transcript.append({"step": "revise", "search_steps": steps, "train_successes": successes,
+                                "fixes": fixes, "steps_taken": taken, "changes": changes})
         changelog.append(f"generation {task['generation']} (from {task['revise_from']}): " + "; ".join(changes))
         self.write(ws, params, changelog)
         return turn
@@ -211,15 +243,22 @@ class SynthAgent:
                 return f"{t['name']}: GT-Geom label class={spec['class']!r} part~{spec['part']!r}"
             if spec["mode"] == "colour":
                 return f"{t['name']}: colour {spec['rgb']} +- {spec['tol']}"
+            if spec["mode"] == "appearance":
+                return (f"{t['name']}: the colour the demos' cameras saw where they acted (mean RGB {spec['mean']}), "
+                        "its densest patch near the prior")
             return f"{t['name']}: not perceived (offsets from the robot base)"
         doc = "\n".join([
             f"Policy for {params['task']}, written by clo's offline synthesizer (model=synth).", "",
             "Targets (located once from the agent-view cameras, near where the demos had them):",
             *[f"- {describe(t)}" for t in params["targets"]],
             "Phases: " + " -> ".join(p["name"] for p in params["phases"]) + ".",
+            *[f"Alternative program {k + 1} (from {alt['demos']} demos whose structure differs; used when its "
+              f"targets are in view): " + ", ".join(describe(t) for t in alt["targets"]) + "; phases "
+              + " -> ".join(p["name"] for p in alt["phases"]) + "." for k, alt in enumerate(params.get("alternatives", []))],
             "Each moves the end effector to a waypoint offset from its target (offsets averaged over",
             "the demos) and advances when the waypoint is reached, progress stalls, or its step budget",
-            "runs out; grasp/release phases wait for the gripper."
+            "runs out; grasp/release phases wait for the gripper. When the last phase is done and the episode goes on"
+            f" (the task is not done), the policy perceives the targets again and starts over (at most {params.get('retries', 0)} times)."
             + (f" Before a waypoint farther than {params['drive']['reach']:.2f} m from the arm base (horizontally),"
                " the base drives until it is within that reach." if params.get("drive") else ""), "",
             "Changelog:", *[f"- {c}" for c in changelog],
@@ -259,7 +298,8 @@ def waypoint_phases(demos, anchors, targets: list[dict], offsets: dict, by_conta
             # success, so their last waypoint sits on the threshold: go a little beyond it
             "extend": 0.03 if (a.role == "at" and not a.event and by_contact) else 0.02 if a.role == "final" else 0.0,
             "quat": [round(float(x), 4) for x in analysis.mean_quat(
-                [d.eef_quat[anchors[i][j].t] for i, d in enumerate(demos)])] if turns else None,
+                [analysis.quat_in_base(d.base_quat, d.eef_quat[anchors[i][j].t]) for i, d in enumerate(demos)])]
+            if turns else None,
         })
         if a.event:
             phases.append({
@@ -269,4 +309,22 @@ def waypoint_phases(demos, anchors, targets: list[dict], offsets: dict, by_conta
                 "max_steps": int(max(8, np.median([anchors[i][j].dwell for i in range(len(demos))]))),
                 "extend": 0.0, "hold": True, "quat": phases[-1]["quat"],
             })
+    if turns and len(phases) > 1:
+        phases[-1]["quat"] = turned_further(phases[-2]["quat"], phases[-1]["quat"], TURN_BEYOND)
     return phases
+
+
+def turned_further(q_from: list, q_to: list, factor: float) -> list:
+    """``q_to`` turned on past ``q_from -> q_to`` by ``factor`` of that turn (at most 0.3 rad more):
+    demos stop at the first step of success, so their last orientation sits on the threshold."""
+    R0, R1 = perception.quat_to_mat(q_from), perception.quat_to_mat(q_to)
+    rel = R0.T @ R1
+    angle = float(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1.0, 1.0)))
+    if angle < 0.1 or angle > np.pi - 0.05:
+        return q_to
+    axis = np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]]) / (2 * np.sin(angle))
+    more = min((factor - 1.0) * angle, 0.3)
+    x, y, z = axis
+    K = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    extra = np.eye(3) + np.sin(more) * K + (1 - np.cos(more)) * K @ K
+    return [round(float(v), 4) for v in perception.mat_to_quat(R1 @ extra)]

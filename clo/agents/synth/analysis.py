@@ -108,12 +108,14 @@ def signature(anchors: list[Anchor]) -> tuple:
     return tuple((a.role, a.slot, a.event) for a in anchors)
 
 
-def consistent_demos(demos: list[Demo]) -> tuple[list[Demo], list[list[Anchor]], list[str]]:
-    """The demos sharing the most common anchor structure (others are left out, and said so)."""
+def demo_clusters(demos: list[Demo]) -> list[tuple[list[Demo], list[list[Anchor]], list[str]]]:
+    """The demos grouped by anchor structure (a knob turned by a grasp, a lever pushed), the
+    largest group first; each group becomes a phase program of its own."""
     found = [demo_anchors(d) for d in demos]
-    common = Counter(signature(a) for a, _ in found).most_common(1)[0][0]
-    keep = [i for i, (a, _) in enumerate(found) if signature(a) == common]
-    return [demos[i] for i in keep], [found[i][0] for i in keep], [found[i][1] for i in keep]
+    order = Counter(signature(a) for a, _ in found).most_common()
+    return [([demos[i] for i, (a, _) in enumerate(found) if signature(a) == sig],
+             [a for a, _ in found if signature(a) == sig],
+             [why for a, why in found if signature(a) == sig]) for sig, _ in order]
 
 
 def label_candidates(demos: list[Demo]) -> list[dict]:
@@ -125,6 +127,9 @@ def label_candidates(demos: list[Demo]) -> list[dict]:
                 row = table.get(int(gid))
                 if row and row["class"] not in EXCLUDED_CLASSES:
                     seen.add((row["class"], row["part"]))
+    # a part's role is a word of its name: "handle" covers handle_bar, handle_knob and handle_lip,
+    # so a target is found across the variants the demos show (bar, knob or recessed handles)
+    seen |= {(c, w) for c, p in seen for w in p.split("_") if w.isalpha() and len(w) > 2 and w != p}
     candidates = [{"mode": "label", "class": c, "part": p} for (c, p) in sorted(seen)]
     # Objects that change from case to case are found by the name the instruction gives them;
     # fixture words in it ("from the counter") are skipped: fixtures are the classes that span
@@ -181,9 +186,40 @@ def colour_candidates(demos: list[Demo], points: list[np.ndarray], k: int, seed:
     return [{"mode": "colour", "rgb": [round(float(x), 1) for x in c], "tol": 20.0} for c in centres]
 
 
+def base_rotations(demos: list[Demo]) -> list[np.ndarray]:
+    """Each demo's arm-base rotation at step 0: the frame every synthesized offset is written in,
+    so that a policy works at any heading of the kitchen (the robot faces its fixture)."""
+    return [perception.quat_to_mat(d.base_quat) for d in demos]
+
+
+def appearance_candidate(demos: list[Demo], points: list[np.ndarray], near: float = 0.04, window: int = 2) -> list[dict]:
+    """A colour model of what the cameras saw, at step 0, where each demo later acted: the pixels
+    whose points lie within ``near`` of the demo's interaction point (with Metric 3D), else a small
+    window around its projection. Mean and regularised inverse covariance (RGB), pooled over demos."""
+    pix = []
+    for d, p in zip(demos, points):
+        for cam in perception.AGENT_CAMERAS:
+            img = d.obs0[cam + "_image"]
+            if cam + "_points" in d.obs0:
+                close = np.linalg.norm(d.obs0[cam + "_points"] - p, axis=-1) < near
+                pix.append(img[close].reshape(-1, 3))
+                continue
+            proj = perception.project(d.obs0, cam, p)
+            if proj is not None and 0 <= proj[0] < img.shape[1] and 0 <= proj[1] < img.shape[0]:
+                u, v = int(round(proj[0])), int(round(proj[1]))
+                pix.append(img[max(0, v - window):v + window + 1, max(0, u - window):u + window + 1].reshape(-1, 3))
+    pix = np.concatenate(pix).astype(float) if pix else np.zeros((0, 3))
+    if len(pix) < 10:
+        return []
+    cov = np.cov(pix.T) + 25.0 * np.eye(3)  # a 5-level floor: lighting noise, flat colours
+    return [{"mode": "appearance", "mean": [round(float(x), 2) for x in pix.mean(axis=0)],
+             "icov": [[round(float(x), 6) for x in row] for row in np.linalg.inv(cov)], "thresh": 11.3}]
+
+
 def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], ref: int,
                  radius: float = 0.3) -> tuple[float, list]:
-    """Spread across demos of the anchors' offsets from this target (lower is better).
+    """Spread across demos of the anchors' offsets from this target, in each demo's base frame
+    (lower is better).
 
     ``anchor_pos[d]`` is (n_anchors, 3) for demo d; ``ref`` is the anchor the target must be near.
     """
@@ -195,12 +231,18 @@ def score_target(spec: dict, demos: list[Demo], anchor_pos: list[np.ndarray], re
         if p is None or np.linalg.norm(p - pos[ref]) > radius:
             return float("inf"), []
         located.append(p)
-    return spread_of(anchor_pos, located, ref), located
+    return spread_of(anchor_pos, located, ref, base_rotations(demos)), located
 
 
-def spread_of(anchor_pos: list[np.ndarray], located: list[np.ndarray], ref: int) -> float:
-    """How much the anchors' offsets from the located targets vary across demos (m)."""
-    offsets = np.array([pos - np.asarray(p) for pos, p in zip(anchor_pos, located)])
+def in_base(rot: np.ndarray, vectors) -> np.ndarray:
+    """World-frame vectors (rows) expressed in a base frame with rotation ``rot``."""
+    return np.asarray(vectors, dtype=float) @ rot
+
+
+def spread_of(anchor_pos: list[np.ndarray], located: list[np.ndarray], ref: int, rots: list[np.ndarray]) -> float:
+    """How much the anchors' offsets from the located targets, in each demo's base frame, vary
+    across demos (m)."""
+    offsets = np.array([in_base(R, pos - np.asarray(p)) for pos, p, R in zip(anchor_pos, located, rots)])
     spread = offsets.std(axis=0).sum(axis=-1)  # per anchor
     return float(spread[ref] + 0.25 * spread.mean())
 
@@ -210,6 +252,11 @@ def segment_speed(demo: Demo, t0: int, t1: int) -> float:
         return 0.0
     v = np.linalg.norm(np.diff(demo.eef[t0:t1 + 1], axis=0), axis=1)
     return float(np.quantile(v, 0.9)) if len(v) else 0.0
+
+
+def quat_in_base(base_quat: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    """A world-frame orientation (x, y, z, w) relative to the arm base's orientation."""
+    return perception.mat_to_quat(perception.quat_to_mat(base_quat).T @ perception.quat_to_mat(quat))
 
 
 def mean_quat(quats: list[np.ndarray]) -> np.ndarray:

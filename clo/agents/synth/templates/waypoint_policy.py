@@ -1,7 +1,7 @@
 """__DOCSTRING__"""
 import numpy as np
 
-from perception import locate, rotation_to, world_to_base
+from perception import locate, quat_to_mat, rotation_to, world_to_base
 
 # ---------------------------------------------------------------- parameters (revised by the agent)
 PARAMS = __PARAMS__
@@ -15,7 +15,7 @@ class Policy:
 
     def __init__(self, interface):
         self.interface = interface
-        self.phases = PARAMS["phases"]
+        self.programs = [PARAMS] + PARAMS.get("alternatives", [])
 
     def reset(self, obs):
         self.index = 0
@@ -24,27 +24,52 @@ class Policy:
         self.recent = []
         self.steps_in_phase = 0
         self.drive_steps = 0
+        self.attempt = 0
         self.base0 = np.asarray(obs["robot0_base_pos"], dtype=float)
+        # the arm base's frame at step 0: every offset and orientation in PARAMS is written in it
+        self.frame = quat_to_mat(obs["robot0_base_quat"])
+        self.phases = PARAMS["phases"]
         self.phase = self.phases[0]["name"]
 
     # ------------------------------------------------------------ perception
-    def find_targets(self, obs):
-        """Locate every target once, in the first observation, near where the demos had it."""
+    def find_targets(self, obs, targets):
+        """Locate each target in the observation, near where the demos had it; returns the
+        positions and the indices of those not seen (placed where the demos had them)."""
         base = np.asarray(obs["robot0_base_pos"], dtype=float)
-        found = []
-        for i, t in enumerate(PARAMS["targets"]):
-            prior = base + np.asarray(t["from_base"])
+        found, unseen = [], set()
+        for i, t in enumerate(targets):
+            prior = base + self.frame @ np.asarray(t["from_base"])
             # Labels name the target exactly; colours are searched near the prior first.
             near = None if t["spec"]["mode"] == "label" else prior
             pos = locate(obs, t["spec"], prior=near, radius=t["search_radius"], z_prior=prior[2], choose_near=prior)
             if pos is None and near is not None:
                 pos = locate(obs, t["spec"], z_prior=prior[2], choose_near=prior)
+            if pos is None and t["spec"]["mode"] == "label" and t["spec"].get("part"):
+                pos = self.by_part_word(obs, t["spec"], prior)
             if pos is None:  # not visible: fall back to where the demos had it relative to the base
                 pos = prior
                 if t["spec"]["mode"] != "none":
-                    self.unseen.add(i)
+                    unseen.add(i)
             found.append(np.asarray(pos, dtype=float))
-        return found
+        return found, unseen
+
+    @staticmethod
+    def by_part_word(obs, spec, prior):
+        """A labelled target not in view under its part name ("handle_knob"): the nearest part to
+        the prior named by one word of it ("handle", "knob": another variant of the same part)."""
+        found = [p for word in spec["part"].split("_") if len(word) > 2 and word != spec["part"]
+                 for p in [locate(obs, dict(spec, part=word), z_prior=prior[2], choose_near=prior)] if p is not None]
+        return min(found, key=lambda p: np.linalg.norm(p - prior)) if found else None
+
+    def choose_program(self, obs):
+        """The phase program whose targets are in view: programs whose targets only their own demos
+        showed come first, then the main one (the largest demo cluster), then the others."""
+        order = sorted(range(len(self.programs)), key=lambda i: (not self.programs[i].get("exclusive"), i))
+        for i in order:
+            found, unseen = self.find_targets(obs, self.programs[i]["targets"])
+            if not unseen:
+                return self.programs[i], found, unseen
+        return (PARAMS, *self.find_targets(obs, PARAMS["targets"]))
 
     # ------------------------------------------------------------ control
     def stalled(self, eef):
@@ -54,7 +79,7 @@ class Policy:
 
     def goal(self, index):
         phase = self.phases[index]
-        goal = self.targets[phase["target"]] + np.asarray(phase["offset"])
+        goal = self.targets[phase["target"]] + self.frame @ np.asarray(phase["offset"])
         if phase["extend"] and index > 0:  # go further along the direction of approach
             direction = goal - self.goal(index - 1)
             norm = np.linalg.norm(direction)
@@ -85,7 +110,8 @@ class Policy:
 
     def act(self, obs):
         if self.targets is None:
-            self.targets = self.find_targets(obs)
+            program, self.targets, self.unseen = self.choose_program(obs)
+            self.phases = program["phases"]
         eef = np.asarray(obs["robot0_eef_pos"], dtype=float)
         phase = self.phases[self.index]
         goal = self.goal(self.index)
@@ -101,7 +127,15 @@ class Policy:
             self.phase = f"{phase['name']} (driving)"
             return action
         self.steps_in_phase += 1
-        if self.index < len(self.phases) - 1 and self.done_with(phase, eef, goal, obs):
+        done = self.done_with(phase, eef, goal, obs)
+        if done and self.index == len(self.phases) - 1 and self.attempt < PARAMS.get("retries", 0):
+            # the last phase is done and the episode goes on, so the task is not: perceive the
+            # targets again, where they are now, and start over
+            self.attempt += 1
+            self.index, self.targets = 0, None
+            self.recent, self.steps_in_phase, self.drive_steps = [], 0, 0
+            return self.act(obs)
+        if self.index < len(self.phases) - 1 and done:
             self.index += 1
             self.recent, self.steps_in_phase, self.drive_steps = [], 0, 0
             phase = self.phases[self.index]
@@ -110,10 +144,12 @@ class Policy:
         # it is from the arm base horizontally: Train feedback can tell an unreachable one
         base = np.asarray(obs["robot0_base_pos"], dtype=float)
         self.phase = (phase["name"] + (" (target_not_seen)" if phase["target"] in self.unseen else "")
+                      + (f" (attempt {self.attempt + 1})" if self.attempt else "")
                       + f" [go {np.linalg.norm(goal - eef):.3f} base {np.linalg.norm((goal - base)[:2]):.3f}]")
         delta = world_to_base(obs, goal - eef)
         action[0:3] = np.clip(phase["gain"] * delta / POS_SCALE, -phase["max_speed"], phase["max_speed"])
         if phase.get("quat") is not None:  # hold the demonstrated gripper orientation
-            action[3:6] = np.clip(PARAMS["rot_gain"] * rotation_to(obs, phase["quat"]) / ROT_SCALE, -0.5, 0.5)
+            goal_rot = self.frame @ quat_to_mat(phase["quat"])
+            action[3:6] = np.clip(PARAMS["rot_gain"] * rotation_to(obs, goal_rot) / ROT_SCALE, -0.5, 0.5)
         action[6] = phase["gripper"]
         return action
