@@ -55,6 +55,7 @@ class Table:
     number: str = ""          # "I", "II", ...: Markdown title "Table I: caption"
     cells: list[CellSource] = field(default_factory=list)  # provenance of the cells (cells.csv)
     companions: list[Table] = field(default_factory=list)  # small tables written beside this one
+    row_keys: list[str] = field(default_factory=list)  # each row's name in ``cells`` (default: found from its cells)
 
     def alignment(self) -> str:
         return self.align or "l" + "r" * (len(self.header) - 1)

@@ -13,6 +13,7 @@ from .branches import branch_table
 from .load import NoRunsError, SkippedRun, format_skipped, load_runs
 from .render import Table, cells_frame, to_markdown, write_table
 from .selection import per_run_counts
+from .sweep_table import sweep_table
 from .tables import table1, table2
 from .transfer import table3
 from .usage import usage_table
@@ -86,6 +87,7 @@ def found_archives(dirs: Sequence[str | os.PathLike[str]]) -> list[Path]:
 
 # Why a table is not written when its builder finds no data.
 NO_DATA_REASONS: dict[str, str] = {
+    "sweep_table": "no run has Test rows",
     "table1_source": "no iterative/online runs with obs=full, ref=none outside table3_transfer",
     "table2_ablation": "fewer than two obs options among iterative ref=none runs",
     "table3_transfer": "no iterative target-task runs with obs=full",
@@ -107,9 +109,10 @@ def _load(dirs: Sequence[str | os.PathLike[str]], warn: Log | None) -> tuple[pd.
 
 def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[str],
                   say: Log, tables: list[Table]) -> dict[str, Path]:
-    """Tables I-III and LLM usage (appended to ``tables``), and cells.csv (every cell's run ids and
+    """The sweep table, Tables I-III and LLM usage (appended to ``tables``), and cells.csv (every cell's run ids and
     results-row count, from the tables' own provenance); a table without data is reported through ``say``."""
     builders: dict[str, Callable[[], Table | None]] = {
+        "sweep_table": lambda: sweep_table(df, notes=notes),
         "table1_source": lambda: table1(df, reported=reported, notes=notes),
         "table2_ablation": lambda: table2(df, notes=notes),
         "table3_transfer": lambda: table3(df, notes=notes),

@@ -51,8 +51,8 @@ def html_table(t: Table, links: dict[str, list[Link]]) -> HtmlTable:
     """``t`` with each cell that has runs behind it linking to their pages (``links``: run id -> pages)."""
     sources = {(c.row, c.column): c for c in t.cells}
     rows = []
-    for row in t.rows:
-        key = _row_key(row, sources)
+    for i, row in enumerate(t.rows):
+        key = t.row_keys[i] if t.row_keys else _row_key(row, sources)
         cells = []
         for j, text in enumerate(row):
             src = sources.get((key, t.header[j])) if j < len(t.header) else None
