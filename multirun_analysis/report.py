@@ -13,6 +13,7 @@ from .branches import branch_table
 from .load import NoRunsError, SkippedRun, format_skipped, load_runs
 from .render import Table, cells_frame, to_markdown, write_table
 from .selection import per_run_counts
+from .sweep_table import NAME as SWEEP
 from .sweep_table import sweep_table
 from .tables import table1, table2
 from .transfer import table3
@@ -132,12 +133,19 @@ def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[s
     return written
 
 
-def _write_figure(df: pd.DataFrame, out_dir: Path, say: Log) -> dict[str, Path]:
-    from .figures import fig3  # matplotlib only when a figure is drawn
+def _write_figure(df: pd.DataFrame, out_dir: Path, say: Log, tables: list[Table]) -> dict[str, Path]:
+    """Fig. 3, the sweep table's figure and the cost figure (matplotlib only when a figure is drawn)."""
+    from .figures import fig3
+    from .figures_cost import cost_figure
+    from .figures_sweep import sweep_figure
 
     figs = fig3(df, out_dir)
     if not figs:
         say("fig3_train_validation: no Train/Validation rows of source runs, not written")
+    for t in tables:
+        if t.name == SWEEP:
+            figs.update(sweep_figure(t, out_dir))
+    figs.update(cost_figure(df, out_dir))  # {} without LLM runs
     return figs
 
 
@@ -189,7 +197,7 @@ def analyze(
     notes: list[str] = []
     tables: list[Table] = []
     written = _write_tables(df, out_dir, reported, notes, say, tables)
-    written.update(_write_figure(df, out_dir, say))
+    written.update(_write_figure(df, out_dir, say, tables))
     archive_list = [Path(a) for a in archives] or found_archives(dirs)
     written.update(_write_branch_counts(archive_list, out_dir, notes, say, tables))
     written.update(_write_not_counted(skipped, int(df["run_dir"].nunique()), out_dir, say))

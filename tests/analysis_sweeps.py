@@ -150,3 +150,49 @@ def read_md(path: Path) -> list[list[str]]:
         if line.startswith("|") and not line.startswith("|:") and not line.startswith("|-"):
             rows.append([c.strip() for c in line.strip().strip("|").split("|")])
     return rows
+
+
+# ------------------------------------------------------------------ sweeps of any keys
+def as_hydra_job(run_dir: Path, overrides: list[str], config: dict | None = None) -> Path:
+    """Give a synthetic run the files a Hydra sweep job has: ``.hydra/overrides.yaml`` (``overrides``
+    as typed) and clo's ``config.json`` (``config``, the resolved values)."""
+    (run_dir / ".hydra").mkdir(exist_ok=True)
+    (run_dir / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in overrides))
+    if config is not None:
+        (run_dir / "config.json").write_text(json.dumps(config))
+    return run_dir
+
+
+def with_llm_usage(run_dir: Path, model_id: str, per_generation: dict[int, tuple[int, int, float]]) -> Path:
+    """Make a synthetic run an LLM run of ``model_id`` (model=openai_compatible, agent=tools):
+    generation g's Train/Validation rows carry its session totals ``per_generation[g]`` = (prompt
+    tokens, completion tokens, USD), as clo records them."""
+    info = json.loads((run_dir / "run.json").read_text())
+    info.update(model="openai_compatible", agent="tools", model_id=model_id)
+    (run_dir / "run.json").write_text(json.dumps(info))
+    df = pd.read_parquet(run_dir / "results.parquet").assign(model="openai_compatible", agent="tools")
+    for g, (prompt, completion, usd) in per_generation.items():
+        rows = df["split"].isin(["train", "val"]) & (df["generation"] == g)
+        df.loc[rows, ["llm_calls", "prompt_tokens", "completion_tokens", "cost_usd"]] = [4, prompt, completion, usd]
+    write_results(run_dir / "results.parquet", df)
+    return run_dir
+
+
+# obs -> ref -> selected-generation Test successes out of 10 (README's sweep: obs=rgb_only,full ref=none,initial4,best4)
+README_SWEEP = {"rgb_only": {"none": 2, "initial4": 3, "best4": 6}, "full": {"none": 4, "initial4": 7, "best4": 9}}
+
+
+@pytest.fixture
+def readme_sweep(tmp_path: Path) -> Path:
+    """The README's 6-job sweep as a Hydra multirun writes it (job number, overrides), OpenDrawer."""
+    sweep = tmp_path / "multirun" / "2026-12-24_10-00-00"
+    job = 0
+    for obs, refs in README_SWEEP.items():
+        for ref, k in refs.items():
+            run = make_run(sweep / f"{job}_OpenDrawer_{obs}_{ref}_r0", task="OpenDrawer", obs=obs, ref=ref,
+                           experiment="default", selected=2, n={"train": 3, "val": 3, "test": 10},
+                           successes={("train", 1): 1, ("val", 1): 1, ("test", 1): 0,
+                                      ("train", 2): 2, ("val", 2): 2, ("test", 2): k})
+            as_hydra_job(run, [f"obs={obs}", f"ref={ref}"])
+            job += 1
+    return sweep

@@ -9,6 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..render import CellSource, Table
+from ..sweep_table import NAME as SWEEP
 
 Link = tuple[str, str]  # label, href
 
@@ -97,9 +98,9 @@ def _fmt(x: object) -> str:
 
 
 def copy_figures(written: dict[str, Path], dest: Path, prefix: str) -> list[Link]:
-    """The analysis's PNGs copied into the assets; (name, src) for each."""
+    """The analysis's PNGs copied into the assets, the sweep table's first; (name, src) for each."""
     out = []
-    for name, path in sorted(written.items()):
+    for name, path in sorted(written.items(), key=lambda item: (item[1].stem != SWEEP, item[0])):
         if path.suffix == ".png" and path.is_file():
             dest.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(path, dest / path.name)
