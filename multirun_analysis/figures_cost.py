@@ -86,8 +86,8 @@ def cost_figure(df: pd.DataFrame, out: Path, name: str = NAME) -> dict[str, Path
         for i, (model, line) in enumerate(data.groupby("model_label", sort=True)):
             line = line.sort_values("generation")
             colour = f"C{i % 10}"
-            ax.plot(line[column], line["pct"], marker="o", color=colour, label=model)
-            ax.fill_between(line[column], line["ci_lo"], line["ci_hi"], color=colour, alpha=0.15, linewidth=0)
+            ax.errorbar(line[column], line["pct"], yerr=[line["pct"] - line["ci_lo"], line["ci_hi"] - line["pct"]],
+                        fmt="-o", color=colour, capsize=3, label=model)
             for x, y, g in zip(line[column], line["pct"], line["generation"]):
                 ax.annotate(f"g{g}", (x, y), xytext=(3, 4), textcoords="offset points", fontsize=7, color=colour)
         ax.set_xlabel(label)
@@ -98,5 +98,5 @@ def cost_figure(df: pd.DataFrame, out: Path, name: str = NAME) -> dict[str, Path
     axes[0].set_ylabel(f"{split} success (%)")
     axes[0].legend(fontsize=8, loc="best")
     fig.suptitle(f"{split} success per generation (gN) against LLM usage so far, mean per run; "
-                 "bands: Wilson 95% CI, runs pooled", fontsize=9)
+                 "bars: Wilson 95% CI, runs pooled", fontsize=9)
     return save(fig, data, out, name)

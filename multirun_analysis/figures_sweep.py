@@ -26,12 +26,13 @@ def sweep_figure(t: Table, out: Path) -> dict[str, Path]:
     keys = factor_columns(t)
     colour_by = keys[0] if keys else None
     palette = {v: f"C{i % 10}" for i, v in enumerate(dict.fromkeys(data[colour_by]))} if colour_by else {}
-    fig = Figure(figsize=(6.4, 1.2 + 0.42 * len(data)), layout="constrained")
+    records = data.to_dict("records")
+    labels = [", ".join(f"{k}={r[k]}" for k in keys) or ALL_RUNS for r in records]
+    width = 4.8 + 0.07 * max(len(label) for label in labels)  # the labels sit beside the axes
+    fig = Figure(figsize=(width, 1.2 + 0.42 * len(data)), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.subplots()
-    labels = []
-    for y, r in enumerate(data.to_dict("records")):
-        labels.append(", ".join(f"{k}={r[k]}" for k in keys) or ALL_RUNS)
+    for y, r in enumerate(records):
         pct, lo, hi = r["test_pct"], r["test_ci_lo"], r["test_ci_hi"]
         colour = palette.get(r[colour_by], "C0") if colour_by else "C0"
         ax.errorbar([pct], [y], xerr=[[pct - lo], [hi - pct]], fmt="o", color=colour, capsize=3)
@@ -43,5 +44,5 @@ def sweep_figure(t: Table, out: Path) -> dict[str, Path]:
     ax.set_xticks(range(0, 101, 20))
     ax.set_xlabel("Test success (%), Wilson 95% interval")
     ax.grid(axis="x", alpha=0.3)
-    ax.set_title(t.caption, fontsize=9)
+    fig.suptitle(t.caption, fontsize=9)
     return save(fig, None, out, t.name)

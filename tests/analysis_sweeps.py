@@ -182,10 +182,9 @@ def with_llm_usage(run_dir: Path, model_id: str, per_generation: dict[int, tuple
 README_SWEEP = {"rgb_only": {"none": 2, "initial4": 3, "best4": 6}, "full": {"none": 4, "initial4": 7, "best4": 9}}
 
 
-@pytest.fixture
-def readme_sweep(tmp_path: Path) -> Path:
+def make_readme_sweep(root: Path) -> Path:
     """The README's 6-job sweep as a Hydra multirun writes it (job number, overrides), OpenDrawer."""
-    sweep = tmp_path / "multirun" / "2026-12-24_10-00-00"
+    sweep = root / "multirun" / "2026-12-24_10-00-00"
     job = 0
     for obs, refs in README_SWEEP.items():
         for ref, k in refs.items():

@@ -11,8 +11,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from analysis_sweeps import (  # noqa: F401 - readme_sweep: a fixture
-    README_SWEEP, SOURCE_N, as_hydra_job, ci, make_run, read_md, readme_sweep, source_gens, with_llm_usage,
+from analysis_sweeps import (
+    README_SWEEP, SOURCE_N, as_hydra_job, ci, make_readme_sweep, make_run, read_md, source_gens, with_llm_usage,
 )
 from multirun_analysis import analyze
 from multirun_analysis.__main__ import main
@@ -20,6 +20,11 @@ from multirun_analysis.stats import fmt_interval, paired_bootstrap, wilson
 from test_report_html import parse
 
 TEST_N = 10
+
+
+@pytest.fixture
+def readme_sweep(tmp_path: Path) -> Path:
+    return make_readme_sweep(tmp_path)
 
 
 def table(path: Path) -> tuple[list[str], list[list[str]]]:
@@ -194,3 +199,50 @@ def test_success_against_cost_per_generation_and_model(tmp_path: Path) -> None:
 def test_no_cost_figure_without_llm_runs(readme_sweep: Path, tmp_path: Path) -> None:
     written = analyze([readme_sweep], tmp_path / "o", warn=None)
     assert not any(name.startswith("fig_success_cost") for name in written)
+
+
+@pytest.mark.slow
+def test_a_sweep_of_two_llms_against_the_local_server_gets_its_table_and_cost_figure(tmp_path: Path) -> None:
+    """A real sweep (`clo -m model.model=A,B`, two generations each) whose coding agent is the local
+    OpenAI-compatible test server: the sweep table has a row per model, the cost figure per generation."""
+    import os
+    import subprocess
+    import sys
+
+    from llm_helpers import POLICY
+    from llm_server import KEY_ENV, SECRET, FakeLLMServer, reply
+
+    sweep = tmp_path / "sweep"
+    with FakeLLMServer() as server:
+        def answer(body: dict) -> dict:  # model b writes longer answers: more tokens for the same policy
+            notes = "# a longer answer\n" * (200 if "clo-fake-b" in str(body.get("model")) else 0)
+            return reply(f"Here is the policy.\n```python\n{POLICY}{notes}```")
+
+        server.add(*[answer] * 12)
+        cmd = [sys.executable, "-m", "clo", "-m", "model=openai_compatible",
+               "model.model=openai/clo-fake-a,openai/clo-fake-b", f"model.api_base={server.base_url}",
+               f"model.api_key_env={KEY_ENV}", "model.client.max_retries=0", "model.params.max_tokens=256",
+               "model.client.input_cost_per_token=0.000002", "model.client.output_cost_per_token=0.000008",
+               "agent.tool_calling=false", "agent.max_turns=2", "task=open_drawer", "task.horizon=40",
+               "split.train=1", "split.val=1", "split.test=1", "budget.generations=2", "budget.error_repairs=0",
+               "export_archive=false", f"archive_root={tmp_path / 'archives'}", f"hydra.sweep.dir={sweep}",
+               "runtime.progress=false"]
+        done = subprocess.run(cmd, cwd=tmp_path, env=dict(os.environ, **{KEY_ENV: SECRET}), capture_output=True,
+                              text=True, timeout=900)
+        assert done.returncode == 0, done.stderr[-3000:]
+        calls = len(server.chat_requests)
+    assert calls >= 4                                         # two sessions per run at least
+    written = analyze([sweep], tmp_path / "o", warn=None)
+    header, rows = table(written["sweep_table.md"])
+    assert header[:3] == ["model", "Runs", "Test success (%)"]
+    assert [r[0] for r in rows] == ["openai/clo-fake-a", "openai/clo-fake-b"]
+    assert rows[1][3].startswith(("+", "-", "0.0")) and rows[0][3] == "baseline"
+    cost = pd.read_csv(written["fig_success_cost.csv"])
+    assert sorted(set(cost["model_label"])) == ["openai/clo-fake-a; tools", "openai/clo-fake-b; tools"]
+    assert cost.groupby("model_label")["generation"].apply(list).tolist() == [[1, 2], [1, 2]]
+    for _, line in cost.groupby("model_label"):
+        assert line["cum_tokens"].is_monotonic_increasing and (line["cum_cost_usd"] > 0).all()
+    assert (cost["split"] == "val").all()                     # only the selected generation ran Test
+    a, b = (cost[cost["model_label"].str.contains(m)]["cum_tokens"].max() for m in ("fake-a", "fake-b"))
+    assert b > a
+    assert {"fig_success_cost.png", "fig_success_cost.pdf"} <= set(written)
