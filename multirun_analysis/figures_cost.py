@@ -89,7 +89,8 @@ def cost_figure(df: pd.DataFrame, out: Path, name: str = NAME) -> dict[str, Path
             ax.errorbar(line[column], line["pct"], yerr=[line["pct"] - line["ci_lo"], line["ci_hi"] - line["pct"]],
                         fmt="-o", color=colour, capsize=3, label=model)
             for x, y, g in zip(line[column], line["pct"], line["generation"]):
-                ax.annotate(f"g{g}", (x, y), xytext=(3, 4), textcoords="offset points", fontsize=7, color=colour)
+                ax.annotate(f"g{g}", (x, y), xytext=(3, 4 + 9 * i), textcoords="offset points", fontsize=7,
+                            color=colour)  # one model above the other where their points meet
         ax.set_xlabel(label)
         ax.set_ylim(-5, 105)
         ax.grid(alpha=0.3)
