@@ -14,8 +14,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m multirun_analysis",
         description="Read clo run directories (run.json + results.parquet) found below the "
-                    "given sweep/run directories and write Tables I-III, Fig. 3 and if/elif "
-                    "branch counts as Markdown, LaTeX, CSV, PNG and PDF.",
+                    "given sweep/run directories and write the sweep's own table (Test success by "
+                    "every key that varied), Tables I-III, Fig. 3, the success-against-cost figure and "
+                    "if/elif branch counts as Markdown, LaTeX, CSV, PNG and PDF.",
     )
     p.add_argument("dirs", nargs="+", metavar="DIR", help="sweep or run directory")
     p.add_argument("--out", metavar="OUTDIR",
