@@ -13,6 +13,8 @@ from .branches import branch_table
 from .load import NoRunsError, SkippedRun, format_skipped, load_runs
 from .render import Table, cells_frame, to_markdown, write_table
 from .selection import per_run_counts
+from .sweep_table import NAME as SWEEP
+from .sweep_table import sweep_table
 from .tables import table1, table2
 from .transfer import table3
 from .usage import usage_table
@@ -86,6 +88,7 @@ def found_archives(dirs: Sequence[str | os.PathLike[str]]) -> list[Path]:
 
 # Why a table is not written when its builder finds no data.
 NO_DATA_REASONS: dict[str, str] = {
+    "sweep_table": "no run has Test rows",
     "table1_source": "no iterative/online runs with obs=full, ref=none outside table3_transfer",
     "table2_ablation": "fewer than two obs options among iterative ref=none runs",
     "table3_transfer": "no iterative target-task runs with obs=full",
@@ -107,9 +110,10 @@ def _load(dirs: Sequence[str | os.PathLike[str]], warn: Log | None) -> tuple[pd.
 
 def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[str],
                   say: Log, tables: list[Table]) -> dict[str, Path]:
-    """Tables I-III and LLM usage (appended to ``tables``), and cells.csv (every cell's run ids and
+    """The sweep table, Tables I-III and LLM usage (appended to ``tables``), and cells.csv (every cell's run ids and
     results-row count, from the tables' own provenance); a table without data is reported through ``say``."""
     builders: dict[str, Callable[[], Table | None]] = {
+        "sweep_table": lambda: sweep_table(df, notes=notes),
         "table1_source": lambda: table1(df, reported=reported, notes=notes),
         "table2_ablation": lambda: table2(df, notes=notes),
         "table3_transfer": lambda: table3(df, notes=notes),
@@ -129,12 +133,19 @@ def _write_tables(df: pd.DataFrame, out_dir: Path, reported: bool, notes: list[s
     return written
 
 
-def _write_figure(df: pd.DataFrame, out_dir: Path, say: Log) -> dict[str, Path]:
-    from .figures import fig3  # matplotlib only when a figure is drawn
+def _write_figure(df: pd.DataFrame, out_dir: Path, say: Log, tables: list[Table]) -> dict[str, Path]:
+    """Fig. 3, the sweep table's figure and the cost figure (matplotlib only when a figure is drawn)."""
+    from .figures import fig3
+    from .figures_cost import cost_figure
+    from .figures_sweep import sweep_figure
 
     figs = fig3(df, out_dir)
     if not figs:
         say("fig3_train_validation: no Train/Validation rows of source runs, not written")
+    for t in tables:
+        if t.name == SWEEP:
+            figs.update(sweep_figure(t, out_dir))
+    figs.update(cost_figure(df, out_dir))  # {} without LLM runs
     return figs
 
 
@@ -186,7 +197,7 @@ def analyze(
     notes: list[str] = []
     tables: list[Table] = []
     written = _write_tables(df, out_dir, reported, notes, say, tables)
-    written.update(_write_figure(df, out_dir, say))
+    written.update(_write_figure(df, out_dir, say, tables))
     archive_list = [Path(a) for a in archives] or found_archives(dirs)
     written.update(_write_branch_counts(archive_list, out_dir, notes, say, tables))
     written.update(_write_not_counted(skipped, int(df["run_dir"].nunique()), out_dir, say))

@@ -9,6 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..render import CellSource, Table
+from ..sweep_table import NAME as SWEEP
 
 Link = tuple[str, str]  # label, href
 
@@ -51,8 +52,8 @@ def html_table(t: Table, links: dict[str, list[Link]]) -> HtmlTable:
     """``t`` with each cell that has runs behind it linking to their pages (``links``: run id -> pages)."""
     sources = {(c.row, c.column): c for c in t.cells}
     rows = []
-    for row in t.rows:
-        key = _row_key(row, sources)
+    for i, row in enumerate(t.rows):
+        key = t.row_keys[i] if t.row_keys else _row_key(row, sources)
         cells = []
         for j, text in enumerate(row):
             src = sources.get((key, t.header[j])) if j < len(t.header) else None
@@ -97,9 +98,9 @@ def _fmt(x: object) -> str:
 
 
 def copy_figures(written: dict[str, Path], dest: Path, prefix: str) -> list[Link]:
-    """The analysis's PNGs copied into the assets; (name, src) for each."""
+    """The analysis's PNGs copied into the assets, the sweep table's first; (name, src) for each."""
     out = []
-    for name, path in sorted(written.items()):
+    for name, path in sorted(written.items(), key=lambda item: (item[1].stem != SWEEP, item[0])):
         if path.suffix == ".png" and path.is_file():
             dest.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(path, dest / path.name)
