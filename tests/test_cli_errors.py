@@ -51,7 +51,7 @@ def test_a_refused_resume(tmp_path):
 def test_a_missing_archive(tmp_path):
     done = clo(tmp_path, "ref=best4", "archive_autobuild=false", f"archive_dir={tmp_path / 'empty'}",
                f"hydra.run.dir={tmp_path / 'run'}")
-    assert_user_error(done, "Build them first with: clo -m task=")
+    assert_user_error(done, "Build them first with: clo -m experiment=table1_source model=synth")
 
 
 @pytest.mark.slow  # another process start; is_user_error's SessionStopped kinds are checked below

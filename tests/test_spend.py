@@ -112,7 +112,7 @@ def test_the_plan_bounds_sessions_calls_and_usd(compose, tmp_path):
     from clo.job.plan import job_plan
 
     priced = ["model=openai_compatible", "budget=source", "model.client.input_cost_per_token=1e-6",
-              "model.client.output_cost_per_token=4e-6", "model.client.max_input_tokens=10000",
+              "model.client.output_cost_per_token=4e-6", "model.client.context_window=10000",
               "model.params.max_tokens=1000"]
     plan = job_plan(compose(priced), tmp_path, set())
     # 5 generations x (3 attempts + 1 repair); a call costs at most 10000 x 1e-6 + 1000 x 4e-6 = $0.014

@@ -213,7 +213,7 @@ def test_tracking_options_add_their_callbacks_and_are_off_by_default():
         default = compose(config_name="config", return_hydra_config=True).hydra.callbacks
         both = compose(config_name="config", overrides=["experiment=smoke", "+tracking=[wandb,mlflow]"],
                        return_hydra_config=True).hydra.callbacks
-    assert set(default) == {"archive"}
+    assert set(default) == {"archive", "plan"}   # no tracker unless asked for
     assert get_class(both.wandb._target_) is WandbCallback and both.wandb.mode == "offline"
     assert get_class(both.mlflow._target_) is MlflowCallback and both.mlflow.tracking_uri is None
 

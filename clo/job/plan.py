@@ -5,7 +5,7 @@ most API calls and USD that the budget caps allow (``budget`` and the model's pr
 An iterative run opens at most ``generations x (max_attempts_per_generation + error_repairs)``
 agent sessions (a generation's session, its retries while the code does not execute, its repairs
 after a crash), each of at most ``budget.api_calls`` calls and ``budget.cost_usd`` (less where the
-prices bound a call: ``max_input_tokens x input price + max_tokens x output price``). An online run
+prices bound a call: ``context_window x input price + max_tokens x output price``). An online run
 opens one session per Test episode. A job that reads a missing archive first runs the source tasks.
 """
 from __future__ import annotations
@@ -57,8 +57,8 @@ def session_usd(job) -> float:
     if in_price == 0.0 and out_price == 0.0:
         return 0.0
     max_out = job.model.params.get("max_tokens") or job.model.params.get("max_completion_tokens")
-    if client.max_input_tokens and max_out:
-        per_call = int(client.max_input_tokens) * in_price + int(max_out) * out_price
+    if client.context_window and max_out:
+        per_call = int(client.context_window) * in_price + int(max_out) * out_price
         return min(cap, per_call * calls_per_session(job))
     return cap
 
