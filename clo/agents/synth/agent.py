@@ -27,6 +27,7 @@ GO_BASE = re.compile(r"\[go ([0-9.]+) base ([0-9.]+)\]")  # the generated policy
 POS_SCALE = 0.05
 MIN_CLUSTER = 2  # demos a phase program is written from
 TURN_BEYOND = 1.25  # the last phase turns this much of the demonstrated turn
+RELIABLE_SPREAD = 0.1  # m: a target whose demo waypoints vary more than this explains nothing
 RETRIES = 2      # times a policy starts over when its last phase is done and the task is not
 
 
@@ -53,15 +54,21 @@ class SynthAgent:
         return turn
 
     def synthesize(self, demos, iface: dict, log) -> dict:
-        """One phase program per demo cluster (the largest is the policy's main program; the
-        others are alternatives it switches to when their targets are the ones in view)."""
+        """One phase program per demo cluster. The main program is the largest cluster's whose
+        targets explain its demos (spread under ``RELIABLE_SPREAD``); the others are alternatives
+        the policy switches to when their targets are the ones in view."""
         clusters = analysis.demo_clusters(demos)
-        main = self.program(*clusters[0], iface, log)
-        alternatives = [self.program(*c, iface, log) for c in clusters[1:] if len(c[0]) >= MIN_CLUSTER]
-        programs = [main, *alternatives]
-        for k, prog in enumerate(programs):  # a program whose targets only its own demos show is chosen first
-            others = [d for j, c in enumerate(clusters[:len(programs)]) if j != k for d in c[0]]
+        kept = [(c, self.program(*c, iface, log)) for i, c in enumerate(clusters) if i == 0 or len(c[0]) >= MIN_CLUSTER]
+        kept.sort(key=lambda cp: not reliable(cp[1]))  # stable: by size within each kind
+        for k, (_, prog) in enumerate(kept):  # a program whose targets only its own demos show is chosen first
+            others = [d for j, (c, _) in enumerate(kept) if j != k for d in c[0]]
             prog["exclusive"] = bool(others) and not any(self.targets_seen(prog["targets"], d) for d in others)
+        main, alternatives = kept[0][1], [prog for _, prog in kept[1:]]
+        if len(kept) > 1:
+            log({"step": "programs", "main_from_demos": main["demos"],
+                 "alternatives_from_demos": [a["demos"] for a in alternatives],
+                 "why": f"the main program's targets explain its demos to within {RELIABLE_SPREAD} m, or none does"
+                        if reliable(main) else "no program's targets explain its demos"})
         # What the demos show about the base (facts for later revisions; generation 1 keeps the
         # base still: base motion is not part of the demos' common phase structure)
         demo_base = analysis.base_motion(demos)
@@ -269,6 +276,12 @@ class SynthAgent:
         shutil.copy(TEMPLATES / "perception.py", out / "perception.py")
         (out / "params.json").write_text(json.dumps(params, indent=1))
         (out / "changelog.json").write_text(json.dumps(changelog, indent=1))
+
+
+def reliable(program: dict) -> bool:
+    """Whether every perceived target of a program explains its demos' waypoints (spread)."""
+    spreads = [t["demo_spread_m"] for t in program["targets"] if t["spec"]["mode"] != "none"]
+    return all(s is not None and s <= RELIABLE_SPREAD for s in spreads)
 
 
 def waypoint_phases(demos, anchors, targets: list[dict], offsets: dict, by_contact: bool) -> list[dict]:
