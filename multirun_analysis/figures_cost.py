@@ -86,7 +86,7 @@ def cost_figure(df: pd.DataFrame, out: Path, name: str = NAME) -> dict[str, Path
         for i, (model, line) in enumerate(data.groupby("model_label", sort=True)):
             line = line.sort_values("generation")
             colour = f"C{i % 10}"
-            ax.errorbar(line[column], line["pct"], yerr=[line["pct"] - line["ci_lo"], line["ci_hi"] - line["pct"]],
+            ax.errorbar(line[column], line["pct"], yerr=[(line["pct"] - line["ci_lo"]).clip(lower=0), (line["ci_hi"] - line["pct"]).clip(lower=0)],
                         fmt="-o", color=colour, capsize=3, label=model)
             for x, y, g in zip(line[column], line["pct"], line["generation"]):
                 ax.annotate(f"g{g}", (x, y), xytext=(3, 4 + 9 * i), textcoords="offset points", fontsize=7,

@@ -35,7 +35,8 @@ def sweep_figure(t: Table, out: Path) -> dict[str, Path]:
     for y, r in enumerate(records):
         pct, lo, hi = r["test_pct"], r["test_ci_lo"], r["test_ci_hi"]
         colour = palette.get(r[colour_by], "C0") if colour_by else "C0"
-        ax.errorbar([pct], [y], xerr=[[pct - lo], [hi - pct]], fmt="o", color=colour, capsize=3)
+        # max(0, ...): at 0/N or N/N the Wilson bound equals the rate up to rounding
+        ax.errorbar([pct], [y], xerr=[[max(0.0, pct - lo)], [max(0.0, hi - pct)]], fmt="o", color=colour, capsize=3)
         ax.annotate(f"{r['test_successes']}/{r['test_n']} ({r['runs']} run{'' if r['runs'] == 1 else 's'})",
                     (hi, y), xytext=(6, 0), textcoords="offset points", va="center", fontsize=8)
     ax.set_yticks(range(len(data)), labels, fontsize=8)

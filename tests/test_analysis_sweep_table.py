@@ -246,3 +246,15 @@ def test_a_sweep_of_two_llms_against_the_local_server_gets_its_table_and_cost_fi
     a, b = (cost[cost["model_label"].str.contains(m)]["cum_tokens"].max() for m in ("fake-a", "fake-b"))
     assert b > a
     assert {"fig_success_cost.png", "fig_success_cost.pdf"} <= set(written)
+
+
+def test_cells_at_all_or_nothing_get_their_figure(tmp_path: Path) -> None:
+    """30/30 and 0/30: the Wilson bound equals the rate up to rounding, and the figure is drawn
+    (a negative error bar used to stop the analysis)."""
+    for i, (task, k) in enumerate((("TurnOnMicrowave", 30), ("OpenDrawer", 0))):
+        make_run(tmp_path / "s" / str(i), task=task, selected=1, n=SOURCE_N,
+                 successes=source_gens([10], [10], [k]))
+    analyze([tmp_path / "s"], tmp_path / "o", warn=None)
+    header, rows = table(tmp_path / "o" / "sweep_table.md")
+    assert [r[-1] for r in rows] == [cell(30, 30), cell(0, 30)] or [r[-1] for r in rows] == [cell(0, 30), cell(30, 30)]
+    assert (tmp_path / "o" / "sweep_table.png").stat().st_size > 0
