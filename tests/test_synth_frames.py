@@ -86,3 +86,15 @@ def test_a_synthesized_policy_succeeds_on_the_same_case_turned_by_90_180_and_270
         outcomes[k * 90] = (result.success, result.steps)
     ev.close()
     assert all(ok for ok, _ in outcomes.values()), outcomes
+
+
+def test_the_instruction_picks_which_of_several_parts():
+    """"Turn on the front left burner": of the stove's knob parts, those whose names carry the
+    instruction's distinguishing words (not every knob at once)."""
+    parts = ["knob_front_left_cap", "knob_front_left_fin", "knob_front_right_cap", "knob_rear_left_cap", "grate"]
+    table = [{"id": i, "class": "stove", "instance": "stove", "part": p} for i, p in enumerate(parts)]
+    obs = {"geom_table": table, "instruction": "Turn on the front left burner of the stove."}
+    picked = perception.label_instances(obs, {"mode": "label", "class": "stove", "part": "knob", "qualified": True})
+    assert picked == {"stove": [0, 1]}
+    every = perception.label_instances(obs, {"mode": "label", "class": "stove", "part": "knob"})
+    assert every == {"stove": [0, 1, 2, 3]}

@@ -103,7 +103,7 @@ class SynthAgent:
     def locate_target(self, slot: int, demos, anchors, groups: set, log) -> tuple[dict, dict]:
         """The scene element (or the robot base) that anchor slot ``slot`` moves relative to, and
         the demonstrated offset of each of the slot's anchors from it."""
-        instructions = " ".join(d.instruction for d in demos)
+        instructions = [d.instruction for d in demos]
         idx = [j for j, a in enumerate(anchors[0]) if a.slot == slot]
         ref = next(k for k, j in enumerate(idx) if anchors[0][j].role == "at")
         pos = [np.array([d.eef[anchors[i][j].t] for j in idx]) for i, d in enumerate(demos)]

@@ -131,6 +131,16 @@ def label_candidates(demos: list[Demo]) -> list[dict]:
     # so a target is found across the variants the demos show (bar, knob or recessed handles)
     seen |= {(c, w) for c, p in seen for w in p.split("_") if w.isalpha() and len(w) > 2 and w != p}
     candidates = [{"mode": "label", "class": c, "part": p} for (c, p) in sorted(seen)]
+    # the instruction may say which of several such parts ("the front left burner"): a candidate that
+    # keeps the parts whose names carry the instruction's distinguishing words
+    said = {w.strip(".,!?;:").lower() for d in demos for w in d.instruction.split()}
+    parts_of = {c: {w for c2, p in seen if c2 == c for w in p.split("_")} for c, _ in seen}
+    for c, p in sorted(seen):
+        if "_" in p or not (parts_of[c] - {p}) & said:
+            continue
+        candidates.append({"mode": "label", "class": c, "part": p, "qualified": True})
+        if all(instruction_picks(d, c, p) for d in demos):  # "knob" alone would mean every knob at once
+            candidates.remove({"mode": "label", "class": c, "part": p})
     # Objects that change from case to case are found by the name the instruction gives them;
     # fixture words in it ("from the counter") are skipped: fixtures are the classes that span
     # more than FIXTURE_EXTENT in the first frame (without a point map: those in every demo).
@@ -139,6 +149,13 @@ def label_candidates(demos: list[Demo]) -> list[dict]:
         fixtures = set.intersection(*[{r["class"] for r in d.obs0["geom_table"]} for d in demos])
     candidates += [{"mode": "label", "named": k, "exclude": sorted(fixtures), "part": ""} for k in (0, 1)]
     return candidates
+
+
+def instruction_picks(demo: Demo, cls: str, part: str) -> bool:
+    """Whether the demo's instruction picks some, not all, of the class's parts named ``part``."""
+    rows = [r for r in demo.obs0["geom_table"] if r["class"] == cls and part in r["part"]]
+    picked = perception.qualified_rows(rows, part, demo.instruction)
+    return 0 < len(picked) < len(rows)
 
 
 SEARCH_RADII = (0.3, 0.6)  # m: how far from a demo's waypoint its target may be (tried in order)
@@ -273,19 +290,23 @@ def instruction_overlap(spec: dict, instruction: str) -> int:
     if "named" in spec:  # the instruction's own words: always grounded
         return 2
     names = set(f"{spec.get('class', '')}_{spec.get('part', '')}".lower().split("_")) - {""}
-    return len(names & words)
+    # a qualified part is narrowed by the instruction's own words, like a named object
+    return len(names & words) + (2 if spec.get("qualified") else 0)
 
 
-def rank_targets(scored: list[tuple], instruction: str, slack: float = 0.01) -> list[tuple]:
+def rank_targets(scored: list[tuple], instructions: list[str], slack: float = 0.01) -> list[tuple]:
     """Sort (spread, located, spec) by spread; among near-ties (within ``slack`` m of the best),
-    prefer the target the instruction names."""
+    prefer the target the demos' instructions name (the mean over demos: a part name that only
+    one demo's instruction says is not what the instructions name)."""
     scored = sorted(scored, key=lambda x: x[0])
     if not scored or not np.isfinite(scored[0][0]):
         return scored
     best = scored[0][0]
     ties = [s for s in scored if s[0] <= best + slack]
     rest = [s for s in scored if s[0] > best + slack]
-    return sorted(ties, key=lambda s: (-instruction_overlap(s[2], instruction), s[0])) + rest
+    def named(spec: dict) -> float:
+        return float(np.mean([instruction_overlap(spec, i) for i in instructions]))
+    return sorted(ties, key=lambda s: (-named(s[2]), s[0])) + rest
 
 
 def base_motion(demos: list[Demo]) -> dict:

@@ -118,11 +118,22 @@ def named_class(obs, spec):
 def label_instances(obs, spec):
     """Geom ids of each scene instance that matches a label spec: {instance: [ids]}."""
     cls = named_class(obs, spec) if "named" in spec else spec["class"]
+    rows = [row for row in obs["geom_table"] if row["class"] == cls and spec["part"] in row["part"]]
+    if spec.get("qualified"):
+        rows = qualified_rows(rows, spec["part"], obs["instruction"])
     out = {}
-    for row in obs["geom_table"]:
-        if row["class"] == cls and spec["part"] in row["part"]:
-            out.setdefault(row["instance"], []).append(row["id"])
+    for row in rows:
+        out.setdefault(row["instance"], []).append(row["id"])
     return out
+
+
+def qualified_rows(rows, part, instruction):
+    """The rows whose part names carry every instruction word that tells the matching parts apart
+    ("Turn on the front left burner": of the knob_* parts, those with "front" and "left")."""
+    words = {w.strip(".,!?;:").lower() for w in str(instruction).split()}
+    own = set(part.split("_"))
+    quals = {w for row in rows for w in row["part"].split("_") if w in words and w not in own}
+    return [row for row in rows if quals <= set(row["part"].split("_"))]
 
 
 def target_masks(obs, spec, cameras):
