@@ -1,7 +1,8 @@
 """``python -m multirun_analysis.pack SWEEP OUT.tar.gz``: what rebuilds a sweep's tables, to share.
 
 Packed, below the sweep's own name: of every run directory (one holding run.json) run.json,
-results.parquet, config.json, ``.hydra/``, ``selected/`` (the frozen package) and ``llm/cache/``
+results.parquet, config.json, ``llm/calls.jsonl`` (the usage table names the model that answered),
+``.hydra/``, ``selected/`` (the frozen package) and ``llm/cache/``
 (the responses ``model.replay=true`` serves); every archive (``initial4/``, ``best4/`` with a
 manifest.json) whole; the ``.hydra/`` of job directories whose run never started (the analysis
 lists them as not counted); the sweep's multirun.yaml. Left out: the episode journals
@@ -25,7 +26,7 @@ from clo.archive import KINDS
 
 from .load import HYDRA_DIR, RESULTS, RUN_JSON
 
-RUN_FILES = (RUN_JSON, RESULTS, "config.json")
+RUN_FILES = (RUN_JSON, RESULTS, "config.json", "llm/calls.jsonl")  # calls: the usage table's served model
 RUN_DIRS = (HYDRA_DIR, "selected", "llm/cache")
 SWEEP_FILES = ("multirun.yaml",)
 
@@ -48,7 +49,7 @@ def packed_files(sweep: Path) -> list[Path]:
     for root, dirnames, files in os.walk(sweep):
         here = Path(root)
         if RUN_JSON in files:
-            out += [here / f for f in RUN_FILES if f in files]
+            out += [here / f for f in RUN_FILES if (here / f).is_file()]
             for sub in RUN_DIRS:
                 out += _tree(here / sub)
             dirnames[:] = []
