@@ -65,11 +65,12 @@ class Policy:
         """The phase program whose targets are in view: programs whose targets only their own demos
         showed come first, then the main one (the largest demo cluster), then the others."""
         order = sorted(range(len(self.programs)), key=lambda i: (not self.programs[i].get("exclusive"), i))
+        tried = {}
         for i in order:
-            found, unseen = self.find_targets(obs, self.programs[i]["targets"])
-            if not unseen:
-                return self.programs[i], found, unseen
-        return (PARAMS, *self.find_targets(obs, PARAMS["targets"]))
+            tried[i] = self.find_targets(obs, self.programs[i]["targets"])
+            if not tried[i][1]:
+                return (self.programs[i], *tried[i])
+        return (PARAMS, *tried[0])  # none fully in view: the main program, as it perceived its targets
 
     # ------------------------------------------------------------ control
     def stalled(self, eef):
